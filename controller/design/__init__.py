@@ -1,0 +1,1 @@
+"""Design-time mu-synthesis toolchain (independent of the bus)."""

@@ -1,0 +1,1 @@
+"""Plant node: induction motor, power stage, encoder, current sensors, scenarios, faults, bench."""
