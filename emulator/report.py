@@ -1,0 +1,733 @@
+"""Run report: KPIs of a bench trace, a JSON/markdown report and its plots.
+
+Everything here is a pure function of three inputs:
+
+* a **trace**: one row per control period (``pyarrow.Table`` or a mapping of
+  column name -> 1-D array), SI units: ``t`` (s), ``speed_ref``,
+  ``speed_true``, ``speed_meas`` (rad/s), ``torque_ref``, ``torque_true``,
+  ``load_torque`` (N·m), ``isd_ref``, ``isq_ref``, ``isd``, ``isq`` (A),
+  ``flux_true``, ``flux_est`` (Wb), ``residual``, ``residual_level``,
+  ``threshold`` (preset units), ``alarm`` (0/1), ``active_controller``
+  (1 | 2), ``state`` (EcuState code of drive.dbc), ``v_limit_active``,
+  ``i_limit_active`` (0/1), ``bump`` (N·m). Only ``t``, ``speed_ref`` and
+  ``speed_true`` are required; a KPI whose columns are missing is ``None``.
+* **events**: scenario events, any objects with attributes ``t`` (s),
+  ``kind`` (``"load"``, ``"parameter_change"``, ``"fault_start"``,
+  ``"fault_stop"``, ...) and ``text``.
+* **meta**: a mapping with the run metadata (``scenario``, ``preset``,
+  ``bus``, ``mode``, ``wall_time`` (s), ``sim_time`` (s), ``e2e_errors``
+  (class -> count), ``bus_load`` (``{"500k": fraction, "1M": fraction}``),
+  ``limit_counters`` (name -> count)); every key is optional.
+
+Speeds are rad/s inside; the KPIs that a person reads (dips, errors,
+ripple) are given in rpm, and their key says so (``..._rpm``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: rad/s -> rpm
+RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
+
+#: EcuState code of the safe state (VAL_TABLE_ EcuState in dbc/drive.dbc)
+SAFE_STATE_CODE = 3
+
+#: event kinds whose speed response is measured as a disturbance step
+DISTURBANCE_KINDS = ("load", "parameter_change")
+
+
+@dataclass(frozen=True)
+class KpiSettings:
+    """Evaluation windows and bands of the KPIs.
+
+    Parameters
+    ----------
+    settling_time : float
+        Time excluded after each phase boundary (event or switch) before the
+        ripple of a phase is measured, s.
+    steady_window : float
+        Window before each event over which the steady-state speed error is
+        averaged, s.
+    recovery_fraction : float
+        Recovery band as a fraction of the dip (dimensionless): the error is
+        recovered once it stays within this fraction of the dip around its
+        final value.
+    recovery_floor_rpm : float
+        Smallest recovery band, rpm (keeps the band meaningful for tiny dips).
+    final_window : float
+        Window at the end of a disturbance response over which the final
+        (settled) error is averaged, s.
+    max_intervals : int
+        Most limit-activity intervals listed per limit.
+    """
+
+    settling_time: float = 0.5
+    steady_window: float = 1.0
+    recovery_fraction: float = 0.02
+    recovery_floor_rpm: float = 0.1
+    final_window: float = 0.5
+    max_intervals: int = 20
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+def trace_columns(trace: Any) -> dict[str, np.ndarray]:
+    """Return the trace as a dict of float64 numpy arrays.
+
+    Parameters
+    ----------
+    trace : pyarrow.Table or Mapping[str, array_like]
+        One row per control period.
+
+    Returns
+    -------
+    dict[str, numpy.ndarray]
+        Column name -> 1-D float64 array, all of the length of ``t``.
+
+    Raises
+    ------
+    ValueError
+        If ``t``, ``speed_ref`` or ``speed_true`` is missing, or a column has
+        another length than ``t``.
+    """
+    if hasattr(trace, "column_names") and hasattr(trace, "column"):
+        names = list(trace.column_names)
+        raw = {n: trace.column(n).to_numpy() for n in names}
+    else:
+        raw = {n: np.asarray(v) for n, v in trace.items()}
+    for required in ("t", "speed_ref", "speed_true"):
+        if required not in raw:
+            raise ValueError(f"trace has no column {required!r}")
+    n = len(raw["t"])
+    cols: dict[str, np.ndarray] = {}
+    for name, values in raw.items():
+        arr = np.asarray(values, dtype=np.float64).reshape(-1)
+        if len(arr) != n:
+            raise ValueError(f"trace column {name!r} has {len(arr)} rows, t has {n}")
+        cols[name] = arr
+    return cols
+
+
+def _events(events: Sequence[Any]) -> list[tuple[float, str, str]]:
+    """(t, kind, text) of each event, sorted by time."""
+    out = [(float(e.t), str(e.kind), str(getattr(e, "text", ""))) for e in events]
+    return sorted(out, key=lambda e: e[0])
+
+
+def _num(x: Any) -> float | None:
+    """A JSON-safe float: NaN and inf become None."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def rising_edges(t: np.ndarray, flag: np.ndarray) -> np.ndarray:
+    """Times at which a 0/1 flag goes from low to high.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Sample times, s.
+    flag : numpy.ndarray
+        Flag per sample; high means > 0.5.
+
+    Returns
+    -------
+    numpy.ndarray
+        Times of the rising edges, s; a flag already high at the first sample
+        counts as an edge there.
+    """
+    high = flag > 0.5
+    prev = np.concatenate(([False], high[:-1]))
+    return t[high & ~prev]
+
+
+def active_intervals(t: np.ndarray, flag: np.ndarray) -> list[tuple[float, float]]:
+    """Intervals [start, end) over which a 0/1 flag is high, s.
+
+    The end of an interval is the first sample at which the flag is low again
+    (the last sample time if it stays high to the end).
+    """
+    high = np.concatenate(([False], flag > 0.5, [False]))
+    d = np.diff(high.astype(np.int8))
+    starts = np.flatnonzero(d == 1)
+    ends = np.flatnonzero(d == -1)
+    last = len(t) - 1
+    return [(float(t[s]), float(t[min(e, last)])) for s, e in zip(starts, ends)]
+
+
+def _window(t: np.ndarray, a: float, b: float) -> np.ndarray:
+    """Boolean mask of a <= t < b."""
+    return (t >= a) & (t < b)
+
+
+# --------------------------------------------------------------------------- KPIs
+
+
+def _detection(cols: dict[str, np.ndarray], evs: list[tuple[float, str, str]]) -> dict:
+    t = cols["t"]
+    faults = [e for e in evs if e[1] == "fault_start"]
+    t_fault = faults[0][0] if faults else None
+    out: dict[str, Any] = {
+        "first_fault_start_s": t_fault,
+        "fault_windows": _fault_windows(evs),
+        "alarm_times_s": None,
+        "false_alarms": None,
+        "false_alarm_times_s": None,
+        "first_alarm_after_fault_s": None,
+        "detection_delay_s": None,
+    }
+    if "alarm" not in cols:
+        return out
+    edges = rising_edges(t, cols["alarm"])
+    out["alarm_times_s"] = [float(x) for x in edges]
+    false = edges if t_fault is None else edges[edges < t_fault]
+    out["false_alarms"] = int(len(false))
+    out["false_alarm_times_s"] = [float(x) for x in false]
+    if t_fault is not None:
+        # the alarm may already be high at the fault onset (a false alarm
+        # still on): the detection is then the onset itself
+        after = (t >= t_fault) & (cols["alarm"] > 0.5)
+        if after.any():
+            t_alarm = float(t[np.argmax(after)])
+            out["first_alarm_after_fault_s"] = t_alarm
+            out["detection_delay_s"] = t_alarm - t_fault
+    return out
+
+
+def _fault_windows(evs: list[tuple[float, str, str]]) -> list[dict]:
+    windows = []
+    open_faults: list[dict] = []
+    for t_ev, kind, text in evs:
+        if kind == "fault_start":
+            w = {"start_s": t_ev, "stop_s": None, "text": text}
+            windows.append(w)
+            open_faults.append(w)
+        elif kind == "fault_stop" and open_faults:
+            open_faults.pop(0)["stop_s"] = t_ev
+    return windows
+
+
+def _switch(cols: dict[str, np.ndarray], detection: dict) -> dict:
+    out: dict[str, Any] = {
+        "switch_time_s": None,
+        "switch_delay_after_alarm_s": None,
+        "switch_reference_alarm_s": None,
+        "switches": None,
+        "torque_ref_step_nm": None,
+        "bump_nm": None,
+    }
+    if "active_controller" not in cols:
+        return out
+    t = cols["t"]
+    ac = np.rint(cols["active_controller"])
+    k_sw = np.flatnonzero((ac[1:] == 2) & (ac[:-1] == 1)) + 1
+    out["switches"] = [
+        {"t_s": float(t[k]), "from": int(ac[k - 1]), "to": int(ac[k])}
+        for k in np.flatnonzero(ac[1:] != ac[:-1]) + 1
+    ]
+    if len(k_sw) == 0:
+        return out
+    k = int(k_sw[0])
+    t_sw = float(t[k])
+    out["switch_time_s"] = t_sw
+    # the delay is measured from the alarm that led to the switch: the
+    # detection alarm if it came first, else the last alarm edge before
+    t_ref = detection["first_alarm_after_fault_s"]
+    if t_ref is None or t_ref > t_sw:
+        edges = [x for x in (detection["alarm_times_s"] or []) if x <= t_sw]
+        t_ref = edges[-1] if edges else None
+    if t_ref is not None:
+        out["switch_reference_alarm_s"] = t_ref
+        out["switch_delay_after_alarm_s"] = t_sw - t_ref
+    if "torque_ref" in cols:
+        out["torque_ref_step_nm"] = _num(cols["torque_ref"][k] - cols["torque_ref"][k - 1])
+    if "bump" in cols:
+        out["bump_nm"] = _num(cols["bump"][k])
+    return out
+
+
+def _disturbance(
+    cols: dict[str, np.ndarray],
+    t_ev: float,
+    t_next: float,
+    kind: str,
+    text: str,
+    s: KpiSettings,
+) -> dict:
+    """Dip and recovery of the speed error after one event, rpm and s."""
+    t = cols["t"]
+    m = _window(t, t_ev, t_next)
+    out: dict[str, Any] = {
+        "t_s": t_ev,
+        "kind": kind,
+        "text": text,
+        "dip_rpm": None,
+        "dip_time_s": None,
+        "final_error_rpm": None,
+        "recovery_band_rpm": None,
+        "recovery_time_s": None,
+    }
+    if not m.any():
+        return out
+    tw = t[m]
+    e = (cols["speed_ref"][m] - cols["speed_true"][m]) * RAD_S_TO_RPM
+    k_dip = int(np.argmax(e))
+    dip = float(e[k_dip])
+    out["dip_rpm"] = dip
+    out["dip_time_s"] = float(tw[k_dip])
+    final = float(np.mean(e[tw >= tw[-1] - s.final_window]))
+    out["final_error_rpm"] = final
+    band = max(s.recovery_fraction * abs(dip - final), s.recovery_floor_rpm)
+    out["recovery_band_rpm"] = band
+    outside = np.flatnonzero(np.abs(e - final) > band)
+    if len(outside) == 0:
+        out["recovery_time_s"] = 0.0
+    elif outside[-1] + 1 < len(tw):
+        out["recovery_time_s"] = float(tw[outside[-1] + 1] - t_ev)
+    # else: never settled inside the window, recovery_time_s stays None
+    return out
+
+
+def _steady_errors(
+    cols: dict[str, np.ndarray], evs: list[tuple[float, str, str]], s: KpiSettings
+) -> list[dict]:
+    t = cols["t"]
+    e = (cols["speed_ref"] - cols["speed_true"]) * RAD_S_TO_RPM
+    marks = [(t_ev, kind, text) for t_ev, kind, text in evs]
+    marks.append((float(t[-1]) + (t[-1] - t[-2] if len(t) > 1 else 0.0), "end", "end of run"))
+    out = []
+    for t_ev, kind, text in marks:
+        m = _window(t, t_ev - s.steady_window, t_ev)
+        out.append(
+            {
+                "before_t_s": _num(t_ev),
+                "kind": kind,
+                "text": text,
+                "mean_error_rpm": _num(np.mean(e[m])) if m.any() else None,
+            }
+        )
+    return out
+
+
+def _phases(
+    cols: dict[str, np.ndarray],
+    evs: list[tuple[float, str, str]],
+    t_switch: float | None,
+    s: KpiSettings,
+) -> list[dict]:
+    t = cols["t"]
+    t0 = float(t[0])
+    t_end = float(t[-1]) + (float(t[-1] - t[-2]) if len(t) > 1 else 0.0)
+    bounds = [(t0, "start")]
+    bounds += [(t_ev, kind) for t_ev, kind, _ in evs if t0 < t_ev < t_end]
+    if t_switch is not None:
+        bounds.append((t_switch, "switch"))
+    bounds.sort(key=lambda b: b[0])
+    out = []
+    for i, (a, label) in enumerate(bounds):
+        b = bounds[i + 1][0] if i + 1 < len(bounds) else t_end
+        if b <= a:
+            continue  # two boundaries at the same instant: one phase
+        # the first phase starts from rest or pre-magnetisation: no settling
+        # excluded, the run's own start-up is what it shows
+        a_eval = a + (s.settling_time if label != "start" else 0.0)
+        m = _window(t, a_eval, b)
+        phase: dict[str, Any] = {
+            "start_s": a,
+            "end_s": b,
+            "starts_with": label,
+            "evaluated_from_s": a_eval,
+            "speed_std_rpm": None,
+            "speed_error_mean_rpm": None,
+            "torque_std_nm": None,
+        }
+        if m.sum() >= 2:
+            phase["speed_std_rpm"] = _num(np.std(cols["speed_true"][m]) * RAD_S_TO_RPM)
+            phase["speed_error_mean_rpm"] = _num(
+                np.mean(cols["speed_ref"][m] - cols["speed_true"][m]) * RAD_S_TO_RPM
+            )
+            if "torque_true" in cols:
+                phase["torque_std_nm"] = _num(np.std(cols["torque_true"][m]))
+        out.append(phase)
+    return out
+
+
+def _limits(cols: dict[str, np.ndarray], meta: Mapping[str, Any], s: KpiSettings) -> dict:
+    t = cols["t"]
+    out: dict[str, Any] = {"counters": dict(meta.get("limit_counters") or {})}
+    for name, col in (("voltage", "v_limit_active"), ("current", "i_limit_active")):
+        if col not in cols:
+            out[name] = None
+            continue
+        iv = active_intervals(t, cols[col])
+        out[name] = {
+            "fraction": float(np.mean(cols[col] > 0.5)) if len(t) else 0.0,
+            "periods": int(np.sum(cols[col] > 0.5)),
+            "first_s": iv[0][0] if iv else None,
+            "intervals": len(iv),
+            "intervals_s": [list(x) for x in iv[: s.max_intervals]],
+        }
+    return out
+
+
+def _safe_state(cols: dict[str, np.ndarray]) -> float | None:
+    if "state" not in cols:
+        return None
+    hit = np.rint(cols["state"]) == SAFE_STATE_CODE
+    return float(cols["t"][np.argmax(hit)]) if hit.any() else None
+
+
+def compute_kpis(
+    trace: Any,
+    events: Sequence[Any],
+    meta: Mapping[str, Any],
+    settings: KpiSettings | None = None,
+) -> dict[str, Any]:
+    """Compute the run's KPIs.
+
+    Parameters
+    ----------
+    trace : pyarrow.Table or Mapping[str, array_like]
+        One row per control period, SI units (see the module docstring).
+    events : Sequence
+        Scenario events with attributes ``t`` (s), ``kind`` and ``text``.
+    meta : Mapping[str, Any]
+        Run metadata (see the module docstring); missing keys give ``None``.
+    settings : KpiSettings, optional
+        Windows and bands; the defaults of :class:`KpiSettings` if omitted.
+
+    Returns
+    -------
+    dict
+        JSON-serialisable: ``run``, ``settings``, ``detection`` (alarm times,
+        false alarms before the first fault start, detection delay, s),
+        ``switch`` (first K1 -> K2 switch, its delay after the alarm, s, the
+        torque-reference step and ``bump`` at it, N·m), ``disturbances``
+        (dip, rpm, and recovery time, s, after each load/parameter event),
+        ``load_step`` (the first ``load`` entry of ``disturbances``),
+        ``steady_state`` (mean speed error, rpm, over ``steady_window``
+        before each event and the end), ``phases`` (std of speed, rpm, and
+        torque, N·m, per phase), ``e2e_errors``, ``bus_load``, ``limits``
+        (fraction of periods and intervals with each limit active),
+        ``safe_state_t_s``, ``timing`` (wall time, s, simulated time, s,
+        real-time factor = simulated / wall time).
+    """
+    s = settings or KpiSettings()
+    cols = trace_columns(trace)
+    evs = _events(events)
+    t = cols["t"]
+    if len(t) == 0:
+        raise ValueError("trace has no rows")
+
+    detection = _detection(cols, evs)
+    switch = _switch(cols, detection)
+    disturbances = []
+    for i, (t_ev, kind, text) in enumerate(evs):
+        if kind in DISTURBANCE_KINDS:
+            t_next = next((e[0] for e in evs[i + 1 :] if e[0] > t_ev), math.inf)
+            # the switch also ends a response: after it another controller acts
+            if switch["switch_time_s"] is not None and switch["switch_time_s"] > t_ev:
+                t_next = min(t_next, switch["switch_time_s"])
+            disturbances.append(_disturbance(cols, t_ev, t_next, kind, text, s))
+    load_step = next((d for d in disturbances if d["kind"] == "load"), None)
+
+    wall = _num(meta.get("wall_time"))
+    sim = _num(meta.get("sim_time"))
+    if sim is None:
+        sim = float(t[-1] - t[0]) + (float(t[1] - t[0]) if len(t) > 1 else 0.0)
+    e2e = {str(k): int(v) for k, v in dict(meta.get("e2e_errors") or {}).items()}
+    kpis = {
+        "run": {
+            "scenario": meta.get("scenario"),
+            "preset": meta.get("preset"),
+            "bus": meta.get("bus"),
+            "mode": meta.get("mode"),
+            "periods": int(len(t)),
+            "t_start_s": float(t[0]),
+            "t_end_s": float(t[-1]),
+        },
+        "settings": {
+            "settling_time_s": s.settling_time,
+            "steady_window_s": s.steady_window,
+            "recovery_fraction": s.recovery_fraction,
+            "recovery_floor_rpm": s.recovery_floor_rpm,
+            "final_window_s": s.final_window,
+        },
+        "events": [{"t_s": a, "kind": b, "text": c} for a, b, c in evs],
+        "detection": detection,
+        "switch": switch,
+        "disturbances": disturbances,
+        "load_step": load_step,
+        "steady_state": _steady_errors(cols, evs, s),
+        "phases": _phases(cols, evs, switch["switch_time_s"], s),
+        "e2e_errors": {"by_class": e2e, "total": int(sum(e2e.values()))},
+        "bus_load": {str(k): _num(v) for k, v in dict(meta.get("bus_load") or {}).items()},
+        "limits": _limits(cols, meta, s),
+        "safe_state_t_s": _safe_state(cols),
+        "timing": {
+            "wall_time_s": wall,
+            "sim_time_s": sim,
+            "real_time_factor": (sim / wall) if (wall and sim is not None) else None,
+        },
+    }
+    # one pass through json proves the dict is serialisable (numpy scalars
+    # would fail here rather than in the caller's json.dump)
+    return json.loads(json.dumps(kpis, allow_nan=False))
+
+
+# --------------------------------------------------------------------------- text
+
+
+def _fmt(x: Any, unit: str = "", digits: int = 3) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.{digits}f}{(' ' + unit) if unit else ''}"
+    return f"{x}{(' ' + unit) if unit else ''}"
+
+
+def _summary_rows(k: Mapping[str, Any]) -> list[tuple[str, str]]:
+    det, sw, tim = k["detection"], k["switch"], k["timing"]
+    rows = [
+        ("scenario / preset", f"{k['run']['scenario'] or '-'} / {k['run']['preset'] or '-'}"),
+        ("bus / mode", f"{k['run']['bus'] or '-'} / {k['run']['mode'] or '-'}"),
+        ("first fault start", _fmt(det["first_fault_start_s"], "s")),
+        ("alarms (rising edges)", _fmt(len(det["alarm_times_s"]) if det["alarm_times_s"] is not None else None)),
+        ("false alarms", _fmt(det["false_alarms"])),
+        ("first alarm after fault", _fmt(det["first_alarm_after_fault_s"], "s")),
+        ("detection delay", _fmt(det["detection_delay_s"], "s")),
+        ("switch K1->K2", _fmt(sw["switch_time_s"], "s")),
+        ("switch delay after alarm", _fmt(sw["switch_delay_after_alarm_s"], "s")),
+        ("torque_ref step at switch", _fmt(sw["torque_ref_step_nm"], "N·m")),
+        ("bump at switch", _fmt(sw["bump_nm"], "N·m")),
+    ]
+    ls = k["load_step"]
+    if ls is not None:
+        rows += [
+            ("load-step dip", _fmt(ls["dip_rpm"], "rpm", 1)),
+            ("load-step recovery", _fmt(ls["recovery_time_s"], "s")),
+        ]
+    rows += [
+        ("safe state at", _fmt(k["safe_state_t_s"], "s")),
+        ("E2E errors (total)", _fmt(k["e2e_errors"]["total"])),
+    ]
+    for name, frac in k["bus_load"].items():
+        rows.append((f"bus load @ {name}", "-" if frac is None else f"{100 * frac:.1f} %"))
+    for name in ("voltage", "current"):
+        lim = k["limits"][name]
+        if lim is not None:
+            rows.append(
+                (f"{name} limit active", f"{100 * lim['fraction']:.2f} % (first {_fmt(lim['first_s'], 's')})")
+            )
+    rows += [
+        ("wall / simulated time", f"{_fmt(tim['wall_time_s'], 's', 2)} / {_fmt(tim['sim_time_s'], 's', 2)}"),
+        ("real-time factor", _fmt(tim["real_time_factor"], "x", 2)),
+    ]
+    return rows
+
+
+def kpi_table(kpis: Mapping[str, Any]) -> str:
+    """Plain-text KPI table for the terminal.
+
+    Parameters
+    ----------
+    kpis : Mapping
+        The result of :func:`compute_kpis`.
+
+    Returns
+    -------
+    str
+        Aligned ``name  value`` lines, then one line per phase.
+    """
+    rows = _summary_rows(kpis)
+    w = max(len(r[0]) for r in rows)
+    lines = [f"{name:<{w}}  {value}" for name, value in rows]
+    lines.append("")
+    lines.append(f"{'phase':<30}  {'speed std':>10}  {'torque std':>10}  {'mean err':>9}")
+    for p in kpis["phases"]:
+        label = f"{p['start_s']:.2f}-{p['end_s']:.2f} s {p['starts_with']}"
+        lines.append(
+            f"{label:<30}  {_fmt(p['speed_std_rpm'], '', 2):>6} rpm  "
+            f"{_fmt(p['torque_std_nm'], '', 3):>6} N·m  {_fmt(p['speed_error_mean_rpm'], '', 2):>5} rpm"
+        )
+    return "\n".join(lines)
+
+
+def _markdown(kpis: Mapping[str, Any], plots: Sequence[Path]) -> str:
+    k = kpis
+    s = k["settings"]
+    md = [f"# Bench run report: {k['run']['scenario'] or 'unnamed scenario'}", ""]
+    md += ["## Summary", "", "| KPI | value |", "|---|---|"]
+    md += [f"| {a} | {b} |" for a, b in _summary_rows(k)]
+    md += ["", "## Events", "", "| t (s) | kind | text |", "|---|---|---|"]
+    md += [f"| {e['t_s']:.3f} | {e['kind']} | {e['text']} |" for e in k["events"]]
+    if k["detection"]["alarm_times_s"]:
+        md += ["", "Alarm rising edges (s): " + ", ".join(f"{x:.3f}" for x in k["detection"]["alarm_times_s"][:50])]
+    md += ["", "## Disturbance responses", ""]
+    md += [
+        f"Dip = max(speed_ref - speed_true) between the event and the next event or the switch. "
+        f"Recovery = time until the error stays within max({100 * s['recovery_fraction']:g} % of "
+        f"|dip - final|, {s['recovery_floor_rpm']:g} rpm) of its final value (mean of the last "
+        f"{s['final_window_s']:g} s of the window).",
+        "",
+        "| t (s) | kind | dip (rpm) | at (s) | final error (rpm) | band (rpm) | recovery (s) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for d in k["disturbances"]:
+        md.append(
+            f"| {d['t_s']:.3f} | {d['kind']} | {_fmt(d['dip_rpm'], '', 1)} | {_fmt(d['dip_time_s'])} | "
+            f"{_fmt(d['final_error_rpm'], '', 2)} | {_fmt(d['recovery_band_rpm'], '', 2)} | "
+            f"{_fmt(d['recovery_time_s'])} |"
+        )
+    md += ["", f"## Steady-state speed error (mean over {s['steady_window_s']:g} s before)", ""]
+    md += ["| before t (s) | kind | mean speed_ref - speed_true (rpm) |", "|---|---|---|"]
+    md += [f"| {_fmt(e['before_t_s'])} | {e['kind']} | {_fmt(e['mean_error_rpm'], '', 2)} |" for e in k["steady_state"]]
+    md += ["", f"## Ripple per phase (first {s['settling_time_s']:g} s after each boundary excluded)", ""]
+    md += ["| phase (s) | starts with | std speed_true (rpm) | std torque_true (N·m) | mean error (rpm) |"]
+    md += ["|---|---|---|---|---|"]
+    for p in k["phases"]:
+        md.append(
+            f"| {p['start_s']:.3f}-{p['end_s']:.3f} | {p['starts_with']} | {_fmt(p['speed_std_rpm'], '', 2)} | "
+            f"{_fmt(p['torque_std_nm'])} | {_fmt(p['speed_error_mean_rpm'], '', 2)} |"
+        )
+    md += ["", "## E2E errors by class", ""]
+    if k["e2e_errors"]["by_class"]:
+        md += ["| class | count |", "|---|---|"]
+        md += [f"| {c} | {n} |" for c, n in k["e2e_errors"]["by_class"].items()]
+    else:
+        md.append("none reported")
+    md += ["", "## Limit activity", ""]
+    for name in ("voltage", "current"):
+        lim = k["limits"][name]
+        if lim is None:
+            md.append(f"- {name} limit: not in the trace")
+            continue
+        iv = ", ".join(f"{a:.3f}-{b:.3f}" for a, b in lim["intervals_s"])
+        more = " ..." if lim["intervals"] > len(lim["intervals_s"]) else ""
+        md.append(
+            f"- {name} limit: active in {lim['periods']} periods ({100 * lim['fraction']:.2f} %), "
+            f"{lim['intervals']} intervals{': ' + iv + more if iv else ''}"
+        )
+    for name, n in k["limits"]["counters"].items():
+        md.append(f"- counter {name}: {n}")
+    md += ["", "## Plots", ""]
+    md += [f"![{p.stem}]({p.name})" for p in plots]
+    md.append("")
+    return "\n".join(md)
+
+
+# --------------------------------------------------------------------------- plots
+
+#: (file stem, title, y label, [(column, label, scale)]) of each plot; the
+#: scale converts SI to the plotted unit
+PLOTS = (
+    ("speed", "Speed", "speed (rpm)",
+     [("speed_ref", "ref", RAD_S_TO_RPM), ("speed_meas", "measured", RAD_S_TO_RPM),
+      ("speed_true", "true", RAD_S_TO_RPM)]),
+    ("torque", "Torque", "torque (N·m)",
+     [("torque_ref", "ref", 1.0), ("torque_true", "true", 1.0), ("load_torque", "load", 1.0)]),
+    ("currents", "Stator currents (d, q)", "current (A)",
+     [("isd_ref", "isd ref", 1.0), ("isd", "isd", 1.0), ("isq_ref", "isq ref", 1.0), ("isq", "isq", 1.0)]),
+    ("flux", "Rotor flux", "flux (Wb)", [("flux_true", "true", 1.0), ("flux_est", "estimated", 1.0)]),
+    ("residual", "FDI residual", "residual (preset units)",
+     [("residual", "residual", 1.0), ("residual_level", "level", 1.0), ("threshold", "threshold", 1.0)]),
+    ("controller", "Active controller", "controller", [("active_controller", "active", 1.0)]),
+)
+
+
+def _plot(path: Path, cols: dict[str, np.ndarray], evs, spec) -> bool:
+    """Draw one plot; False if none of its columns is in the trace."""
+    from matplotlib.figure import Figure  # no pyplot: no process-wide figure state
+
+    stem, title, ylabel, lines = spec
+    present = [(c, lab, sc) for c, lab, sc in lines if c in cols]
+    if not present:
+        return False
+    t = cols["t"]
+    fig = Figure(figsize=(9.0, 3.2), dpi=100, layout="constrained")
+    ax = fig.add_subplot()
+    for c, lab, sc in present:
+        ax.plot(t, cols[c] * sc, label=lab, linewidth=0.8)
+    if stem == "residual" and "alarm" in cols:
+        ax2 = ax.twinx()
+        ax2.fill_between(t, 0, cols["alarm"], step="post", color="tab:red", alpha=0.15, label="alarm")
+        ax2.set_ylim(0, 1.05)
+        ax2.set_ylabel("alarm")
+    if stem == "controller":
+        ax.set_yticks([1, 2], ["K1", "K2"])
+        ax.set_ylim(0.8, 2.2)
+    for t_ev, kind, _ in evs:
+        ax.axvline(t_ev, color="grey", linestyle="--", linewidth=0.7)
+        ax.annotate(kind, (t_ev, 1.0), xycoords=("data", "axes fraction"), fontsize=7,
+                    rotation=90, va="top", ha="right", color="grey")
+    ax.set_title(title)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, linewidth=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.savefig(path)
+    return True
+
+
+@dataclass(frozen=True)
+class ReportFiles:
+    """Paths written by :func:`write_report`."""
+
+    json: Path
+    markdown: Path
+    plots: tuple[Path, ...]
+
+
+def write_report(
+    out_dir: str | Path,
+    trace: Any,
+    events: Sequence[Any],
+    meta: Mapping[str, Any],
+    settings: KpiSettings | None = None,
+) -> ReportFiles:
+    """Write ``report.json``, ``report.md`` and its PNG plots into *out_dir*.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Output folder, created if missing.
+    trace, events, meta, settings
+        As for :func:`compute_kpis`.
+
+    Returns
+    -------
+    ReportFiles
+        The written paths.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    kpis = compute_kpis(trace, events, meta, settings)
+    cols = trace_columns(trace)
+    # the switch is drawn like an event: the paper's figures mark it too
+    evs = _events(events)
+    if kpis["switch"]["switch_time_s"] is not None:
+        evs.append((kpis["switch"]["switch_time_s"], "switch K1->K2", ""))
+    plots = []
+    for spec in PLOTS:
+        path = out / f"{spec[0]}.png"
+        if _plot(path, cols, evs, spec):
+            plots.append(path)
+    json_path = out / "report.json"
+    json_path.write_text(json.dumps(kpis, indent=2) + "\n", encoding="utf-8")
+    md_path = out / "report.md"
+    md_path.write_text(_markdown(kpis, plots), encoding="utf-8")
+    return ReportFiles(json=json_path, markdown=md_path, plots=tuple(plots))
