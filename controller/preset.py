@@ -1,0 +1,552 @@
+"""Controller preset (TOML) -> validated :class:`Preset`.
+
+A preset says everything the ECU needs. It is looked up by name in
+``controller/presets/<name>.toml`` or given as a file path. A malformed preset
+is refused with :class:`PresetError` naming the file and the key, before the
+node starts. Unknown keys are errors (a typo must not silently fall back to a
+default). Units are SI.
+
+Schema (every key; ``?`` = optional, with its default)
+-------------------------------------------------------
+
+Top level::
+
+    name?        = "<file stem>"   # str
+    description? = ""              # str
+
+``[motor]`` — the ECU's model of the machine (current model, torque constant);
+all required, float::
+
+    Rs  (Ohm)  Rr (Ohm)  Ls (H)  Lr (H)  Lm (H)  J (kg m^2)  fv (N m s/rad)
+    p   (int, pole pairs)
+
+``[speed_controller]`` — both continuous-time, input speed error
+``omega_ref - omega_meas`` (rad/s), output torque reference (N m)::
+
+    method?  = "tustin"            # "tustin" | "zoh", discretisation at Ts
+    anti_windup? = "clamp"         # "clamp" | "none"
+
+    [speed_controller.K1]          # required, and [speed_controller.K2]
+    num = [..]  den = [..]         # descending powers of s, proper
+    # or  A = [[..]]  B = [[..]]  C = [[..]]  D = [[..]]  (1 input, 1 output)
+    label? = ""                    # str, e.g. "paper eq. 23"
+    allow_integrator? = false      # true: poles with Re <= 0 accepted (simple
+                                   # integrator); false: all poles Re < 0
+
+``[flux_controller]`` — PI on ``psi_ref - psi_rd_est`` -> ``i_sd_ref`` (A)::
+
+    Kp  (A/Wb)   Ki (A/(Wb s))     # required, float >= 0
+    feedforward? = true            # add psi_ref/Lm to i_sd_ref
+
+``[limits]``::
+
+    torque_max  (N m, > 0)         # required
+    current_max (A, > 0)           # required, |i_s| = sqrt(i_sd^2 + i_sq^2)
+    psi_min? = 0.05 (Wb, > 0)      # floor of psi_rd_est in divisions
+
+``[fdi]`` — one LTI residual generator with inputs ``[speed_meas (rad/s),
+torque (N m)]`` and one output r, then an evaluation and a threshold::
+
+    threshold  (> 0, residual-level units)      # required
+    torque_input? = "reference"    # "reference": the applied torque reference
+                                   # of the previous period (it acted over the
+                                   # period that produced speed_meas);
+                                   # "estimated": 1.5 p Lm/Lr psi_rd_est i_sq_meas
+    label? = ""
+
+    [fdi.residual]                 # required: one of the two forms
+    A = [[..]]  B = [[..]]  C = [[..]]  D = [[..]]   # B, D have 2 columns
+    # or
+    hy = { num = [..], den = [..] }                  # r = hy*y + hu*u
+    hu = { num = [..], den = [..] }
+
+    [fdi.evaluation]               # required
+    norm = "abs"                   # "abs" | "rms" of the filtered residual
+    window? = 0.02 (s)             # moving-RMS window (rms only), >= Ts
+    filter? = { num = [..], den = [..] }   # continuous, stable, proper;
+                                   # absent: no filter
+
+The residual generator and the evaluation filter must be stable and are
+discretised with ``speed_controller.method``.
+
+``[ftc]`` — Eq. (1) of the paper with a hold delay::
+
+    hold_time? = 2.0 (s, >= 0)     # level >= threshold for this long -> K2
+    clear_time? (s, > 0)           # absent: K2 latched; present: back to K1
+                                   # after the level stayed below for this long
+
+``[safety]``::
+
+    feedback_timeout_periods? = 5  # int >= 1: last good value held at most N
+                                   # periods, then safe state
+    speed_max? = 250.0 (rad/s)     # |speed_meas| above -> OVERSPEED
+    current_trip? = 30.0 (A)       # |i_abc| above -> OVERCURRENT
+    torque_ramp_rate? = 500.0 (N m/s)  # safe state: torque ref ramped to 0
+    max_delta_counter? = 1         # int >= 1, E2E Profile 1 alive-counter delta
+
+``[defaults]`` — set-points used until the first BenchSetpoint arrives::
+
+    enable? = true  speed_ref? = 0.0 (rad/s)  flux_ref? = 1.0 (Wb)
+    controller_mode? = "FTC"       # "FTC" | "FORCE_K1" | "FORCE_K2"
+    fdi_enable? = true
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.speed_control import ContinuousLti, Discretisation, max_real_pole, tf_is_proper
+
+PRESET_DIR = Path(__file__).resolve().parent / "presets"
+
+
+class PresetError(ValueError):
+    """A preset that cannot be used; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class MotorModel:
+    """ECU model of the induction machine (SI).
+
+    Attributes
+    ----------
+    Rs, Rr : float
+        Stator and rotor resistance (Ohm).
+    Ls, Lr, Lm : float
+        Stator, rotor and magnetising inductance (H).
+    p : int
+        Pole pairs.
+    J : float
+        Inertia (kg m^2).
+    fv : float
+        Viscous friction (N m s/rad).
+    """
+
+    Rs: float
+    Rr: float
+    Ls: float
+    Lr: float
+    Lm: float
+    p: int
+    J: float
+    fv: float
+
+    @property
+    def Tr(self) -> float:
+        """Rotor time constant Lr/Rr (s)."""
+        return self.Lr / self.Rr
+
+    @property
+    def torque_per_flux_current(self) -> float:
+        """``1.5 p Lm/Lr`` (N m / (Wb A)), amplitude-invariant Clarke: Te = k psi_rd i_sq."""
+        return 1.5 * self.p * self.Lm / self.Lr
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """One continuous speed controller and its label."""
+
+    sys: ContinuousLti
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class FluxControllerSpec:
+    """Flux PI gains: Kp (A/Wb), Ki (A/(Wb s)), with psi_ref/Lm feed-forward if set."""
+
+    Kp: float
+    Ki: float
+    feedforward: bool = True
+
+
+@dataclass(frozen=True)
+class Limits:
+    """torque_max (N m), current_max (A, |i_s|), psi_min (Wb)."""
+
+    torque_max: float
+    current_max: float
+    psi_min: float = 0.05
+
+
+
+@dataclass(frozen=True)
+class EvaluationSpec:
+    """Residual evaluation: optional continuous filter, then ``norm`` (abs|rms over window s)."""
+
+    norm: str
+    window: float = 0.02
+    filter: ContinuousLti | None = None
+
+
+@dataclass(frozen=True)
+class FdiSpec:
+    """Residual generator (2 inputs [speed, torque] -> r), evaluation, threshold."""
+
+    residual: ContinuousLti
+    evaluation: EvaluationSpec
+    threshold: float
+    torque_input: str = "reference"
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class FtcSpec:
+    """hold_time (s); clear_time (s) or None for a latched K2."""
+
+    hold_time: float = 2.0
+    clear_time: float | None = None
+
+
+@dataclass(frozen=True)
+class SafetySpec:
+    """Feedback timeout (periods), trips and safe-state ramp."""
+
+    feedback_timeout_periods: int = 5
+    speed_max: float = 250.0
+    current_trip: float = 30.0
+    torque_ramp_rate: float = 500.0
+    max_delta_counter: int = 1
+
+
+@dataclass(frozen=True)
+class Defaults:
+    """Set-points before the first BenchSetpoint frame."""
+
+    enable: bool = True
+    speed_ref: float = 0.0
+    flux_ref: float = 1.0
+    controller_mode: str = "FTC"
+    fdi_enable: bool = True
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A validated controller preset (see the module docstring for the TOML schema)."""
+
+    name: str
+    source: str
+    motor: MotorModel
+    K1: ControllerSpec
+    K2: ControllerSpec
+    flux: FluxControllerSpec
+    limits: Limits
+    fdi: FdiSpec
+    ftc: FtcSpec = field(default_factory=FtcSpec)
+    safety: SafetySpec = field(default_factory=SafetySpec)
+    defaults: Defaults = field(default_factory=Defaults)
+    method: Discretisation = Discretisation.TUSTIN
+    anti_windup: str = "clamp"
+    description: str = ""
+
+
+# --------------------------------------------------------------------------- parsing
+
+
+class _Ctx:
+    """Carries the file name for error messages."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, key: str, why: str) -> PresetError:
+        return PresetError(f"preset {self.source}: key '{key}': {why}")
+
+
+def _table(ctx: _Ctx, data: dict, key: str, allowed: set[str], required: bool = True) -> dict:
+    path = key.split(".")
+    cur: Any = data
+    for part in path:
+        if not isinstance(cur, dict) or part not in cur:
+            if required:
+                raise ctx.fail(key, "missing table")
+            return {}
+        cur = cur[part]
+    if not isinstance(cur, dict):
+        raise ctx.fail(key, f"must be a table, got {type(cur).__name__}")
+    unknown = sorted(set(cur) - allowed)
+    if unknown:
+        raise ctx.fail(f"{key}.{unknown[0]}", f"unknown key (allowed: {', '.join(sorted(allowed))})")
+    return cur
+
+
+def _float(ctx: _Ctx, tbl: dict, prefix: str, key: str, default: float | None = None, *,
+           positive: bool = False, nonneg: bool = False) -> float:
+    full = f"{prefix}.{key}" if prefix else key
+    if key not in tbl:
+        if default is None:
+            raise ctx.fail(full, "missing")
+        return default
+    v = tbl[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ctx.fail(full, f"must be a number, got {type(v).__name__} {v!r}")
+    v = float(v)
+    if not math.isfinite(v):
+        raise ctx.fail(full, f"must be finite, got {v}")
+    if positive and v <= 0:
+        raise ctx.fail(full, f"must be > 0, got {v}")
+    if nonneg and v < 0:
+        raise ctx.fail(full, f"must be >= 0, got {v}")
+    return v
+
+
+def _int(ctx: _Ctx, tbl: dict, prefix: str, key: str, default: int | None, minimum: int) -> int:
+    full = f"{prefix}.{key}"
+    if key not in tbl:
+        if default is None:
+            raise ctx.fail(full, "missing")
+        return default
+    v = tbl[key]
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ctx.fail(full, f"must be an integer, got {type(v).__name__} {v!r}")
+    if v < minimum:
+        raise ctx.fail(full, f"must be >= {minimum}, got {v}")
+    return v
+
+
+def _bool(ctx: _Ctx, tbl: dict, prefix: str, key: str, default: bool) -> bool:
+    v = tbl.get(key, default)
+    if not isinstance(v, bool):
+        raise ctx.fail(f"{prefix}.{key}", f"must be true or false, got {type(v).__name__} {v!r}")
+    return v
+
+
+def _str(ctx: _Ctx, tbl: dict, prefix: str, key: str, default: str | None,
+         choices: tuple[str, ...] | None = None) -> str:
+    full = f"{prefix}.{key}" if prefix else key
+    if key not in tbl:
+        if default is None:
+            raise ctx.fail(full, "missing")
+        return default
+    v = tbl[key]
+    if not isinstance(v, str):
+        raise ctx.fail(full, f"must be a string, got {type(v).__name__} {v!r}")
+    if choices is not None and v not in choices:
+        raise ctx.fail(full, f"must be one of {', '.join(choices)}, got {v!r}")
+    return v
+
+
+def _vector(ctx: _Ctx, v: Any, key: str) -> list[float]:
+    if not isinstance(v, list) or not v:
+        raise ctx.fail(key, "must be a non-empty list of numbers")
+    for x in v:
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
+            raise ctx.fail(key, f"must contain only finite numbers, got {x!r}")
+    return [float(x) for x in v]
+
+
+def _matrix(ctx: _Ctx, v: Any, key: str) -> list[list[float]]:
+    if not isinstance(v, list) or not v or not all(isinstance(r, list) for r in v):
+        raise ctx.fail(key, "must be a list of rows (list of lists of numbers)")
+    rows = [_vector(ctx, r, key) for r in v]
+    if len({len(r) for r in rows}) != 1:
+        raise ctx.fail(key, "rows must have equal length")
+    return rows
+
+
+def _tf(ctx: _Ctx, tbl: Any, key: str) -> ContinuousLti:
+    if not isinstance(tbl, dict):
+        raise ctx.fail(key, "must be a table with num and den")
+    unknown = sorted(set(tbl) - {"num", "den"})
+    if unknown:
+        raise ctx.fail(f"{key}.{unknown[0]}", "unknown key (allowed: num, den)")
+    for k in ("num", "den"):
+        if k not in tbl:
+            raise ctx.fail(f"{key}.{k}", "missing")
+    num = _vector(ctx, tbl["num"], f"{key}.num")
+    den = _vector(ctx, tbl["den"], f"{key}.den")
+    if not np.any(np.asarray(den) != 0):
+        raise ctx.fail(f"{key}.den", "all coefficients are zero")
+    if not tf_is_proper(num, den):
+        raise ctx.fail(key, f"transfer function is not proper (numerator degree "
+                            f"{len(np.trim_zeros(num, 'f')) - 1} > denominator degree "
+                            f"{len(np.trim_zeros(den, 'f')) - 1})")
+    return ContinuousLti.from_tf(num, den)
+
+
+def _ss(ctx: _Ctx, tbl: dict, key: str, ninputs: int) -> ContinuousLti:
+    for k in ("A", "B", "C", "D"):
+        if k not in tbl:
+            raise ctx.fail(f"{key}.{k}", "missing (state space needs A, B, C, D)")
+    A = _matrix(ctx, tbl["A"], f"{key}.A")
+    B = _matrix(ctx, tbl["B"], f"{key}.B")
+    C = _matrix(ctx, tbl["C"], f"{key}.C")
+    D = _matrix(ctx, tbl["D"], f"{key}.D")
+    n = len(A)
+    if len(A[0]) != n:
+        raise ctx.fail(f"{key}.A", f"must be square, got {n}x{len(A[0])}")
+    if len(B) != n or len(B[0]) != ninputs:
+        raise ctx.fail(f"{key}.B", f"must be {n}x{ninputs}, got {len(B)}x{len(B[0])}")
+    if len(C) != 1 or len(C[0]) != n:
+        raise ctx.fail(f"{key}.C", f"must be 1x{n}, got {len(C)}x{len(C[0])}")
+    if len(D) != 1 or len(D[0]) != ninputs:
+        raise ctx.fail(f"{key}.D", f"must be 1x{ninputs}, got {len(D)}x{len(D[0])}")
+    return ContinuousLti.from_ss(A, B, C, D)
+
+
+def _check_stable(ctx: _Ctx, sys: ContinuousLti, key: str, allow_integrator: bool) -> None:
+    worst = max_real_pole(sys)
+    if allow_integrator:
+        if worst > 1e-9:
+            raise ctx.fail(key, f"unstable: pole with real part {worst:.4g} rad/s > 0")
+    elif worst >= 0.0:
+        raise ctx.fail(key, f"not stable: pole with real part {worst:.4g} rad/s >= 0 "
+                            f"(set allow_integrator = true to accept an integrator)")
+
+
+def _controller(ctx: _Ctx, data: dict, name: str) -> ControllerSpec:
+    key = f"speed_controller.{name}"
+    tbl = _table(ctx, data, key, {"num", "den", "A", "B", "C", "D", "label", "allow_integrator"})
+    label = _str(ctx, tbl, key, "label", "")
+    allow_int = _bool(ctx, tbl, key, "allow_integrator", False)
+    has_tf = "num" in tbl or "den" in tbl
+    has_ss = any(k in tbl for k in "ABCD")
+    if has_tf and has_ss:
+        raise ctx.fail(key, "give either num/den or A/B/C/D, not both")
+    if has_tf:
+        sys = _tf(ctx, {k: tbl[k] for k in ("num", "den") if k in tbl}, key)
+    elif has_ss:
+        sys = _ss(ctx, tbl, key, 1)
+    else:
+        raise ctx.fail(key, "missing num/den or A/B/C/D")
+    _check_stable(ctx, sys, key, allow_int)
+    return ControllerSpec(sys, label)
+
+
+def parse_preset(data: dict, source: str = "<string>") -> Preset:
+    """Validate a parsed TOML document and build the :class:`Preset`.
+
+    Parameters
+    ----------
+    data : dict
+        Output of :func:`tomllib.loads`.
+    source : str
+        File name used in error messages.
+
+    Raises
+    ------
+    PresetError
+        On any schema violation; the message names ``source`` and the key.
+    """
+    ctx = _Ctx(source)
+    top = {"name", "description", "motor", "speed_controller", "flux_controller", "limits",
+           "fdi", "ftc", "safety", "defaults"}
+    unknown = sorted(set(data) - top)
+    if unknown:
+        raise ctx.fail(unknown[0], f"unknown key (allowed: {', '.join(sorted(top))})")
+    name = _str(ctx, data, "", "name", Path(source).stem)
+    description = _str(ctx, data, "", "description", "")
+
+    m = _table(ctx, data, "motor", {"Rs", "Rr", "Ls", "Lr", "Lm", "p", "J", "fv"})
+    motor = MotorModel(
+        Rs=_float(ctx, m, "motor", "Rs", positive=True), Rr=_float(ctx, m, "motor", "Rr", positive=True),
+        Ls=_float(ctx, m, "motor", "Ls", positive=True), Lr=_float(ctx, m, "motor", "Lr", positive=True),
+        Lm=_float(ctx, m, "motor", "Lm", positive=True), p=_int(ctx, m, "motor", "p", None, 1),
+        J=_float(ctx, m, "motor", "J", positive=True), fv=_float(ctx, m, "motor", "fv", nonneg=True))
+
+    sc = _table(ctx, data, "speed_controller", {"method", "anti_windup", "K1", "K2"})
+    method = Discretisation(_str(ctx, sc, "speed_controller", "method", "tustin", ("tustin", "zoh")))
+    anti_windup = _str(ctx, sc, "speed_controller", "anti_windup", "clamp", ("clamp", "none"))
+    k1 = _controller(ctx, data, "K1")
+    k2 = _controller(ctx, data, "K2")
+
+    f = _table(ctx, data, "flux_controller", {"Kp", "Ki", "feedforward"})
+    flux = FluxControllerSpec(_float(ctx, f, "flux_controller", "Kp", nonneg=True),
+                              _float(ctx, f, "flux_controller", "Ki", nonneg=True),
+                              _bool(ctx, f, "flux_controller", "feedforward", True))
+
+    lt = _table(ctx, data, "limits", {"torque_max", "current_max", "psi_min"})
+    limits = Limits(_float(ctx, lt, "limits", "torque_max", positive=True),
+                    _float(ctx, lt, "limits", "current_max", positive=True),
+                    _float(ctx, lt, "limits", "psi_min", 0.05, positive=True))
+
+    fd = _table(ctx, data, "fdi", {"threshold", "torque_input", "label", "residual", "evaluation"})
+    threshold = _float(ctx, fd, "fdi", "threshold", positive=True)
+    torque_input = _str(ctx, fd, "fdi", "torque_input", "reference", ("reference", "estimated"))
+    fdi_label = _str(ctx, fd, "fdi", "label", "")
+    rs = _table(ctx, data, "fdi.residual", {"A", "B", "C", "D", "hy", "hu"})
+    if "hy" in rs or "hu" in rs:
+        if any(k in rs for k in "ABCD"):
+            raise ctx.fail("fdi.residual", "give either hy/hu or A/B/C/D, not both")
+        for k in ("hy", "hu"):
+            if k not in rs:
+                raise ctx.fail(f"fdi.residual.{k}", "missing")
+        hy = _tf(ctx, rs["hy"], "fdi.residual.hy")
+        hu = _tf(ctx, rs["hu"], "fdi.residual.hu")
+        residual = ContinuousLti.hstack_tf([(rs["hy"]["num"], rs["hy"]["den"]),
+                                            (rs["hu"]["num"], rs["hu"]["den"])])
+        del hy, hu  # validated above; the stacked realisation is what runs
+    else:
+        residual = _ss(ctx, rs, "fdi.residual", 2)
+    _check_stable(ctx, residual, "fdi.residual", allow_integrator=False)
+
+    ev = _table(ctx, data, "fdi.evaluation", {"norm", "window", "filter"})
+    norm = _str(ctx, ev, "fdi.evaluation", "norm", None, ("abs", "rms"))
+    window = _float(ctx, ev, "fdi.evaluation", "window", 0.02, positive=True)
+    flt = None
+    if "filter" in ev:
+        flt = _tf(ctx, ev["filter"], "fdi.evaluation.filter")
+        _check_stable(ctx, flt, "fdi.evaluation.filter", allow_integrator=False)
+    fdi = FdiSpec(residual, EvaluationSpec(norm, window, flt), threshold, torque_input, fdi_label)
+
+    ft = _table(ctx, data, "ftc", {"hold_time", "clear_time"}, required=False)
+    ftc = FtcSpec(_float(ctx, ft, "ftc", "hold_time", 2.0, nonneg=True),
+                  _float(ctx, ft, "ftc", "clear_time", positive=True) if "clear_time" in ft else None)
+
+    sf = _table(ctx, data, "safety", {"feedback_timeout_periods", "speed_max", "current_trip",
+                                      "torque_ramp_rate", "max_delta_counter"}, required=False)
+    safety = SafetySpec(
+        _int(ctx, sf, "safety", "feedback_timeout_periods", 5, 1),
+        _float(ctx, sf, "safety", "speed_max", 250.0, positive=True),
+        _float(ctx, sf, "safety", "current_trip", 30.0, positive=True),
+        _float(ctx, sf, "safety", "torque_ramp_rate", 500.0, positive=True),
+        _int(ctx, sf, "safety", "max_delta_counter", 1, 1))
+
+    df = _table(ctx, data, "defaults", {"enable", "speed_ref", "flux_ref", "controller_mode",
+                                        "fdi_enable"}, required=False)
+    defaults = Defaults(
+        _bool(ctx, df, "defaults", "enable", True),
+        _float(ctx, df, "defaults", "speed_ref", 0.0),
+        _float(ctx, df, "defaults", "flux_ref", 1.0, nonneg=True),
+        _str(ctx, df, "defaults", "controller_mode", "FTC", ("FTC", "FORCE_K1", "FORCE_K2")),
+        _bool(ctx, df, "defaults", "fdi_enable", True))
+
+    return Preset(name=name, source=source, motor=motor, K1=k1, K2=k2, flux=flux, limits=limits,
+                  fdi=fdi, ftc=ftc, safety=safety, defaults=defaults, method=method,
+                  anti_windup=anti_windup, description=description)
+
+
+def resolve_preset_path(name_or_path: str | Path) -> Path:
+    """A shipped preset name (``controller/presets/<name>.toml``) or a file path."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.parent != Path(".") or p.exists():
+        if not p.is_file():
+            raise PresetError(f"preset {p}: file not found")
+        return p
+    cand = PRESET_DIR / f"{name_or_path}.toml"
+    if not cand.is_file():
+        names = ", ".join(sorted(q.stem for q in PRESET_DIR.glob("*.toml")))
+        raise PresetError(f"preset {name_or_path!r}: no such shipped preset (have: {names}) "
+                          f"and no such file")
+    return cand
+
+
+def load_preset(name_or_path: str | Path) -> Preset:
+    """Load and validate a preset by name or path.
+
+    Raises
+    ------
+    PresetError
+        File missing, TOML syntax error, or schema violation.
+    """
+    path = resolve_preset_path(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise PresetError(f"preset {path.name}: TOML syntax error: {exc}") from None
+    return parse_preset(data, source=path.name)

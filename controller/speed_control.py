@@ -1,0 +1,331 @@
+"""Speed controllers K1/K2: continuous LTI systems discretised at the control period.
+
+Both controllers are given in the preset as continuous-time systems (transfer
+function or state space) from the speed error ``e = omega_ref - omega_meas``
+(rad/s) to the torque reference ``T_e_ref`` (N·m). They are discretised once,
+with the **Tustin (bilinear) transform without pre-warping**, at the control
+period ``Ts``. Tustin maps the stable left half-plane onto the unit disc, so a
+stable design stays stable at any ``Ts``, and its gain/phase error is small
+well below the Nyquist frequency (pi/Ts = 3142 rad/s at 1 ms), far above the
+speed-loop crossover (a few tens of rad/s). ZOH is offered for comparison.
+
+The per-period step uses plain Python floats over precomputed tuples: at
+third order this is a few microseconds, much cheaper than numpy's per-call
+overhead for 3x3 products.
+
+Both controllers run on the same speed error in every period (the inactive one
+is not frozen), so switching just selects the other output; the torque step at
+a switch (``bump``) is measured by :class:`SpeedControllerPair`.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+Matrix = tuple[tuple[float, ...], ...]
+
+
+class Discretisation(enum.Enum):
+    """Continuous-to-discrete mapping used for every controller and filter."""
+
+    TUSTIN = "tustin"
+    ZOH = "zoh"
+
+
+def _as_matrix(rows: Sequence[Sequence[float]] | np.ndarray) -> Matrix:
+    arr = np.atleast_2d(np.asarray(rows, dtype=float))
+    return tuple(tuple(float(v) for v in row) for row in arr)
+
+
+@dataclass(frozen=True)
+class ContinuousLti:
+    """Continuous-time state-space system ``x' = A x + B u``, ``y = C x + D u``.
+
+    Attributes
+    ----------
+    A, B, C, D : tuple of tuple of float
+        State-space matrices (n x n, n x m, p x n, p x m). A static gain has
+        ``n = 0`` and is stored with empty ``A``/``B``/``C``.
+    """
+
+    A: Matrix
+    B: Matrix
+    C: Matrix
+    D: Matrix
+
+    @property
+    def nstates(self) -> int:
+        """Number of states n."""
+        return len(self.A)
+
+    @property
+    def ninputs(self) -> int:
+        """Number of inputs m."""
+        return len(self.D[0])
+
+    @property
+    def noutputs(self) -> int:
+        """Number of outputs p."""
+        return len(self.D)
+
+    @classmethod
+    def from_ss(cls, A, B, C, D) -> "ContinuousLti":
+        """Build from array-likes; shapes are checked by :meth:`arrays`."""
+        sys = cls(_as_matrix(A) if np.size(A) else (), _as_matrix(B) if np.size(B) else (),
+                  _as_matrix(C) if np.size(C) else (), _as_matrix(D))
+        sys.arrays()
+        return sys
+
+    @classmethod
+    def from_tf(cls, num: Sequence[float], den: Sequence[float]) -> "ContinuousLti":
+        """SISO realisation of ``num(s)/den(s)`` (descending powers of s, proper)."""
+        import scipy.signal
+
+        num_a = np.atleast_1d(np.asarray(num, dtype=float))
+        den_a = np.atleast_1d(np.asarray(den, dtype=float))
+        A, B, C, D = scipy.signal.tf2ss(num_a, den_a)
+        return cls.from_ss(A, B, C, D)
+
+    @classmethod
+    def hstack_tf(cls, tfs: Sequence[tuple[Sequence[float], Sequence[float]]]) -> "ContinuousLti":
+        """One-output, multi-input system ``y = sum_i H_i(s) u_i`` (block-diagonal states)."""
+        parts = [cls.from_tf(num, den).arrays() for num, den in tfs]
+        n = sum(p[0].shape[0] for p in parts)
+        m = len(parts)
+        A = np.zeros((n, n))
+        B = np.zeros((n, m))
+        C = np.zeros((1, n))
+        D = np.zeros((1, m))
+        i = 0
+        for j, (a, b, c, d) in enumerate(parts):
+            k = a.shape[0]
+            A[i:i + k, i:i + k] = a
+            B[i:i + k, j:j + 1] = b
+            C[:, i:i + k] = c
+            D[0, j] = d[0, 0]
+            i += k
+        return cls.from_ss(A, B, C, D)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Matrices as numpy arrays with consistent shapes (raises ValueError)."""
+        D = np.asarray(self.D, dtype=float).reshape(len(self.D), -1)
+        p, m = D.shape
+        n = len(self.A)
+        A = np.asarray(self.A, dtype=float).reshape(n, n)
+        B = np.asarray(self.B, dtype=float).reshape(n, m)
+        C = np.asarray(self.C, dtype=float).reshape(p, n)
+        return A, B, C, D
+
+    def poles(self) -> np.ndarray:
+        """Eigenvalues of A (rad/s)."""
+        A = self.arrays()[0]
+        return np.linalg.eigvals(A) if A.size else np.zeros(0)
+
+    def dcgain(self) -> np.ndarray:
+        """``D - C A^-1 B`` (inf where A is singular)."""
+        A, B, C, D = self.arrays()
+        if A.size == 0:
+            return D
+        try:
+            return D - C @ np.linalg.solve(A, B)
+        except np.linalg.LinAlgError:
+            return np.full(D.shape, np.inf)
+
+
+@dataclass(frozen=True)
+class DiscreteLti:
+    """Discrete-time system ``x[k+1] = Ad x[k] + Bd u[k]``, ``y[k] = Cd x[k] + Dd u[k]``.
+
+    Attributes
+    ----------
+    Ad, Bd, Cd, Dd : tuple of tuple of float
+        Discrete matrices.
+    Ts : float
+        Sample period (s).
+    method : Discretisation
+        How it was obtained from the continuous system.
+    """
+
+    Ad: Matrix
+    Bd: Matrix
+    Cd: Matrix
+    Dd: Matrix
+    Ts: float
+    method: Discretisation
+
+    @classmethod
+    def from_continuous(cls, sys: ContinuousLti, Ts: float,
+                        method: Discretisation = Discretisation.TUSTIN) -> "DiscreteLti":
+        """Discretise ``sys`` at ``Ts`` (s) with ``method``."""
+        import scipy.signal
+
+        A, B, C, D = sys.arrays()
+        if A.size == 0:
+            return cls((), (), (), _as_matrix(D), float(Ts), method)
+        name = "bilinear" if method is Discretisation.TUSTIN else "zoh"
+        Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete((A, B, C, D), Ts, method=name)
+        return cls(_as_matrix(Ad), _as_matrix(Bd), _as_matrix(Cd), _as_matrix(Dd), float(Ts), method)
+
+
+class LtiRunner:
+    """State of a :class:`DiscreteLti`, stepped with plain floats.
+
+    Splitting :meth:`output` and :meth:`update` lets a caller saturate the
+    output and decide whether to update (anti-windup) without recomputing.
+    """
+
+    __slots__ = ("sys", "x", "_A", "_B", "_C", "_D", "_n", "_m")
+
+    def __init__(self, sys: DiscreteLti) -> None:
+        self.sys = sys
+        self._A = sys.Ad
+        self._B = sys.Bd
+        self._C = sys.Cd
+        self._D = sys.Dd
+        self._n = len(sys.Ad)
+        self._m = len(sys.Dd[0])
+        self.x = [0.0] * self._n
+
+    def reset(self) -> None:
+        """Set the state to zero."""
+        self.x = [0.0] * self._n
+
+    def output1(self, u: Sequence[float]) -> float:
+        """First output ``y0 = Cd[0] x + Dd[0] u`` for the current state."""
+        c = self._C[0] if self._n else ()
+        d = self._D[0]
+        x = self.x
+        y = 0.0
+        for i in range(self._n):
+            y += c[i] * x[i]
+        for j in range(self._m):
+            y += d[j] * u[j]
+        return y
+
+    def update(self, u: Sequence[float]) -> None:
+        """Advance the state one period with input ``u``."""
+        A = self._A
+        B = self._B
+        x = self.x
+        n = self._n
+        m = self._m
+        new = [0.0] * n
+        for i in range(n):
+            a = A[i]
+            b = B[i]
+            s = 0.0
+            for j in range(n):
+                s += a[j] * x[j]
+            for j in range(m):
+                s += b[j] * u[j]
+            new[i] = s
+        self.x = new
+
+    def step1(self, u: Sequence[float]) -> float:
+        """Output then update; returns the first output."""
+        y = self.output1(u)
+        self.update(u)
+        return y
+
+
+class SpeedController:
+    """One discretised speed controller with a torque limit and clamping anti-windup.
+
+    Anti-windup (valid for any LTI controller, integrating or not): when the
+    output is saturated and the state update would push the unsaturated
+    output further beyond the limit, the state is held. A plain integrator
+    back-calculation has no meaning for a general third-order controller.
+
+    Parameters
+    ----------
+    sys : DiscreteLti
+        SISO controller, speed error (rad/s) -> torque (N·m).
+    """
+
+    __slots__ = ("runner", "torque_unsat", "torque", "anti_windup")
+
+    def __init__(self, sys: DiscreteLti, anti_windup: bool = True) -> None:
+        self.runner = LtiRunner(sys)
+        self.anti_windup = anti_windup
+        self.torque_unsat = 0.0
+        self.torque = 0.0
+
+    def step(self, e: float, torque_limit: float) -> float:
+        """Compute the limited torque (N·m) for speed error ``e`` (rad/s) and update."""
+        u = (e,)
+        y = self.runner.output1(u)
+        lim = torque_limit
+        if y > lim:
+            ys = lim
+        elif y < -lim:
+            ys = -lim
+        else:
+            ys = y
+        if ys != y and self.anti_windup:
+            old = self.runner.x
+            self.runner.update(u)
+            y_next = self.runner.output1(u)
+            # Hold the state only if it would drive the output deeper into
+            # saturation; recovering motion is always allowed.
+            if (y > lim and y_next > y) or (y < -lim and y_next < y):
+                self.runner.x = old
+        else:
+            self.runner.update(u)
+        self.torque_unsat = y
+        self.torque = ys
+        return ys
+
+    def reset(self) -> None:
+        """Zero the controller state."""
+        self.runner.reset()
+        self.torque_unsat = 0.0
+        self.torque = 0.0
+
+
+class SpeedControllerPair:
+    """K1 and K2 on the same speed error; selects the active one and measures the bump.
+
+    ``bump`` is the torque step at the latest switch, ``T_new - T_old`` (N·m),
+    both evaluated in the switching period; it stays at that value until the
+    next switch.
+    """
+
+    __slots__ = ("k1", "k2", "active", "bump")
+
+    def __init__(self, k1: DiscreteLti, k2: DiscreteLti, anti_windup: bool = True) -> None:
+        self.k1 = SpeedController(k1, anti_windup)
+        self.k2 = SpeedController(k2, anti_windup)
+        self.active = 1
+        self.bump = 0.0
+
+    def step(self, e: float, torque_limit: float, active: int) -> float:
+        """Run both controllers on ``e`` (rad/s); return the torque of ``active`` (1|2)."""
+        t1 = self.k1.step(e, torque_limit)
+        t2 = self.k2.step(e, torque_limit)
+        if active != self.active:
+            self.bump = (t2 - t1) if active == 2 else (t1 - t2)
+            self.active = active
+        return t1 if active == 1 else t2
+
+    def reset(self) -> None:
+        """Zero both controllers (after leaving the safe state)."""
+        self.k1.reset()
+        self.k2.reset()
+
+
+def tf_is_proper(num: Sequence[float], den: Sequence[float]) -> bool:
+    """True when deg(num) <= deg(den) after stripping leading zeros."""
+    n = np.trim_zeros(np.asarray(num, dtype=float), "f")
+    d = np.trim_zeros(np.asarray(den, dtype=float), "f")
+    return d.size > 0 and n.size <= d.size
+
+
+def max_real_pole(sys: ContinuousLti) -> float:
+    """Largest real part of the poles (rad/s); -inf for a static gain."""
+    p = sys.poles()
+    return float(np.max(p.real)) if p.size else -math.inf
