@@ -643,6 +643,9 @@ class Receiver:
         """
         try:
             ts = float(msg.timestamp)
+            if msg.is_error_frame or msg.is_remote_frame:
+                name = self.name_of_msg(msg)
+                return self._result(name, FrameStatus.DECODE_ERROR, ts, "error or remote frame")
             key = _id_key(msg.arbitration_id, msg.is_extended_id)
             entry = self._by_id.get(key)
             if entry is None:
@@ -651,8 +654,6 @@ class Receiver:
                                     f"{kind} identifier 0x{msg.arbitration_id:X} not received here")
             codec, state = entry
             name = codec.spec.name
-            if msg.is_error_frame or msg.is_remote_frame:
-                return self._result(name, FrameStatus.DECODE_ERROR, ts, "error or remote frame")
             data = bytes(msg.data)
             length = codec.spec.length
             if len(data) != length:
@@ -696,6 +697,11 @@ class Receiver:
             return self._result(name, status, ts, detail, values)
         except Exception as exc:  # the receive loop must never see an exception
             return self._result(None, FrameStatus.DECODE_ERROR, 0.0, f"{type(exc).__name__}: {exc}")
+
+    def name_of_msg(self, msg: can.Message) -> str | None:
+        """Name of the message *msg* claims to be, if this receiver accepts it."""
+        entry = self._by_id.get(_id_key(msg.arbitration_id, msg.is_extended_id))
+        return None if entry is None else entry[0].spec.name
 
     def no_new_data(self, name: str, timestamp: float = 0.0) -> CheckResult:
         """Record that a period passed without a frame of *name*.
