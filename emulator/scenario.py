@@ -1,0 +1,1153 @@
+"""A scenario file (TOML) -> a validated, frozen :class:`Scenario`.
+
+A scenario says everything about a run (DESIGN.md, Conventions): duration,
+control period, pre-magnetisation, seed, the parameters of the motor, power
+stage, encoder and current sensors, the set-points, the load profile, the
+parameter changes and the faults on the wire. A bad file is refused here,
+before the run starts, with one line that names the file and the key::
+
+    paper-test2.toml: faults[0].signal: 'Sped' is not a signal of
+    EncoderFeedback (Position, Speed, Edges)
+
+Units are SI inside (s, rad/s, N·m, Wb, kg·m², N·m·s/rad). rpm is accepted
+only at the file edge, as keys that say so (``speed_ref_rpm``), and is
+converted once, here.
+
+Schema (every key; anything else is refused)::
+
+    name = "paper-test2"          # optional label, default: the file stem
+    description = "..."           # optional
+    duration = 18.0               # s, run length after t = 0
+    control_period = 1e-3         # s, default 1e-3
+    premagnetisation = 0.3        # s before t = 0, default 0.3
+    seed = 2                      # int >= 0, seeds every random fault
+
+    [motor]                       # fields of emulator.motor.MotorParams
+    [power_stage]                 # fields of emulator.power_stage.PowerStageParams
+    [encoder]                     # fields of emulator.encoder.EncoderParams
+    [current_sensor]              # fields of emulator.current_sensor.CurrentSensorParams
+
+    [setpoints]
+    speed_ref_rpm = 1450.0        # or speed_ref (rad/s); applies from t = 0
+    flux_ref = 1.0                # Wb
+    controller_mode = "FTC"       # "FTC" | "FORCE_K1" | "FORCE_K2"
+    fdi_enable = true
+    [[setpoints.speed_changes]]   # optional, any number
+    t = 8.0                       # s
+    speed_ref_rpm = 1000.0        # or speed_ref (rad/s)
+    ramp = 0.5                    # s from the old to the new value, 0 = step
+
+    [[load]]                      # parts add up; any number
+    kind = "step"                 # torque (N·m) from t on
+    t = 1.0
+    torque = 32.93
+    # kind = "ramp":               t_start, t_end, torque (reached at t_end, held)
+    # kind = "speed_proportional": coefficient (N·m·s/rad), t (default: always)
+    # kind = "table":              t = [...], torque = [...] (linear, held at the ends)
+
+    [[parameter_changes]]         # mechanics of the rotor from t on
+    t = 6.0
+    j_factor = 1.2                # or j (kg·m²): factor times the nominal J
+    f_v_factor = 1.3              # or f_v (N·m·s/rad)
+
+    [[faults]]                    # see emulator.fault_injection for every kind
+    kind = "noise"
+    message = "EncoderFeedback"
+    signal = "Speed"
+    start = 10.0                  # s
+    stop = 18.0                   # s, optional: default to the end of the run
+    sigma = 10.0                  # rad/s
+
+Factors in ``[[parameter_changes]]`` are relative to the nominal values of
+``[motor]``, not to the previous change, so that "J + 20 % at 6 s" reads the
+same whatever came before.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import importlib
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+__all__ = [
+    "ScenarioError",
+    "Scenario",
+    "Setpoints",
+    "SpeedChange",
+    "LoadStep",
+    "LoadRamp",
+    "LoadSpeedProportional",
+    "LoadTable",
+    "ParameterChange",
+    "Intermittent",
+    "Fault",
+    "Event",
+    "CONTROLLER_MODES",
+    "SCENARIO_DIR",
+    "load_scenario",
+    "list_scenarios",
+    "parse_scenario",
+]
+
+#: shipped scenarios, looked up by name (``load_scenario("paper-test2")``)
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+
+#: BenchSetpoint.ControllerMode value table of the DBC
+CONTROLLER_MODES = ("FTC", "FORCE_K1", "FORCE_K2")
+
+#: rpm -> rad/s, applied once at the file edge
+RPM_TO_RAD_S = 2.0 * math.pi / 60.0
+
+#: the node whose frames the fault injector can touch
+EMULATOR_NODE = "EMULATOR"
+
+#: s; control-period times within this of a fault boundary count as on it
+TIME_TOLERANCE = 1e-9
+
+#: E2E fields: set by the packer, faulted only through frame faults
+E2E_SIGNALS = ("CRC", "Counter")
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot run; ``str()`` is one line naming file and key."""
+
+
+# ---------------------------------------------------------------- data classes
+
+
+@dataclass(frozen=True)
+class SpeedChange:
+    """A change of the speed reference.
+
+    Attributes
+    ----------
+    t : float
+        Start of the change, s.
+    speed_ref : float
+        New mechanical speed reference, rad/s.
+    ramp : float
+        Duration of the linear ramp from the previous value, s; 0 is a step.
+    """
+
+    t: float
+    speed_ref: float
+    ramp: float = 0.0
+
+
+@dataclass(frozen=True)
+class Setpoints:
+    """What the bench sends to the ECU (BenchSetpoint).
+
+    Attributes
+    ----------
+    speed_ref : float
+        Mechanical speed reference from t = 0, rad/s (0 during pre-magnetisation).
+    flux_ref : float
+        Rotor flux reference, Wb.
+    controller_mode : str
+        One of :data:`CONTROLLER_MODES`.
+    fdi_enable : bool
+        Whether the ECU evaluates the FDI residual.
+    speed_changes : tuple of SpeedChange
+        Later changes of the speed reference, in time order.
+    """
+
+    speed_ref: float
+    flux_ref: float
+    controller_mode: str = "FTC"
+    fdi_enable: bool = True
+    speed_changes: tuple[SpeedChange, ...] = ()
+
+    def speed_ref_at(self, t: float) -> float:
+        """Speed reference at time *t* (s), rad/s; 0 before t = 0."""
+        if t < 0.0:
+            # the rotor stands still while the flux builds up
+            return 0.0
+        value = self.speed_ref
+        for change in self.speed_changes:
+            if t < change.t:
+                break
+            if change.ramp > 0.0 and t < change.t + change.ramp:
+                return value + (change.speed_ref - value) * (t - change.t) / change.ramp
+            value = change.speed_ref
+        return value
+
+
+@dataclass(frozen=True)
+class LoadStep:
+    """Load torque *torque* (N·m) added from *t* (s) on."""
+
+    t: float
+    torque: float
+
+
+@dataclass(frozen=True)
+class LoadRamp:
+    """Load torque rising linearly from 0 at *t_start* to *torque* (N·m) at *t_end* (s), then held."""
+
+    t_start: float
+    t_end: float
+    torque: float
+
+
+@dataclass(frozen=True)
+class LoadSpeedProportional:
+    """Load torque *coefficient* · omega (N·m·s/rad · rad/s) from *t* (s) on (fan, friction)."""
+
+    coefficient: float
+    t: float
+
+
+@dataclass(frozen=True)
+class LoadTable:
+    """Load torque interpolated linearly in time, held at the ends.
+
+    Attributes
+    ----------
+    t : tuple of float
+        Strictly increasing times, s.
+    torque : tuple of float
+        Torque at those times, N·m.
+    """
+
+    t: tuple[float, ...]
+    torque: tuple[float, ...]
+
+
+LoadPart = LoadStep | LoadRamp | LoadSpeedProportional | LoadTable
+
+
+def load_torque(parts: tuple[LoadPart, ...], t: float, omega: float) -> float:
+    """Sum of the load parts at time *t* (s) and speed *omega* (rad/s), N·m.
+
+    A reference for tests and reports; the plant uses ``emulator.load``.
+    """
+    total = 0.0
+    for part in parts:
+        if isinstance(part, LoadStep):
+            total += part.torque if t >= part.t else 0.0
+        elif isinstance(part, LoadRamp):
+            x = (t - part.t_start) / (part.t_end - part.t_start)
+            total += part.torque * min(max(x, 0.0), 1.0)
+        elif isinstance(part, LoadSpeedProportional):
+            total += part.coefficient * omega if t >= part.t else 0.0
+        else:
+            total += _interp(t, part.t, part.torque)
+    return total
+
+
+def _interp(t: float, xs: tuple[float, ...], ys: tuple[float, ...]) -> float:
+    if t <= xs[0]:
+        return ys[0]
+    for x0, x1, y0, y1 in zip(xs, xs[1:], ys, ys[1:]):
+        if t <= x1:
+            return y0 + (y1 - y0) * (t - x0) / (x1 - x0)
+    return ys[-1]
+
+
+@dataclass(frozen=True)
+class ParameterChange:
+    """New rotor mechanics from *t* on, resolved to absolute values.
+
+    Attributes
+    ----------
+    t : float
+        Time of the change, s.
+    j : float
+        Total inertia from *t* on, kg·m².
+    f_v : float
+        Viscous friction coefficient from *t* on, N·m·s/rad.
+    text : str
+        How the file said it (``"J x1.2, f_v x1.3"``), for reports.
+    """
+
+    t: float
+    j: float
+    f_v: float
+    text: str
+
+
+@dataclass(frozen=True)
+class Intermittent:
+    """On/off gate of a fault: on for ``duty * period`` at the start of each period.
+
+    Attributes
+    ----------
+    period : float
+        Length of one on/off cycle, s; 0 means always on.
+    duty : float
+        Fraction of the cycle the fault is on, 0 < duty <= 1.
+    """
+
+    period: float = 0.0
+    duty: float = 1.0
+
+    def on(self, elapsed: float) -> bool:
+        """Whether the fault is on *elapsed* seconds after its start."""
+        if self.period <= 0.0:
+            return True
+        phase = math.fmod(elapsed, self.period) / self.period
+        return phase < self.duty
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One fault on the wire; its effect is one of ``emulator.fault_injection``'s kinds.
+
+    Attributes
+    ----------
+    name : str
+        Unique label for the trace and the event log.
+    kind : str
+        Key of ``emulator.fault_injection.FAULT_KINDS`` (``"noise"``, ``"dropout"``, ...).
+    message : str
+        DBC message sent by the emulator (``"EncoderFeedback"``).
+    signal : str
+        Short signal name for signal faults (``"Speed"``), ``""`` for frame faults.
+    start : float
+        First time the fault acts, s.
+    stop : float
+        Time from which it no longer acts, s; ``math.inf``: to the end of the run.
+    params : Mapping[str, Any]
+        The kind's parameters (``{"sigma": 10.0}``), read-only.
+    intermittent : Intermittent
+        On/off gate inside [start, stop).
+    index : int
+        Position in the file's fault list; with the scenario seed it seeds the fault.
+    """
+
+    name: str
+    kind: str
+    message: str
+    signal: str
+    start: float
+    stop: float
+    params: Mapping[str, Any]
+    intermittent: Intermittent = Intermittent()
+    index: int = 0
+
+    def in_span(self, t: float) -> bool:
+        """Whether *t* (s) is in [start, stop), gate not considered."""
+        # t = k*Ts - t_premag carries rounding error; a period that lands on
+        # start within TIME_TOLERANCE belongs to the fault, on every machine
+        return self.start - TIME_TOLERANCE <= t < self.stop - TIME_TOLERANCE
+
+    def in_window(self, t: float) -> bool:
+        """Whether *t* (s) is in [start, stop) and the intermittent gate is on."""
+        return self.in_span(t) and self.intermittent.on(max(t - self.start, 0.0) + TIME_TOLERANCE)
+
+    def describe(self) -> str:
+        """One line: what, where and how much (``noise on EncoderFeedback.Speed (sigma=10)``)."""
+        where = f"{self.message}.{self.signal}" if self.signal else self.message
+        args = ", ".join(f"{k}={_fmt(v)}" for k, v in self.params.items())
+        text = f"{self.kind} on {where}" + (f" ({args})" if args else "")
+        if self.intermittent.period > 0.0:
+            text += (
+                f", intermittent {self.intermittent.duty:g} of {self.intermittent.period:g} s"
+            )
+        return text
+
+
+@dataclass(frozen=True, order=True)
+class Event:
+    """A point in time worth marking in reports and the Rerun event log.
+
+    Attributes
+    ----------
+    t : float
+        Time, s.
+    kind : str
+        ``"speed_ref"``, ``"load"``, ``"parameter_change"``, ``"fault_start"``,
+        ``"fault_stop"`` or ``"end"``.
+    text : str
+        One human-readable line.
+    """
+
+    t: float
+    kind: str
+    text: str
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything about one run, validated.
+
+    Attributes
+    ----------
+    name : str
+        Scenario name (the file stem unless the file sets ``name``).
+    source : Path
+        File it was read from.
+    description : str
+        Free text.
+    duration : float
+        Run length after t = 0, s.
+    control_period : float
+        Control period Ts, s.
+    premagnetisation : float
+        Time before t = 0 during which the flux builds up, s.
+    seed : int
+        Root seed of every random fault.
+    motor, power_stage, encoder, current_sensor : object
+        The physics parameter dataclasses (``MotorParams``, ...), built from
+        their tables with every other field at its default.
+    setpoints : Setpoints
+        Bench set-points.
+    load : tuple of LoadPart
+        Load parts, summed.
+    parameter_changes : tuple of ParameterChange
+        In time order.
+    faults : tuple of Fault
+        In file order (the order fixes their seeds).
+    """
+
+    name: str
+    source: Path
+    description: str
+    duration: float
+    control_period: float
+    premagnetisation: float
+    seed: int
+    motor: Any
+    power_stage: Any
+    encoder: Any
+    current_sensor: Any
+    setpoints: Setpoints
+    load: tuple[LoadPart, ...] = ()
+    parameter_changes: tuple[ParameterChange, ...] = ()
+    faults: tuple[Fault, ...] = ()
+
+    @property
+    def period_count(self) -> int:
+        """Number of control periods k = 0 .. n-1 from -premagnetisation to duration."""
+        return int(round((self.premagnetisation + self.duration) / self.control_period))
+
+    def time_of(self, k: int) -> float:
+        """Time of control period *k*: ``k * Ts - premagnetisation``, s."""
+        return k * self.control_period - self.premagnetisation
+
+    def load_torque(self, t: float, omega: float) -> float:
+        """Load torque at time *t* (s) and speed *omega* (rad/s), N·m (reference)."""
+        return load_torque(self.load, t, omega)
+
+    def mechanics_at(self, t: float) -> tuple[float, float]:
+        """Rotor ``(j, f_v)`` at time *t* (s): kg·m², N·m·s/rad."""
+        j, f_v = _nominal_mechanics(self.motor)
+        for change in self.parameter_changes:
+            if t >= change.t:
+                j, f_v = change.j, change.f_v
+        return j, f_v
+
+    def load_profile(self) -> Any:
+        """The load as ``emulator.load.LoadProfile`` for the plant."""
+        load_mod = importlib.import_module("emulator.load")
+        return _build_load_profile(load_mod, self.load)
+
+    def events(self) -> list[Event]:
+        """The scenario's events in time order (stable: file order breaks ties)."""
+        events: list[Event] = []
+        sp = self.setpoints
+        events.append(
+            Event(0.0, "speed_ref", f"speed reference {_rpm(sp.speed_ref)} rpm, "
+                  f"flux {sp.flux_ref:g} Wb, {sp.controller_mode}"
+                  f"{'' if sp.fdi_enable else ', FDI off'}")
+        )
+        for ch in sp.speed_changes:
+            how = f"ramp over {ch.ramp:g} s" if ch.ramp > 0.0 else "step"
+            events.append(
+                Event(ch.t, "speed_ref", f"speed reference {_rpm(ch.speed_ref)} rpm ({how})")
+            )
+        for part in self.load:
+            if isinstance(part, LoadStep):
+                events.append(Event(part.t, "load", f"load step {part.torque:+.4g} N·m"))
+            elif isinstance(part, LoadRamp):
+                events.append(
+                    Event(part.t_start, "load",
+                          f"load ramp to {part.torque:+.4g} N·m at {part.t_end:g} s")
+                )
+            elif isinstance(part, LoadSpeedProportional):
+                events.append(
+                    Event(part.t, "load",
+                          f"speed-proportional load {part.coefficient:g} N·m·s/rad")
+                )
+            else:
+                events.append(
+                    Event(part.t[0], "load",
+                          f"load table, {len(part.t)} points to {part.t[-1]:g} s")
+                )
+        for change in self.parameter_changes:
+            events.append(
+                Event(change.t, "parameter_change",
+                      f"mechanics: {change.text} -> J = {change.j:.4g} kg·m², "
+                      f"f_v = {change.f_v:.4g} N·m·s/rad")
+            )
+        for fault in self.faults:
+            events.append(Event(fault.start, "fault_start", f"{fault.name}: {fault.describe()}"))
+            if fault.stop < self.duration:
+                events.append(Event(fault.stop, "fault_stop", f"{fault.name} ends"))
+        events.append(Event(self.duration, "end", "end of run"))
+        # sorted() is stable, so events at the same time keep the order above
+        return sorted(events, key=lambda e: e.t)
+
+
+def _rpm(omega: float) -> str:
+    return f"{omega / RPM_TO_RAD_S:.6g}"
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    return str(value)
+
+
+# ------------------------------------------------------------------ loading
+
+
+def list_scenarios() -> list[str]:
+    """Names of the shipped scenarios (``emulator/scenarios/*.toml``), sorted."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def load_scenario(name_or_path: str | Path, contract: Any = None) -> Scenario:
+    """Load a shipped scenario by name, or any scenario file by path.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        ``"paper-test2"`` (looked up in :data:`SCENARIO_DIR`) or a path to a
+        ``.toml`` file.
+    contract : dbc.WireContract, optional
+        Wire contract for the fault checks; default ``dbc.load_contract()``.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        Unknown name, unreadable file or invalid content; one line.
+    """
+    text = str(name_or_path)
+    looks_like_path = (
+        isinstance(name_or_path, Path) or text.endswith(".toml") or "/" in text or "\\" in text
+    )
+    path = Path(text) if looks_like_path else SCENARIO_DIR / f"{text}.toml"
+    if not path.is_file():
+        if looks_like_path:
+            raise ScenarioError(f"{path.name}: no such scenario file")
+        raise ScenarioError(
+            f"no scenario named {text!r} (shipped: {', '.join(list_scenarios()) or 'none'})"
+        )
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"{path.name}: cannot read: {exc.strerror}") from exc
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path.name}: not UTF-8 text ({exc.reason})") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path.name}: TOML syntax: {exc}") from exc
+    return parse_scenario(data, source=path, contract=contract)
+
+
+def parse_scenario(data: Mapping[str, Any], source: Path, contract: Any = None) -> Scenario:
+    """Validate the parsed TOML *data* of the file *source* into a :class:`Scenario`.
+
+    Parameters
+    ----------
+    data : mapping
+        What ``tomllib`` read.
+    source : Path
+        The file, for the messages and ``Scenario.source``.
+    contract : dbc.WireContract, optional
+        The wire contract the faults are checked against; default
+        ``dbc.load_contract()``.
+
+    Raises
+    ------
+    ScenarioError
+        On the first problem, naming ``source.name`` and the key.
+    """
+    if contract is None:
+        from dbc import load_contract
+
+        contract = load_contract()
+    return _Parser(Path(source), contract).scenario(data)
+
+
+# ------------------------------------------------------------------ parsing
+
+_MISSING = object()
+
+
+class _Parser:
+    """Reads one file's tables, key by key, so that each error can name its key."""
+
+    def __init__(self, source: Path, contract: Any) -> None:
+        self.source = source
+        self.file = source.name
+        self.wc = contract
+
+    # -- error and primitive readers
+
+    def error(self, key: str, text: str) -> ScenarioError:
+        return ScenarioError(f"{self.file}: {key}: {text}" if key else f"{self.file}: {text}")
+
+    def table(self, value: Any, key: str) -> dict[str, Any]:
+        if not isinstance(value, dict):
+            raise self.error(key, f"must be a table, not {_tname(value)}")
+        return dict(value)
+
+    def array_of_tables(self, value: Any, key: str) -> list[dict[str, Any]]:
+        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+            raise self.error(key, f"must be an array of tables ([[{key}]]), not {_tname(value)}")
+        return [dict(v) for v in value]
+
+    def no_leftovers(self, tbl: dict[str, Any], prefix: str, allowed: typing.Iterable[str]) -> None:
+        for key in tbl:
+            raise self.error(
+                _join(prefix, key),
+                f"unknown key (allowed: {', '.join(sorted(allowed))})",
+            )
+
+    def number(self, tbl: dict[str, Any], key: str, prefix: str, default: Any = _MISSING) -> float:
+        value = tbl.pop(key, _MISSING)
+        if value is _MISSING:
+            if default is _MISSING:
+                raise self.error(_join(prefix, key), "missing")
+            return default
+        return self.as_number(value, _join(prefix, key))
+
+    def as_number(self, value: Any, key: str) -> float:
+        # bool is an int in Python; a TOML true is never meant as 1.0
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(key, f"must be a number, not {_tname(value)}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise self.error(key, f"must be finite, not {value}")
+        return value
+
+    def integer(self, tbl: dict[str, Any], key: str, prefix: str, default: Any = _MISSING) -> int:
+        value = tbl.pop(key, _MISSING)
+        if value is _MISSING:
+            if default is _MISSING:
+                raise self.error(_join(prefix, key), "missing")
+            return default
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(_join(prefix, key), f"must be an integer, not {_tname(value)}")
+        return value
+
+    def string(self, tbl: dict[str, Any], key: str, prefix: str, default: Any = _MISSING) -> str:
+        value = tbl.pop(key, _MISSING)
+        if value is _MISSING:
+            if default is _MISSING:
+                raise self.error(_join(prefix, key), "missing")
+            return default
+        if not isinstance(value, str):
+            raise self.error(_join(prefix, key), f"must be a string, not {_tname(value)}")
+        return value
+
+    def boolean(self, tbl: dict[str, Any], key: str, prefix: str, default: Any = _MISSING) -> bool:
+        value = tbl.pop(key, _MISSING)
+        if value is _MISSING:
+            if default is _MISSING:
+                raise self.error(_join(prefix, key), "missing")
+            return default
+        if not isinstance(value, bool):
+            raise self.error(_join(prefix, key), f"must be true or false, not {_tname(value)}")
+        return value
+
+    def time(self, tbl: dict[str, Any], key: str, prefix: str, default: Any = _MISSING) -> float:
+        value = self.number(tbl, key, prefix, default)
+        if value is default and default is not _MISSING:
+            return value
+        lo, hi = -self.premagnetisation, self.duration
+        if not lo <= value <= hi:
+            raise self.error(
+                _join(prefix, key),
+                f"{value:g} s is outside the run [{lo:g}, {hi:g}] s",
+            )
+        return value
+
+    def speed(self, tbl: dict[str, Any], prefix: str) -> float:
+        """``speed_ref`` (rad/s) or ``speed_ref_rpm``, exactly one, in the DBC range."""
+        has_si, has_rpm = "speed_ref" in tbl, "speed_ref_rpm" in tbl
+        if has_si and has_rpm:
+            raise self.error(_join(prefix, "speed_ref_rpm"), "give speed_ref or speed_ref_rpm, not both")
+        if not has_si and not has_rpm:
+            raise self.error(_join(prefix, "speed_ref"), "missing (speed_ref in rad/s or speed_ref_rpm)")
+        if has_rpm:
+            key = "speed_ref_rpm"
+            value = self.number(tbl, key, prefix) * RPM_TO_RAD_S
+        else:
+            key = "speed_ref"
+            value = self.number(tbl, key, prefix)
+        if abs(value) > self.speed_limit:
+            raise self.error(
+                _join(prefix, key),
+                f"{value:.5g} rad/s is outside the BenchSetpoint.SpeedRef range "
+                f"+-{self.speed_limit:g} rad/s",
+            )
+        return value
+
+    # -- the document
+
+    def scenario(self, data: Mapping[str, Any]) -> Scenario:
+        doc = self.table(data, "")
+        sr = _signal(self.wc, "BenchSetpoint", "SpeedRef")
+        self.speed_limit = min(abs(sr.minimum), abs(sr.maximum))
+
+        name = self.string(doc, "name", "", self.source.stem)
+        description = self.string(doc, "description", "", "")
+        self.duration = self.number(doc, "duration", "")
+        if self.duration <= 0.0:
+            raise self.error("duration", f"must be > 0 s, not {self.duration:g}")
+        control_period = self.number(doc, "control_period", "", 1e-3)
+        if not 0.0 < control_period <= 0.1:
+            raise self.error("control_period", f"must be in (0, 0.1] s, not {control_period:g}")
+        self.premagnetisation = self.number(doc, "premagnetisation", "", 0.3)
+        if self.premagnetisation < 0.0:
+            raise self.error("premagnetisation", f"must be >= 0 s, not {self.premagnetisation:g}")
+        seed = self.integer(doc, "seed", "")
+        if seed < 0:
+            raise self.error("seed", f"must be >= 0, not {seed}")
+
+        motor = self.params(doc.pop("motor", {}), "motor", "emulator.motor", "MotorParams")
+        power_stage = self.params(
+            doc.pop("power_stage", {}), "power_stage", "emulator.power_stage", "PowerStageParams"
+        )
+        encoder = self.params(doc.pop("encoder", {}), "encoder", "emulator.encoder", "EncoderParams")
+        current_sensor = self.params(
+            doc.pop("current_sensor", {}), "current_sensor",
+            "emulator.current_sensor", "CurrentSensorParams",
+        )
+        if "setpoints" not in doc:
+            raise self.error("setpoints", "missing table [setpoints]")
+        setpoints = self.setpoints(self.table(doc.pop("setpoints"), "setpoints"))
+        load = tuple(
+            self.load_part(part, f"load[{i}]")
+            for i, part in enumerate(self.array_of_tables(doc.pop("load", []), "load"))
+        )
+        changes = tuple(
+            self.parameter_change(ch, f"parameter_changes[{i}]", motor)
+            for i, ch in enumerate(
+                self.array_of_tables(doc.pop("parameter_changes", []), "parameter_changes")
+            )
+        )
+        for i, (a, b) in enumerate(zip(changes, changes[1:])):
+            if b.t < a.t:
+                raise self.error(f"parameter_changes[{i + 1}].t", "changes must be in time order")
+        faults = tuple(
+            self.fault(f, i)
+            for i, f in enumerate(self.array_of_tables(doc.pop("faults", []), "faults"))
+        )
+        names = [f.name for f in faults]
+        for i, n in enumerate(names):
+            if n in names[:i]:
+                raise self.error(f"faults[{i}].name", f"{n!r} is used by another fault")
+        self.no_leftovers(doc, "", _TOP_KEYS)
+        return Scenario(
+            name=name,
+            source=self.source,
+            description=description,
+            duration=self.duration,
+            control_period=control_period,
+            premagnetisation=self.premagnetisation,
+            seed=seed,
+            motor=motor,
+            power_stage=power_stage,
+            encoder=encoder,
+            current_sensor=current_sensor,
+            setpoints=setpoints,
+            load=load,
+            parameter_changes=changes,
+            faults=faults,
+        )
+
+    def params(self, value: Any, prefix: str, module: str, cls_name: str) -> Any:
+        """Build the physics dataclass *cls_name* from its table, by field name."""
+        tbl = self.table(value, prefix)
+        cls = _physics_class(module, cls_name)
+        if cls is None:
+            # physics block not built yet: keep the table, typed but unchecked
+            return types.MappingProxyType(
+                {k: self.plain_value(v, _join(prefix, k)) for k, v in tbl.items()}
+            )
+        hints = typing.get_type_hints(cls)
+        fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+        kwargs = {}
+        for key, raw in tbl.items():
+            if key not in fields:
+                raise self.error(
+                    _join(prefix, key),
+                    f"unknown key: not a field of {cls_name} ({', '.join(fields)})",
+                )
+            kwargs[key] = self.typed(raw, hints.get(key, Any), _join(prefix, key))
+        try:
+            return cls(**kwargs)
+        except (ValueError, TypeError) as exc:
+            # the dataclass checks its own invariants; pass its words on, on one line
+            text = " ".join(str(exc).split())
+            bad = [k for k in kwargs if k in text]
+            key = _join(prefix, bad[0]) if len(bad) == 1 else prefix
+            raise self.error(key, text) from exc
+
+    def plain_value(self, value: Any, key: str) -> Any:
+        if isinstance(value, dict):
+            raise self.error(key, f"must be a value, not {_tname(value)}")
+        if isinstance(value, list):
+            return tuple(self.plain_value(v, key) for v in value)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise self.error(key, f"must be finite, not {value}")
+        return value
+
+    def typed(self, value: Any, hint: Any, key: str) -> Any:
+        """Check *value* against a field's type hint; ints are accepted for floats."""
+        origin = typing.get_origin(hint)
+        args = typing.get_args(hint)
+        if hint is float:
+            return self.as_number(value, key)
+        if hint is bool:
+            if not isinstance(value, bool):
+                raise self.error(key, f"must be true or false, not {_tname(value)}")
+            return value
+        if hint is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise self.error(key, f"must be an integer, not {_tname(value)}")
+            return value
+        if hint is str:
+            if not isinstance(value, str):
+                raise self.error(key, f"must be a string, not {_tname(value)}")
+            return value
+        if origin is tuple:
+            if not isinstance(value, list):
+                raise self.error(key, f"must be an array, not {_tname(value)}")
+            inner = args[0] if args else Any
+            return tuple(self.typed(v, inner, f"{key}[{i}]") for i, v in enumerate(value))
+        if origin in (typing.Union, types.UnionType):
+            errors = []
+            for alt in args:
+                if alt is type(None):
+                    continue
+                try:
+                    return self.typed(value, alt, key)
+                except ScenarioError as exc:
+                    errors.append(exc)
+            raise errors[0] if errors else self.error(key, "no value allowed")
+        if typing.get_origin(hint) is typing.Literal:
+            if value not in args:
+                raise self.error(key, f"{value!r} is not one of {', '.join(map(repr, args))}")
+            return value
+        if isinstance(hint, type) and issubclass(hint, enum.Enum):
+            try:
+                return hint[value] if isinstance(value, str) else hint(value)
+            except (KeyError, ValueError) as exc:
+                raise self.error(
+                    key, f"{value!r} is not one of {', '.join(m.name for m in hint)}"
+                ) from exc
+        return self.plain_value(value, key)
+
+    def setpoints(self, tbl: dict[str, Any]) -> Setpoints:
+        p = "setpoints"
+        speed_ref = self.speed(tbl, p)
+        flux_ref = self.number(tbl, "flux_ref", p)
+        fr = _signal(self.wc, "BenchSetpoint", "FluxRef")
+        if not 0.0 < flux_ref <= fr.maximum:
+            raise self.error(_join(p, "flux_ref"), f"must be in (0, {fr.maximum:g}] Wb, not {flux_ref:g}")
+        mode = self.string(tbl, "controller_mode", p, "FTC")
+        if mode not in CONTROLLER_MODES:
+            raise self.error(
+                _join(p, "controller_mode"),
+                f"{mode!r} is not one of {', '.join(CONTROLLER_MODES)}",
+            )
+        fdi_enable = self.boolean(tbl, "fdi_enable", p, True)
+        changes = []
+        for i, ch in enumerate(self.array_of_tables(tbl.pop("speed_changes", []), f"{p}.speed_changes")):
+            q = f"{p}.speed_changes[{i}]"
+            t = self.time(ch, "t", q)
+            if t < 0.0:
+                raise self.error(_join(q, "t"), f"{t:g} s is before t = 0 (the set-points start at 0)")
+            value = self.speed(ch, q)
+            ramp = self.number(ch, "ramp", q, 0.0)
+            if ramp < 0.0:
+                raise self.error(_join(q, "ramp"), f"must be >= 0 s, not {ramp:g}")
+            if t + ramp > self.duration:
+                raise self.error(_join(q, "ramp"), f"ramp ends at {t + ramp:g} s, after the run")
+            if changes and t < changes[-1].t + changes[-1].ramp:
+                raise self.error(_join(q, "t"), "changes must be in time order and not overlap")
+            self.no_leftovers(ch, q, ("t", "speed_ref", "speed_ref_rpm", "ramp"))
+            changes.append(SpeedChange(t=t, speed_ref=value, ramp=ramp))
+        self.no_leftovers(
+            tbl, p,
+            ("speed_ref", "speed_ref_rpm", "flux_ref", "controller_mode", "fdi_enable", "speed_changes"),
+        )
+        return Setpoints(
+            speed_ref=speed_ref,
+            flux_ref=flux_ref,
+            controller_mode=mode,
+            fdi_enable=fdi_enable,
+            speed_changes=tuple(changes),
+        )
+
+    def load_part(self, tbl: dict[str, Any], p: str) -> LoadPart:
+        kind = self.string(tbl, "kind", p)
+        if kind == "step":
+            part: LoadPart = LoadStep(t=self.time(tbl, "t", p), torque=self.number(tbl, "torque", p))
+            allowed: tuple[str, ...] = ("kind", "t", "torque")
+        elif kind == "ramp":
+            t0 = self.time(tbl, "t_start", p)
+            t1 = self.time(tbl, "t_end", p)
+            if t1 <= t0:
+                raise self.error(_join(p, "t_end"), f"must be after t_start ({t0:g} s), not {t1:g}")
+            part = LoadRamp(t_start=t0, t_end=t1, torque=self.number(tbl, "torque", p))
+            allowed = ("kind", "t_start", "t_end", "torque")
+        elif kind == "speed_proportional":
+            part = LoadSpeedProportional(
+                coefficient=self.number(tbl, "coefficient", p),
+                t=self.time(tbl, "t", p, -self.premagnetisation),
+            )
+            allowed = ("kind", "coefficient", "t")
+        elif kind == "table":
+            ts = self.number_list(tbl, "t", p)
+            torques = self.number_list(tbl, "torque", p)
+            if len(ts) != len(torques) or len(ts) < 2:
+                raise self.error(
+                    _join(p, "torque"),
+                    f"needs as many values as t, at least 2 ({len(ts)} times, {len(torques)} torques)",
+                )
+            for i, t in enumerate(ts):
+                if not -self.premagnetisation <= t <= self.duration:
+                    raise self.error(
+                        f"{p}.t[{i}]",
+                        f"{t:g} s is outside the run [{-self.premagnetisation:g}, {self.duration:g}] s",
+                    )
+                if i and t <= ts[i - 1]:
+                    raise self.error(f"{p}.t[{i}]", "times must be strictly increasing")
+            part = LoadTable(t=tuple(ts), torque=tuple(torques))
+            allowed = ("kind", "t", "torque")
+        else:
+            raise self.error(
+                _join(p, "kind"),
+                f"{kind!r} is not a load kind (step, ramp, speed_proportional, table)",
+            )
+        self.no_leftovers(tbl, p, allowed)
+        return part
+
+    def number_list(self, tbl: dict[str, Any], key: str, p: str) -> list[float]:
+        value = tbl.pop(key, _MISSING)
+        if value is _MISSING:
+            raise self.error(_join(p, key), "missing")
+        if not isinstance(value, list):
+            raise self.error(_join(p, key), f"must be an array of numbers, not {_tname(value)}")
+        return [self.as_number(v, f"{p}.{key}[{i}]") for i, v in enumerate(value)]
+
+    def parameter_change(self, tbl: dict[str, Any], p: str, motor: Any) -> ParameterChange:
+        t = self.time(tbl, "t", p)
+        j0, f_v0 = _nominal_mechanics(motor)
+        words = []
+        values = {}
+        for sym, nominal, unit in (("j", j0, "kg·m²"), ("f_v", f_v0, "N·m·s/rad")):
+            label = "J" if sym == "j" else "f_v"
+            if sym in tbl and f"{sym}_factor" in tbl:
+                raise self.error(_join(p, f"{sym}_factor"), f"give {sym} or {sym}_factor, not both")
+            if sym in tbl:
+                v = self.number(tbl, sym, p)
+                key = sym
+                words.append(f"{label} = {v:g} {unit}")
+            elif f"{sym}_factor" in tbl:
+                factor = self.number(tbl, f"{sym}_factor", p)
+                key = f"{sym}_factor"
+                v = factor * nominal
+                words.append(f"{label} x{factor:g}")
+            else:
+                values[sym] = math.nan  # not changed here: filled from the previous state below
+                continue
+            if sym == "j" and v <= 0.0:
+                raise self.error(_join(p, key), f"gives J = {v:g} kg·m², must be > 0")
+            if sym == "f_v" and v < 0.0:
+                raise self.error(_join(p, key), f"gives f_v = {v:g} N·m·s/rad, must be >= 0")
+            values[sym] = v
+        if not words:
+            raise self.error(p, "changes nothing (give j, j_factor, f_v or f_v_factor)")
+        self.no_leftovers(tbl, p, ("t", "j", "j_factor", "f_v", "f_v_factor"))
+        prev = getattr(self, "_mechanics", (j0, f_v0))
+        j = values["j"] if not math.isnan(values["j"]) else prev[0]
+        f_v = values["f_v"] if not math.isnan(values["f_v"]) else prev[1]
+        self._mechanics = (j, f_v)
+        return ParameterChange(t=t, j=j, f_v=f_v, text=", ".join(words))
+
+    def fault(self, tbl: dict[str, Any], index: int) -> Fault:
+        # imported here: fault_injection imports this module for Fault
+        from emulator.fault_injection import FAULT_KINDS, FAULTABLE_MESSAGES, SIGNAL_FAULTS
+
+        p = f"faults[{index}]"
+        kind = self.string(tbl, "kind", p)
+        if kind not in FAULT_KINDS:
+            raise self.error(
+                _join(p, "kind"), f"{kind!r} is not a fault kind ({', '.join(FAULT_KINDS)})"
+            )
+        spec = FAULT_KINDS[kind]
+        message = self.string(tbl, "message", p)
+        faultable = ", ".join(FAULTABLE_MESSAGES)
+        if message not in self.wc.message_names:
+            raise self.error(
+                _join(p, "message"),
+                f"{message!r} is not a message of the DBC (faults apply to {faultable})",
+            )
+        spec_msg = self.wc.message(message)
+        if EMULATOR_NODE not in spec_msg.senders:
+            raise self.error(
+                _join(p, "message"),
+                f"{message!r} is sent by {', '.join(spec_msg.senders) or 'nobody'}, not by the "
+                f"{EMULATOR_NODE} (faults apply to {faultable})",
+            )
+        if message not in FAULTABLE_MESSAGES:
+            raise self.error(
+                _join(p, "message"),
+                f"{message!r} is not a drive message the fault injector sends "
+                f"(faults apply to {faultable})",
+            )
+        signal = ""
+        if kind in SIGNAL_FAULTS:
+            signal = self.string(tbl, "signal", p)
+            valid = [s for s in self.wc.signal_names(message) if s not in E2E_SIGNALS]
+            if signal not in valid:
+                extra = (
+                    " (E2E fields are faulted with counter_frozen, counter_skip or bit_flip)"
+                    if signal in E2E_SIGNALS else ""
+                )
+                raise self.error(
+                    _join(p, "signal"),
+                    f"{signal!r} is not a signal of {message} ({', '.join(valid)}){extra}",
+                )
+        elif "signal" in tbl:
+            raise self.error(_join(p, "signal"), f"a {kind} fault acts on the whole frame, not on a signal")
+        start = self.time(tbl, "start", p)
+        stop = self.time(tbl, "stop", p, math.inf)
+        if stop <= start:
+            raise self.error(_join(p, "stop"), f"{stop:g} s is not after start ({start:g} s)")
+        intermittent = Intermittent()
+        if "intermittent" in tbl:
+            q = f"{p}.intermittent"
+            it = self.table(tbl.pop("intermittent"), q)
+            period = self.number(it, "period", q)
+            duty = self.number(it, "duty", q)
+            if period <= 0.0:
+                raise self.error(_join(q, "period"), f"must be > 0 s, not {period:g}")
+            if not 0.0 < duty <= 1.0:
+                raise self.error(_join(q, "duty"), f"must be in (0, 1], not {duty:g}")
+            self.no_leftovers(it, q, ("period", "duty"))
+            intermittent = Intermittent(period=period, duty=duty)
+        name = self.string(tbl, "name", p, "")
+        params = {}
+        for pname, (ptype, default, check) in spec.params.items():
+            key = _join(p, pname)
+            if pname not in tbl:
+                if default is REQUIRED:
+                    raise self.error(key, f"missing (a {kind} fault needs {', '.join(spec.params)})")
+                params[pname] = default
+                continue
+            raw = tbl.pop(pname)
+            value = self.typed(raw, ptype, key)
+            problem = check(value, spec_msg) if check else ""
+            if problem:
+                raise self.error(key, problem)
+            params[pname] = value
+        common = ("name", "kind", "message", "start", "stop", "intermittent")
+        allowed = common + (("signal",) if kind in SIGNAL_FAULTS else ()) + tuple(spec.params)
+        self.no_leftovers(tbl, p, allowed)
+        if not name:
+            name = f"{kind}:{message}" + (f".{signal}" if signal else "") + f"#{index}"
+        return Fault(
+            name=name,
+            kind=kind,
+            message=message,
+            signal=signal,
+            start=start,
+            stop=stop,
+            params=types.MappingProxyType(params),
+            intermittent=intermittent,
+            index=index,
+        )
+
+
+#: marks a fault parameter without default (fault_injection.FAULT_KINDS uses it)
+REQUIRED = _MISSING
+
+_TOP_KEYS = (
+    "name", "description", "duration", "control_period", "premagnetisation", "seed",
+    "motor", "power_stage", "encoder", "current_sensor", "setpoints", "load",
+    "parameter_changes", "faults",
+)
+
+
+def _join(prefix: str, key: str) -> str:
+    return f"{prefix}.{key}" if prefix else key
+
+
+def _tname(value: Any) -> str:
+    if isinstance(value, bool):
+        return f"boolean {str(value).lower()}"
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, list):
+        return "an array"
+    if isinstance(value, str):
+        return f"string {value!r}"
+    return f"{type(value).__name__} {value!r}"
+
+
+def _physics_class(module: str, cls_name: str) -> Any:
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name != module:
+            raise
+        return None
+    cls = getattr(mod, cls_name, None)
+    if cls is None or not dataclasses.is_dataclass(cls):
+        return None
+    return cls
+
+
+#: the paper's nominal mechanics (DESIGN.md: J = 0.01 kg·m², fv = 0.00027 N·m·s/rad),
+#: used only while emulator.motor has not landed
+_PAPER_J, _PAPER_F_V = 0.01, 0.00027
+
+
+def _nominal_mechanics(motor: Any) -> tuple[float, float]:
+    """``(J, f_v)`` of the motor parameters, kg·m² and N·m·s/rad."""
+    if isinstance(motor, Mapping):
+        return float(motor.get("j", _PAPER_J)), float(motor.get("f_v", _PAPER_F_V))
+    return float(getattr(motor, "j")), float(getattr(motor, "f_v"))
+
+
+def _signal(contract: Any, message: str, short: str) -> Any:
+    """The ``SignalSpec`` of *message*.*short* in the contract."""
+    return next(s for s in contract.message(message).signals if s.name == short)
+
+
+def _build_load_profile(load_mod: Any, parts: tuple[LoadPart, ...]) -> Any:
+    """Map the scenario's load parts onto ``emulator.load`` (Step, Ramp, SpeedProportional, Table)."""
+    built = []
+    for part in parts:
+        cls_name = {
+            LoadStep: "Step",
+            LoadRamp: "Ramp",
+            LoadSpeedProportional: "SpeedProportional",
+            LoadTable: "Table",
+        }[type(part)]
+        cls = getattr(load_mod, cls_name)
+        built.append(cls(**dataclasses.asdict(part)))
+    return load_mod.LoadProfile(tuple(built))
