@@ -1,10 +1,12 @@
 """Direct rotor-field-oriented control: transforms, current-model flux observer, flux PI.
 
-Transform: **amplitude-invariant Clarke** (a phase-current amplitude equals
-the alpha/beta vector length), so the torque is
-``T_e = 1.5 p (Lm/Lr) psi_rd i_sq`` (N m). The same choice is made in the
-plant's motor model; the constant lives in
-:attr:`controller.preset.MotorModel.torque_per_flux_current`.
+Transform: **power-invariant Clarke**, matching the plant (emulator/motor.py
+names the transform for the whole project): ``i_alpha + j i_beta =
+sqrt(2/3) (i_a + a i_b + a^2 i_c)``. A space-vector magnitude is sqrt(3/2)
+times the phase peak, and the torque is ``T_e = p (Lm/Lr) psi_rd i_sq``
+(N m), the paper's eq. (2) without a 3/2 factor. The constant lives in
+:attr:`controller.preset.MotorModel.torque_per_flux_current`. The currents
+sent in DriveCommand are in these units too (what the power stage expects).
 
 Rotor flux, current model in the estimated rotor-flux frame (rotor equations
 with ``psi_rq = 0``)::
@@ -27,16 +29,18 @@ import math
 from controller.preset import FluxControllerSpec, MotorModel
 
 TWO_PI = 2.0 * math.pi
-_SQRT3_INV = 1.0 / math.sqrt(3.0)
+_K_ALPHA = math.sqrt(2.0 / 3.0)
+_K_BETA = 1.0 / math.sqrt(2.0)
 
 
 def clarke(i_a: float, i_b: float, i_c: float) -> tuple[float, float]:
-    """Amplitude-invariant Clarke transform (A) -> ``(i_alpha, i_beta)`` (A).
+    """Power-invariant Clarke transform (A) -> ``(i_alpha, i_beta)`` (A).
 
-    Uses all three measured phases (``(2 i_a - i_b - i_c)/3``), so a common
-    offset on the three sensors cancels.
+    ``i_alpha = sqrt(2/3) (i_a - i_b/2 - i_c/2)``, ``i_beta = (i_b - i_c)/sqrt(2)``.
+    All three measured phases are used, so a common offset on the three
+    sensors (zero sequence) cancels.
     """
-    return (2.0 * i_a - i_b - i_c) / 3.0, (i_b - i_c) * _SQRT3_INV
+    return _K_ALPHA * (i_a - 0.5 * (i_b + i_c)), _K_BETA * (i_b - i_c)
 
 
 def alphabeta_to_dq(i_alpha: float, i_beta: float, theta: float) -> tuple[float, float]:

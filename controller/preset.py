@@ -41,7 +41,8 @@ all required, float::
 ``[limits]``::
 
     torque_max  (N m, > 0)         # required
-    current_max (A, > 0)           # required, |i_s| = sqrt(i_sd^2 + i_sq^2)
+    current_max (A, > 0)           # required, |i_s| = sqrt(i_sd^2 + i_sq^2),
+                                   # power-invariant (sqrt(3/2) x phase peak)
     psi_min? = 0.05 (Wb, > 0)      # floor of psi_rd_est in divisions
 
 ``[fdi]`` — one LTI residual generator with inputs ``[speed_meas (rad/s),
@@ -51,7 +52,7 @@ torque (N m)]`` and one output r, then an evaluation and a threshold::
     torque_input? = "reference"    # "reference": the applied torque reference
                                    # of the previous period (it acted over the
                                    # period that produced speed_meas);
-                                   # "estimated": 1.5 p Lm/Lr psi_rd_est i_sq_meas
+                                   # "estimated": p Lm/Lr psi_rd_est i_sq_meas
     label? = ""
 
     [fdi.residual]                 # required: one of the two forms
@@ -80,7 +81,7 @@ discretised with ``speed_controller.method``.
     feedback_timeout_periods? = 5  # int >= 1: last good value held at most N
                                    # periods, then safe state
     speed_max? = 250.0 (rad/s)     # |speed_meas| above -> OVERSPEED
-    current_trip? = 30.0 (A)       # |i_abc| above -> OVERCURRENT
+    current_trip? = 30.0 (A)       # any |i_a|, |i_b|, |i_c| above -> OVERCURRENT
     torque_ramp_rate? = 500.0 (N m/s)  # safe state: torque ref ramped to 0
     max_delta_counter? = 1         # int >= 1, E2E Profile 1 alive-counter delta
 
@@ -144,8 +145,8 @@ class MotorModel:
 
     @property
     def torque_per_flux_current(self) -> float:
-        """``1.5 p Lm/Lr`` (N m / (Wb A)), amplitude-invariant Clarke: Te = k psi_rd i_sq."""
-        return 1.5 * self.p * self.Lm / self.Lr
+        """``p Lm/Lr`` (N m / (Wb A)): ``T_e = k psi_rd i_sq``, power-invariant Clarke (as the plant)."""
+        return self.p * self.Lm / self.Lr
 
 
 @dataclass(frozen=True)

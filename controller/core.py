@@ -1,0 +1,408 @@
+"""The ECU core: one pure step per control period, frames in, frames and signals out.
+
+``EcuCore(preset, contract, control_period).step(t, frames)`` is called once
+per control period with every frame received in that period. It checks
+every frame (E2E Profile 1, length, range) before any value reaches the
+control law, holds the last good feedback for at most
+``safety.feedback_timeout_periods`` periods, runs the field-oriented control,
+both speed controllers, the FDI and the switching law, and returns:
+
+* DriveCommand + DriveFrame every period (the same alive counter value),
+* EcuStatus + EcuFdi every 10th period (periods 0, 10, 20, ...),
+* EcuDiagnostics every 100th period (0, 100, ...),
+
+plus :class:`EcuSignals` for traces. The live node, lockstep runs and
+replays all drive this same object; it has no clock and no I/O of its own.
+
+Order inside a period k (measurements sampled at t_k):
+
+1. check frames; update held values and watchdogs;
+2. state machine (INIT, MAGNETISING for t < 0, RUN, SAFE_STATE, DISABLED);
+3. Clarke/Park of the phase currents with the frame angle theta_k, current
+   model -> psi_rd, omega_frame_k, theta_{k+1};
+4. FDI on (speed_k, torque applied over [t_{k-1}, t_k]); switching law;
+5. flux PI -> i_sd_ref; K1 and K2 on the same error; torque limit (torque_max
+   and the current circle); i_sq_ref = T_ref/(k_t psi_rd);
+6. pack DriveCommand (Theta = theta_k, the angle at the start of the period
+   the command applies to) and DriveFrame (OmegaFrame = omega_frame_k).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple, Sequence
+
+import can
+
+from controller.fdi import Fdi
+from controller.foc import (
+    TWO_PI,
+    CurrentModelFluxObserver,
+    FluxController,
+    alphabeta_to_dq,
+    clarke,
+    limit_torque_current,
+)
+from controller.ftc import ActiveController, ControllerMode, SwitchingLaw, SwitchReason
+from controller.preset import Preset
+from controller.safety import EcuState, FaultCode, SafetyInputs, SafetySupervisor
+from controller.speed_control import DiscreteLti, SpeedControllerPair
+
+#: Messages the ECU receives; any other identifier is UNKNOWN_ID.
+RECEIVED = ("EncoderFeedback", "PhaseCurrents", "BenchSetpoint")
+#: Largest DriveCommand_Theta the DBC encodes (65535 LSB); above it the angle wraps to 0.
+_THETA_LSB = 9.587379924285257e-05
+_THETA_WRAP = TWO_PI - 0.5 * _THETA_LSB
+
+STATUS_EVERY = 10
+DIAGNOSTICS_EVERY = 100
+
+
+class EcuSignals(NamedTuple):
+    """One period of ECU signals (floats; enums as their integer values).
+
+    Attributes
+    ----------
+    t : float
+        Scenario time (s).
+    speed_ref, speed_meas : float
+        Speed reference in use and measured (held) speed, mechanical (rad/s).
+    torque_ref : float
+        Applied torque reference (N m).
+    torque_k1, torque_k2 : float
+        Limited outputs of K1 and K2 this period (N m).
+    isd_ref, isq_ref : float
+        Current references sent (A, power-invariant d-q).
+    i_sd, i_sq : float
+        Measured currents in the estimated frame (A).
+    flux_ref, flux_est : float
+        Rotor-flux reference and current-model estimate (Wb).
+    theta : float
+        Frame angle sent, at the start of the period (rad, electrical).
+    omega_frame : float
+        Frame rate sent (rad/s, electrical).
+    residual, residual_level, threshold : float
+        Raw residual, evaluated level, threshold (preset units).
+    alarm : float
+        1.0 while level >= threshold and FDI enabled, else 0.0.
+    active_controller : float
+        1 (K1) or 2 (K2).
+    state, fault_code, switch_reason : float
+        EcuState, FaultCode, SwitchReason values.
+    bump : float
+        Torque step at the latest switch, ``T_new - T_old`` (N m).
+    e2e_errors : float
+        Received frames dropped by E2E/length/range checks so far.
+    enable : float
+        DriveCommand_Enable sent.
+    """
+
+    t: float
+    speed_ref: float
+    speed_meas: float
+    torque_ref: float
+    torque_k1: float
+    torque_k2: float
+    isd_ref: float
+    isq_ref: float
+    i_sd: float
+    i_sq: float
+    flux_ref: float
+    flux_est: float
+    theta: float
+    omega_frame: float
+    residual: float
+    residual_level: float
+    threshold: float
+    alarm: float
+    active_controller: float
+    state: float
+    fault_code: float
+    switch_reason: float
+    bump: float
+    e2e_errors: float
+    enable: float
+
+
+@dataclass(frozen=True)
+class EcuStepResult:
+    """Frames to send this period and the signals of the period."""
+
+    frames: list[can.Message]
+    signals: EcuSignals
+
+
+@dataclass
+class RejectCounts:
+    """Received frames dropped, by class (saturated only when packed)."""
+
+    wrong_crc: int = 0
+    repeated: int = 0
+    wrong_sequence: int = 0
+    wrong_length: int = 0
+    unknown_id: int = 0
+    out_of_range: int = 0
+    decode_error: int = 0
+
+    @property
+    def e2e_errors(self) -> int:
+        """Frames of received messages dropped by E2E, length or range checks (not unknown ids)."""
+        return (self.wrong_crc + self.repeated + self.wrong_sequence + self.wrong_length
+                + self.out_of_range + self.decode_error)
+
+
+def _sat(v: float, lo: float, hi: float) -> float:
+    return lo if v < lo else hi if v > hi else v
+
+
+class EcuCore:
+    """The drive ECU as a step function.
+
+    Parameters
+    ----------
+    preset : Preset
+        Validated preset.
+    contract : dbc.WireContract
+        The wire contract (``dbc.load_contract()``).
+    control_period : float
+        Ts (s), 1e-3 by default.
+    """
+
+    def __init__(self, preset: Preset, contract, control_period: float = 1e-3) -> None:
+        from dbc import FrameStatus
+
+        Ts = float(control_period)
+        if not Ts > 0.0:
+            raise ValueError(f"control_period must be > 0, got {control_period}")
+        self.preset = preset
+        self.Ts = Ts
+        self._rx = contract.receiver(preset.safety.max_delta_counter, names=RECEIVED)
+        self._tx_cmd = contract.transmitter("DriveCommand")
+        self._tx_frame = contract.transmitter("DriveFrame")
+        self._tx_status = contract.transmitter("EcuStatus")
+        self._tx_fdi = contract.transmitter("EcuFdi")
+        self._tx_diag = contract.transmitter("EcuDiagnostics")
+        self._status_ok = (FrameStatus.OK, FrameStatus.OK_SOME_LOST)
+        self._count_attr = {
+            FrameStatus.WRONG_CRC: "wrong_crc",
+            FrameStatus.REPEATED: "repeated",
+            FrameStatus.WRONG_SEQUENCE: "wrong_sequence",
+            FrameStatus.WRONG_LENGTH: "wrong_length",
+            FrameStatus.UNKNOWN_ID: "unknown_id",
+            FrameStatus.OUT_OF_RANGE: "out_of_range",
+            FrameStatus.DECODE_ERROR: "decode_error",
+        }
+        self.rejects = RejectCounts()
+
+        m = preset.motor
+        self._k_t = m.torque_per_flux_current
+        lim = preset.limits
+        self._torque_max = lim.torque_max
+        self._current_max = lim.current_max
+        self._psi_min = lim.psi_min
+        self.flux_observer = CurrentModelFluxObserver(m, Ts, lim.psi_min)
+        self.flux_controller = FluxController(preset.flux, m, Ts)
+        self.speed = SpeedControllerPair(
+            DiscreteLti.from_continuous(preset.K1.sys, Ts, preset.method),
+            DiscreteLti.from_continuous(preset.K2.sys, Ts, preset.method),
+            anti_windup=preset.anti_windup == "clamp")
+        self.fdi = Fdi(preset.fdi, Ts, preset.method)
+        self._fdi_estimated = preset.fdi.torque_input == "estimated"
+        self.ftc = SwitchingLaw(preset.ftc.hold_time, preset.ftc.clear_time, Ts)
+        self.safety = SafetySupervisor(preset.safety, Ts)
+
+        d = preset.defaults
+        self.speed_ref = d.speed_ref
+        self.flux_ref = d.flux_ref
+        self.enable = d.enable
+        self.mode = ControllerMode[d.controller_mode]
+        self.fdi_enable = d.fdi_enable
+        self._reset_bit = False
+
+        self.speed_meas = 0.0
+        self.i_abc = (0.0, 0.0, 0.0)
+        self.torque_applied = 0.0
+        self.torque_ref = 0.0
+        self.reason = SwitchReason.NONE
+        self.k = 0
+
+    # ------------------------------------------------------------------ frames
+
+    def _receive(self, frames: Sequence[can.Message]) -> tuple[bool, bool, bool]:
+        enc = cur = False
+        reset_edge = False
+        rx = self._rx
+        ok = self._status_ok
+        for msg in frames:
+            res = rx.check(msg)
+            if res.status in ok:
+                name = res.name
+                v = res.values
+                if name == "EncoderFeedback":
+                    self.speed_meas = v["Speed"]
+                    enc = True
+                elif name == "PhaseCurrents":
+                    self.i_abc = (v["Ia"], v["Ib"], v["Ic"])
+                    cur = True
+                else:  # BenchSetpoint
+                    self.speed_ref = v["SpeedRef"]
+                    self.flux_ref = v["FluxRef"]
+                    self.enable = v["Enable"] >= 0.5
+                    self.mode = ControllerMode(int(v["ControllerMode"]))
+                    self.fdi_enable = v["FdiEnable"] >= 0.5
+                    bit = v["ResetSafeState"] >= 0.5
+                    if bit and not self._reset_bit:
+                        reset_edge = True
+                    self._reset_bit = bit
+            else:
+                attr = self._count_attr.get(res.status)
+                if attr is not None:
+                    setattr(self.rejects, attr, getattr(self.rejects, attr) + 1)
+        # A period without a usable frame widens the counter jump the next
+        # frame may make (AUTOSAR MaxDeltaCounter growth), so a dropout is
+        # OK_SOME_LOST, not WRONG_SEQUENCE.
+        if not enc:
+            rx.no_new_data("EncoderFeedback", 0.0)
+        if not cur:
+            rx.no_new_data("PhaseCurrents", 0.0)
+        return enc, cur, reset_edge
+
+    # ------------------------------------------------------------------ step
+
+    def step(self, t: float, frames: Sequence[can.Message]) -> EcuStepResult:
+        """Run one control period.
+
+        Parameters
+        ----------
+        t : float
+            Scenario time of the period start (s); used for the MAGNETISING
+            decision (t < 0) and as frame timestamp.
+        frames : sequence of can.Message
+            Every frame received since the previous step (any order, any
+            identifiers; junk is counted and dropped).
+
+        Returns
+        -------
+        EcuStepResult
+        """
+        enc, cur, reset_edge = self._receive(frames)
+        ia, ib, ic = self.i_abc
+        i_peak = max(abs(ia), abs(ib), abs(ic))
+        sup = self.safety
+        prev_state = sup.state
+        state = sup.step(SafetyInputs(t, self.enable, enc, cur, self.speed_meas, i_peak, reset_edge))
+        if sup.entered_safe:
+            sup.start_ramp(self.torque_ref)
+        if prev_state is EcuState.SAFE_STATE and state is not EcuState.SAFE_STATE:
+            self._restart()
+
+        # Field orientation from the measured (held) currents and speed.
+        obs = self.flux_observer
+        theta = obs.theta
+        psi = obs.psi_rd
+        i_alpha, i_beta = clarke(ia, ib, ic)
+        i_sd, i_sq = alphabeta_to_dq(i_alpha, i_beta, theta)
+        omega_frame = obs.update(i_sd, i_sq, self.speed_meas)
+
+        # FDI on the speed of t_k and the torque that acted over [t_{k-1}, t_k].
+        running = state is EcuState.RUN
+        fdi_out = self.fdi.step(self.speed_meas, self.torque_applied,
+                                self.fdi_enable and running)
+        alarm = fdi_out.alarm
+
+        speed_ref = self.speed_ref if running or state is EcuState.SAFE_STATE else 0.0
+        flux_ref = self.flux_ref
+        if state is EcuState.RUN or state is EcuState.MAGNETISING:
+            decision = self.ftc.step(alarm, self.mode)
+            self.reason = decision.reason
+            active = int(decision.active)
+        elif state is EcuState.SAFE_STATE:
+            self.reason = SwitchReason.SAFE_STATE
+            active = int(self.ftc.active)
+        else:
+            active = int(self.ftc.active)
+
+        enable = True
+        if state is EcuState.RUN or state is EcuState.MAGNETISING or (
+                state is EcuState.SAFE_STATE and not sup.ramp_done):
+            i_sd_ref = self.flux_controller.step(flux_ref, psi, self._current_max)
+            psi_eff = psi if psi > self._psi_min else self._psi_min
+            rest = self._current_max * self._current_max - i_sd_ref * i_sd_ref
+            t_avail = self._k_t * psi_eff * (rest ** 0.5 if rest > 0.0 else 0.0)
+            t_lim = self._torque_max if self._torque_max < t_avail else t_avail
+            torque = self.speed.step(speed_ref - self.speed_meas, t_lim, active)
+            if state is EcuState.SAFE_STATE:
+                torque = sup.ramp()
+            i_sq_ref, _ = limit_torque_current(torque, i_sd_ref, psi, self._k_t,
+                                               self._current_max, self._psi_min)
+        else:
+            # INIT, DISABLED, or the safe state after its ramp: pulses off and
+            # controllers cleared, so a later start begins without stored state.
+            enable = False
+            torque = 0.0
+            i_sd_ref = 0.0
+            i_sq_ref = 0.0
+            self.speed.reset()
+            self.flux_controller.reset()
+        self.torque_ref = torque
+        self.torque_applied = self._k_t * psi * i_sq if self._fdi_estimated else torque
+
+        # Frames.
+        k = self.k
+        self.k = k + 1
+        theta_tx = 0.0 if theta >= _THETA_WRAP else theta
+        frames_out = [
+            self._tx_cmd.pack({"Enable": 1.0 if enable else 0.0, "IsdRef": i_sd_ref,
+                               "IsqRef": i_sq_ref, "Theta": theta_tx}, timestamp=t),
+            self._tx_frame.pack({"OmegaFrame": omega_frame, "TorqueRef": torque,
+                                 "FluxRef": flux_ref}, timestamp=t),
+        ]
+        rej = self.rejects
+        e2e = rej.e2e_errors
+        fault = int(sup.fault)
+        level = fdi_out.level
+        if k % STATUS_EVERY == 0:
+            frames_out.append(self._tx_status.pack({
+                "ActiveController": active, "Alarm": 1.0 if alarm else 0.0,
+                "State": int(state), "SwitchReason": int(self.reason), "FaultCode": fault,
+                "ResidualLevel": _sat(level, 0.0, 65.535),
+                "E2EErrors": e2e if e2e < 65535 else 65535}, timestamp=t))
+            frames_out.append(self._tx_fdi.pack({
+                "Residual": _sat(fdi_out.residual, -32.768, 32.767),
+                "ResidualLevel": _sat(level, 0.0, 65.535),
+                "Threshold": _sat(self.fdi.threshold, 0.0, 65.535)}, timestamp=t))
+        if k % DIAGNOSTICS_EVERY == 0:
+            frames_out.append(self._tx_diag.pack({
+                "WrongCrc": min(rej.wrong_crc, 255), "Repeated": min(rej.repeated, 255),
+                "WrongSequence": min(rej.wrong_sequence, 255),
+                "WrongLength": min(rej.wrong_length, 255),
+                "UnknownId": min(rej.unknown_id, 255),
+                "OutOfRange": min(rej.out_of_range + rej.decode_error, 255)}, timestamp=t))
+
+        sig = EcuSignals(
+            t, speed_ref, self.speed_meas, torque, self.speed.k1.torque, self.speed.k2.torque,
+            i_sd_ref, i_sq_ref, i_sd, i_sq, flux_ref, psi, theta_tx, omega_frame,
+            fdi_out.residual, level, self.fdi.threshold, 1.0 if alarm else 0.0, float(active),
+            float(int(state)), float(fault), float(int(self.reason)), self.speed.bump,
+            float(e2e), 1.0 if enable else 0.0)
+        return EcuStepResult(frames_out, sig)
+
+    def _restart(self) -> None:
+        """Leaving the safe state: controllers, FDI and switching law start afresh."""
+        self.speed.reset()
+        self.speed.active = int(ActiveController.K1)
+        self.flux_controller.reset()
+        self.fdi.reset()
+        self.ftc.reset()
+        self.torque_ref = 0.0
+        self.torque_applied = 0.0
+
+    @property
+    def fault_code(self) -> FaultCode:
+        """Current fault code."""
+        return self.safety.fault
+
+    @property
+    def state(self) -> EcuState:
+        """Current ECU state."""
+        return self.safety.state
