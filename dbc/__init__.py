@@ -21,7 +21,14 @@ from dbc.contract import (
     default_dbc_path,
     load_contract,
 )
-from dbc.errors import BusSpecError, DbcError, DecodeError, EncodeError, UnknownMessageError
+from dbc.errors import (
+    BusSpecError,
+    DbcError,
+    DecodeError,
+    EncodeError,
+    UnknownMessageError,
+    VcanError,
+)
 
 __all__ = [
     "BusSpecError",
@@ -35,6 +42,7 @@ __all__ = [
     "SignalSpec",
     "Transmitter",
     "UnknownMessageError",
+    "VcanError",
     "WireContract",
     "default_dbc_path",
     "load_contract",

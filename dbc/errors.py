@@ -30,3 +30,7 @@ class UnknownMessageError(DbcError, KeyError):
 
 class BusSpecError(DbcError, OSError):
     """A bus spec that cannot be parsed or opened; the message is one line."""
+
+
+class VcanError(DbcError, OSError):
+    """A virtual SocketCAN interface cannot be created or removed; one line."""
