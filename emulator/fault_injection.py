@@ -201,6 +201,8 @@ FAULT_KINDS: Mapping[str, FaultKind] = {
 
 SIGNAL_FAULTS = frozenset(k for k, v in FAULT_KINDS.items() if v.layer == "signal")
 FRAME_FAULTS = frozenset(k for k, v in FAULT_KINDS.items() if v.layer == "frame")
+#: frame faults that act while packing (the forced alive counter), not after
+COUNTER_FAULTS = frozenset({"counter_frozen", "counter_skip"})
 
 
 class _State:
@@ -305,13 +307,13 @@ class FaultInjector:
             counter = self._sent[name] % _COUNTER_MODULO
             self._sent[name] += 1
             for st in states:
-                if st.fault.kind in ("counter_frozen", "counter_skip"):
+                if st.fault.kind in COUNTER_FAULTS:
                     counter = self._counter_fault(st, t, counter)
             frame: can.Message | None = self._tx[name].pack(values, timestamp=t, counter=counter)
             for st in states:
                 if frame is None:
                     break
-                if st.fault.kind in FRAME_FAULTS:
+                if st.fault.kind in FRAME_FAULTS - COUNTER_FAULTS:
                     frame = self._frame_fault(st, t, frame)
             if frame is not None:
                 out.append(frame)

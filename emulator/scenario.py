@@ -72,6 +72,7 @@ import math
 import tomllib
 import types
 import typing
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -395,9 +396,12 @@ class Scenario:
         Time before t = 0 during which the flux builds up, s.
     seed : int
         Root seed of every random fault.
-    motor, power_stage, encoder, current_sensor : object
-        The physics parameter dataclasses (``MotorParams``, ...), built from
-        their tables with every other field at its default.
+    motor : emulator.motor.MotorParams
+    power_stage : emulator.power_stage.PowerStageParams
+    encoder : emulator.encoder.EncoderParams
+    current_sensor : emulator.current_sensor.CurrentSensorParams
+        The physics parameters, built from their tables by field name with
+        every other field at its default.
     setpoints : Setpoints
         Bench set-points.
     load : tuple of LoadPart
@@ -446,9 +450,44 @@ class Scenario:
         return j, f_v
 
     def load_profile(self) -> Any:
-        """The load as ``emulator.load.LoadProfile`` for the plant."""
-        load_mod = importlib.import_module("emulator.load")
-        return _build_load_profile(load_mod, self.load)
+        """The load as an ``emulator.load.LoadProfile`` (a ``LoadSum``) for the plant."""
+        return _build_load_profile(importlib.import_module("emulator.load"), self.load)
+
+    def mechanics_changes(self) -> tuple[Any, ...]:
+        """The parameter changes as ``emulator.plant.MechanicsChange`` (absolute J, f_v)."""
+        plant = importlib.import_module("emulator.plant")
+        return tuple(
+            plant.MechanicsChange(time=c.t, j=c.j, f_v=c.f_v) for c in self.parameter_changes
+        )
+
+    def rng(self, stream: str) -> Any:
+        """A seeded ``numpy.random.Generator`` for the named *stream* (``"current_sensor"``).
+
+        Derived from the scenario seed and a stable checksum of *stream*; the
+        faults use ``(seed, fault index)``, a key of another length, so no
+        stream repeats another.
+        """
+        import numpy as np
+
+        return np.random.default_rng([self.seed, zlib.crc32(stream.encode()), 0])
+
+    def plant(self) -> Any:
+        """A ``DrivePlant`` at ``t0 = -premagnetisation`` with this scenario's physics.
+
+        The current sensors draw from ``self.rng("current_sensor")``.
+        """
+        plant = importlib.import_module("emulator.plant")
+        return plant.DrivePlant(
+            self.motor,
+            self.power_stage,
+            self.encoder,
+            self.current_sensor,
+            self.load_profile(),
+            rng=self.rng("current_sensor"),
+            t0=-self.premagnetisation,
+            control_period=self.control_period,
+            mechanics_changes=self.mechanics_changes(),
+        )
 
     def events(self) -> list[Event]:
         """The scenario's events in time order (stable: file order breaks ties)."""
@@ -778,12 +817,7 @@ class _Parser:
     def params(self, value: Any, prefix: str, module: str, cls_name: str) -> Any:
         """Build the physics dataclass *cls_name* from its table, by field name."""
         tbl = self.table(value, prefix)
-        cls = _physics_class(module, cls_name)
-        if cls is None:
-            # physics block not built yet: keep the table, typed but unchecked
-            return types.MappingProxyType(
-                {k: self.plain_value(v, _join(prefix, k)) for k, v in tbl.items()}
-            )
+        cls = getattr(importlib.import_module(module), cls_name)
         hints = typing.get_type_hints(cls)
         fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
         kwargs = {}
@@ -833,6 +867,10 @@ class _Parser:
         if origin is tuple:
             if not isinstance(value, list):
                 raise self.error(key, f"must be an array, not {_tname(value)}")
+            if args and args[-1] is not Ellipsis:
+                if len(value) != len(args):
+                    raise self.error(key, f"must have {len(args)} values, not {len(value)}")
+                return tuple(self.typed(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
             inner = args[0] if args else Any
             return tuple(self.typed(v, inner, f"{key}[{i}]") for i, v in enumerate(value))
         if origin in (typing.Union, types.UnionType):
@@ -1108,29 +1146,9 @@ def _tname(value: Any) -> str:
     return f"{type(value).__name__} {value!r}"
 
 
-def _physics_class(module: str, cls_name: str) -> Any:
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name != module:
-            raise
-        return None
-    cls = getattr(mod, cls_name, None)
-    if cls is None or not dataclasses.is_dataclass(cls):
-        return None
-    return cls
-
-
-#: the paper's nominal mechanics (DESIGN.md: J = 0.01 kg·m², fv = 0.00027 N·m·s/rad),
-#: used only while emulator.motor has not landed
-_PAPER_J, _PAPER_F_V = 0.01, 0.00027
-
-
 def _nominal_mechanics(motor: Any) -> tuple[float, float]:
     """``(J, f_v)`` of the motor parameters, kg·m² and N·m·s/rad."""
-    if isinstance(motor, Mapping):
-        return float(motor.get("j", _PAPER_J)), float(motor.get("f_v", _PAPER_F_V))
-    return float(getattr(motor, "j")), float(getattr(motor, "f_v"))
+    return float(motor.j), float(motor.f_v)
 
 
 def _signal(contract: Any, message: str, short: str) -> Any:
@@ -1139,15 +1157,18 @@ def _signal(contract: Any, message: str, short: str) -> Any:
 
 
 def _build_load_profile(load_mod: Any, parts: tuple[LoadPart, ...]) -> Any:
-    """Map the scenario's load parts onto ``emulator.load`` (Step, Ramp, SpeedProportional, Table)."""
+    """Map the scenario's load parts onto ``emulator.load`` and sum them."""
     built = []
     for part in parts:
-        cls_name = {
-            LoadStep: "Step",
-            LoadRamp: "Ramp",
-            LoadSpeedProportional: "SpeedProportional",
-            LoadTable: "Table",
-        }[type(part)]
-        cls = getattr(load_mod, cls_name)
-        built.append(cls(**dataclasses.asdict(part)))
-    return load_mod.LoadProfile(tuple(built))
+        if isinstance(part, LoadStep):
+            built.append(load_mod.Step(time=part.t, final=part.torque, initial=0.0))
+        elif isinstance(part, LoadRamp):
+            built.append(
+                load_mod.Ramp(t_start=part.t_start, t_end=part.t_end,
+                              torque_start=0.0, torque_end=part.torque)
+            )
+        elif isinstance(part, LoadSpeedProportional):
+            built.append(load_mod.SpeedProportional(k=part.coefficient, t_start=part.t))
+        else:
+            built.append(load_mod.Table(times=part.t, torques=part.torque))
+    return load_mod.LoadSum(tuple(built))
