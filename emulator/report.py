@@ -169,6 +169,18 @@ def active_intervals(t: np.ndarray, flag: np.ndarray) -> list[tuple[float, float
     return [(float(t[s]), float(t[min(e, last)])) for s, e in zip(starts, ends)]
 
 
+def _nanmean(x: np.ndarray) -> float | None:
+    """Mean over the finite values, None if there are none."""
+    x = x[np.isfinite(x)]
+    return _num(np.mean(x)) if len(x) else None
+
+
+def _nanstd(x: np.ndarray) -> float | None:
+    """Standard deviation over the finite values, None if fewer than two."""
+    x = x[np.isfinite(x)]
+    return _num(np.std(x)) if len(x) >= 2 else None
+
+
 def _window(t: np.ndarray, a: float, b: float) -> np.ndarray:
     """Boolean mask of a <= t < b."""
     return (t >= a) & (t < b)
@@ -283,8 +295,12 @@ def _disturbance(
     }
     if not m.any():
         return out
-    tw = t[m]
     e = (cols["speed_ref"][m] - cols["speed_true"][m]) * RAD_S_TO_RPM
+    # rows the bench has not filled (NaN) carry no information
+    valid = np.isfinite(e)
+    if not valid.any():
+        return out
+    tw, e = t[m][valid], e[valid]
     k_dip = int(np.argmax(e))
     dip = float(e[k_dip])
     out["dip_rpm"] = dip
@@ -307,8 +323,9 @@ def _steady_errors(
 ) -> list[dict]:
     t = cols["t"]
     e = (cols["speed_ref"] - cols["speed_true"]) * RAD_S_TO_RPM
-    marks = [(t_ev, kind, text) for t_ev, kind, text in evs]
-    marks.append((float(t[-1]) + (t[-1] - t[-2] if len(t) > 1 else 0.0), "end", "end of run"))
+    marks = list(evs)
+    if not any(kind == "end" for _, kind, _ in evs):
+        marks.append((float(t[-1]) + (t[-1] - t[-2] if len(t) > 1 else 0.0), "end", "end of run"))
     out = []
     for t_ev, kind, text in marks:
         m = _window(t, t_ev - s.steady_window, t_ev)
@@ -317,7 +334,7 @@ def _steady_errors(
                 "before_t_s": _num(t_ev),
                 "kind": kind,
                 "text": text,
-                "mean_error_rpm": _num(np.mean(e[m])) if m.any() else None,
+                "mean_error_rpm": _nanmean(e[m]),
             }
         )
     return out
@@ -332,8 +349,9 @@ def _phases(
     t = cols["t"]
     t0 = float(t[0])
     t_end = float(t[-1]) + (float(t[-1] - t[-2]) if len(t) > 1 else 0.0)
-    bounds = [(t0, "start")]
-    bounds += [(t_ev, kind) for t_ev, kind, _ in evs if t0 < t_ev < t_end]
+    # rows before t = 0 are the pre-magnetisation: a phase of their own
+    bounds = [(t0, "premagnetisation"), (0.0, "start")] if t0 < 0.0 < t_end else [(t0, "start")]
+    bounds += [(t_ev, kind) for t_ev, kind, _ in evs if max(t0, 0.0) < t_ev < t_end]
     if t_switch is not None:
         bounds.append((t_switch, "switch"))
     bounds.sort(key=lambda b: b[0])
@@ -344,7 +362,7 @@ def _phases(
             continue  # two boundaries at the same instant: one phase
         # the first phase starts from rest or pre-magnetisation: no settling
         # excluded, the run's own start-up is what it shows
-        a_eval = a + (s.settling_time if label != "start" else 0.0)
+        a_eval = a + (s.settling_time if label not in ("start", "premagnetisation") else 0.0)
         m = _window(t, a_eval, b)
         phase: dict[str, Any] = {
             "start_s": a,
@@ -356,12 +374,12 @@ def _phases(
             "torque_std_nm": None,
         }
         if m.sum() >= 2:
-            phase["speed_std_rpm"] = _num(np.std(cols["speed_true"][m]) * RAD_S_TO_RPM)
-            phase["speed_error_mean_rpm"] = _num(
-                np.mean(cols["speed_ref"][m] - cols["speed_true"][m]) * RAD_S_TO_RPM
-            )
+            std = _nanstd(cols["speed_true"][m])
+            phase["speed_std_rpm"] = None if std is None else std * RAD_S_TO_RPM
+            err = _nanmean(cols["speed_ref"][m] - cols["speed_true"][m])
+            phase["speed_error_mean_rpm"] = None if err is None else err * RAD_S_TO_RPM
             if "torque_true" in cols:
-                phase["torque_std_nm"] = _num(np.std(cols["torque_true"][m]))
+                phase["torque_std_nm"] = _nanstd(cols["torque_true"][m])
         out.append(phase)
     return out
 

@@ -220,3 +220,24 @@ def test_write_report(tmp_path, kpis):
     assert "speed sensor noise" in md
     table = kpi_table(kpis)
     assert "false alarms" in table and "switch K1->K2" in table
+
+
+def test_premagnetisation_rows_and_unfilled_rows():
+    tr = synthetic_trace()
+    pre = 500  # 0.5 s before t = 0, the first 100 rows not filled (NaN)
+    ext = {}
+    for name, col in tr.items():
+        head = np.full(pre, col[0])
+        ext[name] = np.concatenate([head, col])
+    ext["t"] = (np.arange(len(ext["t"])) - pre) * TS
+    ext["speed_true"][:100] = np.nan
+    ext["torque_true"][:100] = np.nan
+    events = [*EVENTS, Ev(18.0, "end", "end of run")]
+    k = compute_kpis(ext, events, META, SETTINGS)
+    labels = [p["starts_with"] for p in k["phases"]]
+    assert labels[:2] == ["premagnetisation", "start"]
+    assert k["phases"][0]["end_s"] == 0.0
+    assert k["phases"][0]["speed_std_rpm"] == pytest.approx(0.0, abs=1e-6)
+    assert [e["kind"] for e in k["steady_state"]].count("end") == 1
+    assert k["load_step"]["dip_rpm"] == pytest.approx(100.0, abs=1.0)
+    assert k["detection"]["false_alarms"] == 1
