@@ -69,6 +69,7 @@ import dataclasses
 import enum
 import importlib
 import math
+import re
 import tomllib
 import types
 import typing
@@ -833,7 +834,9 @@ class _Parser:
         except (ValueError, TypeError) as exc:
             # the dataclass checks its own invariants; pass its words on, on one line
             text = " ".join(str(exc).split())
-            bad = [k for k in kwargs if k in text]
+            bad = [k for k in kwargs if re.search(rf"(?<![\w.]){re.escape(cls_name)}\.{k}\b", text)]
+            if not bad:
+                bad = [k for k in kwargs if re.search(rf"\b{re.escape(k)}\b", text)]
             key = _join(prefix, bad[0]) if len(bad) == 1 else prefix
             raise self.error(key, text) from exc
 
@@ -881,8 +884,12 @@ class _Parser:
                 try:
                     return self.typed(value, alt, key)
                 except ScenarioError as exc:
-                    errors.append(exc)
-            raise errors[0] if errors else self.error(key, "no value allowed")
+                    # an array is meant for the tuple alternative: its error says more
+                    arrayish = typing.get_origin(alt) is tuple
+                    errors.append((arrayish == isinstance(value, list), exc))
+            if not errors:
+                raise self.error(key, "no value allowed")
+            raise max(errors, key=lambda e: e[0])[1]
         if typing.get_origin(hint) is typing.Literal:
             if value not in args:
                 raise self.error(key, f"{value!r} is not one of {', '.join(map(repr, args))}")

@@ -173,6 +173,11 @@ def _minimal(**top):
         ({"setpoints": {"speed_ref": 100.0, "flux_ref": -1.0}}, "setpoints.flux_ref"),
         ({"motor": {"j": "heavy"}}, "motor.j"),
         ({"motor": {"p": 2.5}}, "motor.p"),
+        ({"motor": {"r_s": -1.0, "j": 0.02}}, "motor.r_s"),
+        ({"current_sensor": {"noise_std": -0.1}}, "current_sensor.noise_std"),
+        ({"current_sensor": {"offset": [0.1, 0.2]}}, "current_sensor.offset"),
+        ({"encoder": {"method": "X"}}, "encoder.method"),
+        ({"power_stage": {"vdc": 700.0}}, "power_stage.vdc"),
         ({"load": [{"kind": "impulse", "t": 1.0}]}, "load[0].kind"),
         ({"load": [{"kind": "table", "t": [1.0, 0.5], "torque": [0.0, 1.0]}]}, "load[0].t[1]"),
         ({"parameter_changes": [{"t": 1.0, "j": 0.02, "j_factor": 2.0}]},
@@ -270,3 +275,45 @@ def test_scenario_is_frozen(contract):
         s.duration = 1.0
     with pytest.raises(TypeError):
         s.faults[0].params["sigma"] = 0.0
+
+
+def test_physics_tables_map_by_field_name(contract):
+    data = _minimal(
+        motor={"r_s": 2.0, "p": 3},
+        power_stage={"v_dc": 700, "f_inner": 20e3},
+        encoder={"lines": 1024, "method": "MT"},
+        current_sensor={"offset": [0.1, 0.2, 0.3]},
+    )
+    s = parse_scenario(data, Path("x.toml"), contract=contract)
+    assert (s.motor.r_s, s.motor.p, s.motor.r_r) == (2.0, 3, 1.68)  # the rest at its default
+    assert s.power_stage.v_dc == 700.0 and isinstance(s.power_stage.v_dc, float)
+    assert (s.encoder.lines, s.encoder.method) == (1024, "MT")
+    assert s.current_sensor.offset == (0.1, 0.2, 0.3)
+
+
+def test_load_profile_for_the_plant_matches_the_parts(contract):
+    s = load_scenario(DATA / "good-everything.toml", contract=contract)
+    profile = s.load_profile()
+    for t in (-0.1, 0.4, 0.5, 1.2, 1.9, 2.4, 2.9, 3.5):
+        for omega in (0.0, 80.0):
+            assert profile.torque(t, omega) == pytest.approx(s.load_torque(t, omega)), (t, omega)
+
+
+def test_mechanics_changes_for_the_plant(contract):
+    s = load_scenario("paper-test2", contract=contract)
+    (change,) = s.mechanics_changes()
+    assert (change.time, change.j, change.f_v) == (6.0, pytest.approx(0.012), pytest.approx(0.000351))
+
+
+def test_plant_starts_at_the_premagnetisation(contract):
+    s = load_scenario("short-noise", contract=contract)
+    plant = s.plant()
+    assert plant.t == pytest.approx(-s.premagnetisation)
+    assert plant.sample().encoder_speed == 0.0
+
+
+def test_named_random_streams_are_seeded_and_distinct(contract):
+    s = load_scenario("short-noise", contract=contract)
+    a = s.rng("current_sensor").standard_normal(4)
+    assert list(a) == list(s.rng("current_sensor").standard_normal(4))
+    assert list(a) != list(s.rng("other").standard_normal(4))
