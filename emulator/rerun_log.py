@@ -12,7 +12,8 @@ Sinks (the ``sink`` string):
 * ``off``: nothing is logged and ``rerun`` is not imported.
 * ``save:PATH``: write an ``.rrd`` file. Two processes cannot write one file:
   give each node its own path (``{node}`` in PATH is replaced by the node
-  name) and join them with ``rerun rrd merge``.
+  name) and join them with ``rerun rrd merge``; two nodes in one process
+  share one stream and one file through :meth:`TraceLogger.share`.
 * ``spawn``: start a viewer (or use the one already listening) and stream to it.
 * ``connect`` or ``connect=URL``: stream to a running viewer or server
   (default URL: the local viewer).
@@ -229,8 +230,30 @@ class TraceLogger:
         #: rows sent so far (all batches)
         self.rows_sent = 0
         self._rec = None
+        self._children: list[TraceLogger] = []
+        self._owner = True
         if self.enabled:
             self._rec = open_recording(self.sink, recording_id, node, default_blueprint())
+
+    def share(self, node: str) -> TraceLogger:
+        """A logger for another node of the same process, on this logger's stream.
+
+        Both nodes of the embedded bench (one process, virtual bus) then write
+        one recording and one ``.rrd`` file. The child has its own batch; this
+        logger's :meth:`close` flushes it and closes the stream.
+
+        Parameters
+        ----------
+        node : str
+            Node name of the child.
+        """
+        child = TraceLogger("off", None, node, self._cap)
+        child.sink = self.sink
+        child.enabled = self.enabled
+        child._rec = self._rec
+        child._owner = False
+        self._children.append(child)
+        return child
 
     # -- rows ------------------------------------------------------------
 
@@ -355,6 +378,12 @@ class TraceLogger:
         if not self.enabled or self._rec is None:
             return
         self.flush()
+        if not self._owner:
+            # the stream belongs to the parent, which closes it
+            self.enabled = False
+            return
+        for child in self._children:
+            child.close()
         self._rec.flush()
         self._rec.disconnect()
         self._rec = None

@@ -80,3 +80,16 @@ def test_off_costs_no_rerun_import():
         "assert not any(m == 'rerun' or m.startswith('rerun.') for m in sys.modules), 'rerun imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_shared_stream_one_file_for_two_nodes(tmp_path):
+    with TraceLogger(f"save:{tmp_path}/run.rrd", "one", "emulator", flush_every=7) as emu:
+        ecu = emu.share("ecu")
+        for k in range(20):
+            emu.log_row(k * 1e-3, {"speed_true": 1.0}, period=k)
+            ecu.log_row(k * 1e-3, {"speed_ref": 2.0}, period=k)
+        ecu.event(0.01, "switch to K2")
+    # closing the parent flushed the child's partial batch (20 = 2 * 7 + 6)
+    rec = read_recording(tmp_path / "run.rrd")
+    assert len(rec.scalars["speed/true"].t) == 20 and len(rec.scalars["speed/ref"].t) == 20
+    assert rec.events[0][2] == "[ecu] switch to K2"
