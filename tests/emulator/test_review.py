@@ -95,3 +95,18 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, name, text, expect):
     assert expect in err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "x.rrd").exists()
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf", ".csv", ".trc"])
+def test_other_log_formats(tmp_path, suffix):
+    enc = load_contract().transmitter("EncoderFeedback")
+    path = tmp_path / f"bench{suffix}"
+    with can.Logger(path) as w:
+        for k in range(5):
+            w.on_message_received(enc.pack({"Position": k, "Speed": 10.0 + k, "Edges": 1}, timestamp=5.0 + k * 1e-3))
+    out = tmp_path / "x.rrd"
+    assert run([str(path), "--out", str(out), "--quiet"]) == 0
+    s = read_recording(out).scalars["EncoderFeedback/Speed"]
+    np.testing.assert_allclose(s.values, 10.0 + np.arange(5), atol=0.006)
+    # some writers store times relative to the first frame: compare the spacing
+    np.testing.assert_allclose(np.diff(s.t), 1e-3, atol=1e-5)
