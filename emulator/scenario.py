@@ -772,6 +772,14 @@ class _Parser:
             doc.pop("current_sensor", {}), "current_sensor",
             "emulator.current_sensor", "CurrentSensorParams",
         )
+        # the inner current loops run a whole number of steps per control period
+        inner = power_stage.f_inner * control_period
+        if abs(inner - round(inner)) > 1e-9 * inner or round(inner) < 1:
+            raise self.error(
+                "control_period",
+                f"{control_period:g} s is not a whole number of inner steps at "
+                f"power_stage.f_inner = {power_stage.f_inner:g} Hz",
+            )
         if "setpoints" not in doc:
             raise self.error("setpoints", "missing table [setpoints]")
         setpoints = self.setpoints(self.table(doc.pop("setpoints"), "setpoints"))

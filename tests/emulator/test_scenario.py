@@ -167,6 +167,7 @@ def _minimal(**top):
         ({"duration": math.inf}, "duration"),
         ({"seed": 1.5}, "seed"),
         ({"premagnetisation": -0.1}, "premagnetisation"),
+        ({"control_period": 1.05e-3}, "control_period"),
         ({"setpoints": {"speed_ref": 100.0, "speed_ref_rpm": 955.0, "flux_ref": 1.0}},
          "setpoints.speed_ref_rpm"),
         ({"setpoints": {"speed_ref_rpm": 5000.0, "flux_ref": 1.0}}, "setpoints.speed_ref_rpm"),
