@@ -381,6 +381,9 @@ class FaultInjector:
                 data[b // 8] ^= 1 << (b % 8)
             return _copy(frame, data=data)
         if not f.in_window(t):
+            if f.kind == "delay":
+                # an intermittent gate's off phase ends the delay like a stop does
+                st.queue.clear()
             return frame
         if f.kind == "delay":
             st.queue.append(frame)

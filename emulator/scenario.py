@@ -74,7 +74,7 @@ import tomllib
 import types
 import typing
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
