@@ -40,6 +40,9 @@ RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
 #: EcuState code of the safe state (VAL_TABLE_ EcuState in dbc/drive.dbc)
 SAFE_STATE_CODE = 3
 
+#: words of a fault_start text that mark a fault on the speed measurement
+SPEED_FAULT_WORDS = ("EncoderFeedback", "Speed", "encoder", "speed")
+
 #: event kinds whose speed response is measured as a disturbance step
 DISTURBANCE_KINDS = ("load", "parameter_change")
 
@@ -193,8 +196,13 @@ def _detection(cols: dict[str, np.ndarray], evs: list[tuple[float, str, str]]) -
     t = cols["t"]
     faults = [e for e in evs if e[1] == "fault_start"]
     t_fault = faults[0][0] if faults else None
+    # the FDI watches the speed sensor: its delay counts from the first fault
+    # on the encoder's frames, or from the first fault if none names them
+    speed_faults = [e for e in faults if any(w in e[2] for w in SPEED_FAULT_WORDS)]
+    t_speed = (speed_faults or faults)[0][0] if faults else None
     out: dict[str, Any] = {
         "first_fault_start_s": t_fault,
+        "speed_fault_start_s": t_speed,
         "fault_windows": _fault_windows(evs),
         "alarm_times_s": None,
         "false_alarms": None,
@@ -209,14 +217,14 @@ def _detection(cols: dict[str, np.ndarray], evs: list[tuple[float, str, str]]) -
     false = edges if t_fault is None else edges[edges < t_fault]
     out["false_alarms"] = int(len(false))
     out["false_alarm_times_s"] = [float(x) for x in false]
-    if t_fault is not None:
+    if t_speed is not None:
         # the alarm may already be high at the fault onset (a false alarm
         # still on): the detection is then the onset itself
-        after = (t >= t_fault) & (cols["alarm"] > 0.5)
+        after = (t >= t_speed) & (cols["alarm"] > 0.5)
         if after.any():
             t_alarm = float(t[np.argmax(after)])
             out["first_alarm_after_fault_s"] = t_alarm
-            out["detection_delay_s"] = t_alarm - t_fault
+            out["detection_delay_s"] = t_alarm - t_speed
     return out
 
 
@@ -432,7 +440,9 @@ def compute_kpis(
     -------
     dict
         JSON-serialisable: ``run``, ``settings``, ``detection`` (alarm times,
-        false alarms before the first fault start, detection delay, s),
+        false alarms before the first fault start, detection delay from the
+        first speed-fault onset (a fault_start naming the encoder or the speed)
+        to the first alarm, s),
         ``switch`` (first K1 -> K2 switch, its delay after the alarm, s, the
         torque-reference step and ``bump`` at it, N·m), ``disturbances``
         (dip, rpm, and recovery time, s, after each load/parameter event),
@@ -455,13 +465,16 @@ def compute_kpis(
     switch = _switch(cols, detection)
     disturbances = []
     for i, (t_ev, kind, text) in enumerate(evs):
-        if kind in DISTURBANCE_KINDS:
+        # an event at the scenario start acts during the run-up: no dip to measure
+        if kind in DISTURBANCE_KINDS and t_ev > 0.0:
             t_next = next((e[0] for e in evs[i + 1 :] if e[0] > t_ev), math.inf)
             # the switch also ends a response: after it another controller acts
             if switch["switch_time_s"] is not None and switch["switch_time_s"] > t_ev:
                 t_next = min(t_next, switch["switch_time_s"])
             disturbances.append(_disturbance(cols, t_ev, t_next, kind, text, s))
-    load_step = next((d for d in disturbances if d["kind"] == "load"), None)
+    # a load that acts from t = 0 (friction, a table) is no step on a running drive
+    loads = [d for d in disturbances if d["kind"] == "load"]
+    load_step = next((d for d in loads if d["t_s"] > 0.0), loads[0] if loads else None)
 
     wall = _num(meta.get("wall_time"))
     sim = _num(meta.get("sim_time"))
@@ -524,9 +537,10 @@ def _summary_rows(k: Mapping[str, Any]) -> list[tuple[str, str]]:
         ("scenario / preset", f"{k['run']['scenario'] or '-'} / {k['run']['preset'] or '-'}"),
         ("bus / mode", f"{k['run']['bus'] or '-'} / {k['run']['mode'] or '-'}"),
         ("first fault start", _fmt(det["first_fault_start_s"], "s")),
+        ("speed-fault onset", _fmt(det["speed_fault_start_s"], "s")),
         ("alarms (rising edges)", _fmt(len(det["alarm_times_s"]) if det["alarm_times_s"] is not None else None)),
         ("false alarms", _fmt(det["false_alarms"])),
-        ("first alarm after fault", _fmt(det["first_alarm_after_fault_s"], "s")),
+        ("first alarm after onset", _fmt(det["first_alarm_after_fault_s"], "s")),
         ("detection delay", _fmt(det["detection_delay_s"], "s")),
         ("switch K1->K2", _fmt(sw["switch_time_s"], "s")),
         ("switch delay after alarm", _fmt(sw["switch_delay_after_alarm_s"], "s")),

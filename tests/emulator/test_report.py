@@ -241,3 +241,20 @@ def test_premagnetisation_rows_and_unfilled_rows():
     assert [e["kind"] for e in k["steady_state"]].count("end") == 1
     assert k["load_step"]["dip_rpm"] == pytest.approx(100.0, abs=1.0)
     assert k["detection"]["false_alarms"] == 1
+
+
+def test_detection_delay_counts_from_the_speed_fault():
+    events = [
+        Ev(0.0, "load", "speed-proportional load 0.001 N·m·s/rad"),
+        *EVENTS[:2],
+        Ev(8.0, "fault_start", "cur: bias on PhaseCurrents.Ia (bias=0.1)"),
+        Ev(10.0, "fault_start", "enc: noise on EncoderFeedback.Speed (sigma=10)"),
+    ]
+    k = compute_kpis(synthetic_trace(), events, META, SETTINGS)
+    det = k["detection"]
+    assert det["first_fault_start_s"] == 8.0 and det["speed_fault_start_s"] == 10.0
+    assert det["false_alarms"] == 1  # the 3 s pulse; the 10.2 s alarm is after a fault
+    assert det["detection_delay_s"] == pytest.approx(0.2, abs=1.5e-3)
+    # the load from t = 0 is not the load step, and no disturbance
+    assert k["load_step"]["t_s"] == 1.0
+    assert [d["t_s"] for d in k["disturbances"]] == [1.0, 6.0]
