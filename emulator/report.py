@@ -599,6 +599,11 @@ def kpi_table(kpis: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _cell(text: str) -> str:
+    """Text safe inside a markdown table cell."""
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
 def _markdown(kpis: Mapping[str, Any], plots: Sequence[Path]) -> str:
     k = kpis
     s = k["settings"]
@@ -606,7 +611,7 @@ def _markdown(kpis: Mapping[str, Any], plots: Sequence[Path]) -> str:
     md += ["## Summary", "", "| KPI | value |", "|---|---|"]
     md += [f"| {a} | {b} |" for a, b in _summary_rows(k)]
     md += ["", "## Events", "", "| t (s) | kind | text |", "|---|---|---|"]
-    md += [f"| {e['t_s']:.3f} | {e['kind']} | {e['text']} |" for e in k["events"]]
+    md += [f"| {e['t_s']:.3f} | {e['kind']} | {_cell(e['text'])} |" for e in k["events"]]
     if k["detection"]["alarm_times_s"]:
         md += ["", "Alarm rising edges (s): " + ", ".join(f"{x:.3f}" for x in k["detection"]["alarm_times_s"][:50])]
     md += ["", "## Disturbance responses", ""]

@@ -40,6 +40,9 @@ APPLICATION_ID = "drive_hil_bench"
 #: entity path of the event text log
 EVENTS_ENTITY = "events"
 
+#: trace columns that are timelines, not series
+INDEX_COLUMNS = frozenset({"t", "period"})
+
 #: rad/s -> rpm
 RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
 
@@ -327,6 +330,8 @@ class TraceLogger:
         import rerun as rr
 
         for name, values in cols.items():
+            if name in INDEX_COLUMNS:
+                continue  # a whole trace row may be passed: its index is the timeline
             ent = entity_for(name)
             if ent.path not in self._styled:
                 # the legend name is static: sent once per entity

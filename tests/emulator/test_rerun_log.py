@@ -35,7 +35,7 @@ def test_rows_blocks_and_events_round_trip(tmp_path):
     speed = 100.0 + np.sin(t)  # rad/s
     with TraceLogger(f"save:{path}", "rec-42", "ecu", flush_every=1000) as log:
         for k in range(N):
-            row = {"speed_ref": 100.0, "speed_meas": speed[k], "alarm": float(k >= 2000)}
+            row = {"t": t[k], "speed_ref": 100.0, "speed_meas": speed[k], "alarm": float(k >= 2000)}
             if k % 2 == 0:
                 row["extra"] = float(k)  # a column present in every other row only
             log.log_row(t[k], row, period=k)
@@ -47,7 +47,7 @@ def test_rows_blocks_and_events_round_trip(tmp_path):
     assert rec.recording_id == "rec-42"
     assert rec.has_blueprint
     s = rec.scalars
-    assert {"speed/ref", "speed/meas", "residual/alarm", "signals/extra", "torque/ref"} <= set(s)
+    assert set(s) == {"speed/ref", "speed/meas", "residual/alarm", "signals/extra", "torque/ref"}
     meas = s["speed/meas"]
     assert len(meas.t) == N
     np.testing.assert_allclose(meas.t, t, atol=1e-9)
