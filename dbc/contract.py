@@ -74,6 +74,10 @@ class FrameStatus(enum.Enum):
     OUT_OF_RANGE = "out_of_range"
     DECODE_ERROR = "decode_error"
 
+    # Members are singletons, so identity hashing is correct; Enum's own
+    # __hash__ is Python code and showed up in the per-frame profile.
+    __hash__ = object.__hash__
+
 
 _USABLE = frozenset((FrameStatus.OK, FrameStatus.OK_SOME_LOST))
 _P01_TO_STATUS = {
@@ -206,12 +210,18 @@ class _Codec:
     crc_start: int  # CRC register after the two data-ID bytes, -1 if unprotected
     crc_name: str
     counter_name: str
-    counter_mask: int  # bits of byte 1 that are not the counter
-    # short name -> (full name, scale, offset, raw_min, raw_max) for packing
-    pack_table: Mapping[str, tuple[str, float, float, float, float]]
-    # (full name, short name, scale, offset, raw_min, raw_max, choices) for unpacking
-    unpack_table: tuple[tuple[str, str, float, float, int, int, frozenset[int]], ...]
+    # True if every signal is a little-endian integer and nothing is
+    # multiplexed: then the payload is one little-endian int and a signal is
+    # a shift and a mask, which is several times cheaper than a call into
+    # cantools.  Otherwise cantools' codec packs the raw values.
+    shift_codec: bool
+    # short name -> (full name, scale, offset, raw_min, raw_max, start, mask, clear)
+    pack_table: Mapping[str, tuple[str, float, float, float, float, int, int, int]]
+    # (short name, scale, offset, raw_min, raw_max, choices, start, mask, sign bit)
+    unpack_table: tuple[tuple[str, float, float, int, int, frozenset[int], int, int, int], ...]
+    full_names: tuple[str, ...]  # DBC names in unpack_table order
     raw_defaults: Mapping[str, int]
+    default_word: int  # raw_defaults packed (shift codec only)
 
 
 def default_dbc_path() -> Path:
@@ -307,26 +317,56 @@ def _codec(db: Any, message: Any) -> _Codec:
         comment=message.comment or "",
     )
     # The E2E fields are written by the transmitter itself, never by callers.
-    pack_table = {
-        s.name: (s.full_name, s.scale, s.offset, float(s.raw_min), float(s.raw_max))
-        for s in signals
-        if s.full_name not in (crc_name, counter_name)
-    }
-    unpack_table = tuple(
-        (s.full_name, s.name, s.scale, s.offset, s.raw_min, s.raw_max, s.choices) for s in signals
-    )
-    raw_defaults = {s.full_name: round((s.initial - s.offset) / s.scale) for s in signals}
+    layout = {s.name: s for s in message.signals}
+    shift_codec = not message.is_multiplexed() and all(
+        sig.byte_order == "little_endian" for sig in message.signals)
+    pack_table = {}
+    unpack_rows = []
+    raw_defaults = {}
+    default_word = 0
+    for s in signals:
+        sig = layout[s.full_name]
+        mask = (1 << sig.length) - 1
+        start = sig.start if shift_codec else 0
+        sign = 1 << (sig.length - 1) if sig.is_signed else 0
+        raw_default = round((s.initial - s.offset) / s.scale)
+        raw_defaults[s.full_name] = raw_default
+        default_word |= (raw_default & mask) << start
+        if s.full_name not in (crc_name, counter_name):
+            clear = ((1 << (8 * message.length)) - 1) ^ (mask << start)
+            pack_table[s.name] = (s.full_name, s.scale, s.offset, float(s.raw_min),
+                                  float(s.raw_max), start, mask, clear)
+        unpack_rows.append((s.name, s.scale, s.offset, s.raw_min, s.raw_max, s.choices,
+                            start, mask, sign))
     return _Codec(
         spec=spec,
         message=message,
         crc_start=crc_start,
         crc_name=crc_name,
         counter_name=counter_name,
-        counter_mask=0xF0,
+        shift_codec=shift_codec,
         pack_table=pack_table,
-        unpack_table=unpack_table,
+        unpack_table=tuple(unpack_rows),
+        full_names=tuple(s.full_name for s in signals),
         raw_defaults=raw_defaults,
+        default_word=default_word if shift_codec else 0,
     )
+
+
+def _unpack_raw(codec: _Codec, data: bytes) -> list[int]:
+    """Raw signal values of a payload of the right length, in DBC signal order."""
+    if codec.shift_codec:
+        word = int.from_bytes(data, "little")
+        out = []
+        for row in codec.unpack_table:
+            r = (word >> row[6]) & row[7]
+            sign = row[8]
+            if sign and r & sign:
+                r -= row[7] + 1
+            out.append(r)
+        return out
+    raw = codec.message.decode(data, decode_choices=False, scaling=False)
+    return [raw[full] for full in codec.full_names]
 
 
 def _id_key(frame_id: int, is_extended: bool) -> int:
@@ -449,10 +489,10 @@ class WireContract:
                 f"{codec.spec.name}: {len(data)} data bytes instead of {codec.spec.length}"
             )
         try:
-            raw = codec.message.decode(bytes(data), decode_choices=False, scaling=False)
+            raw = _unpack_raw(codec, bytes(data))
         except Exception as exc:  # cantools/bitstruct raise several types for junk
             raise DecodeError(f"{codec.spec.name}: {exc}") from exc
-        return {short: raw[full] * k + o for full, short, k, o, _, _, _ in codec.unpack_table}
+        return {row[0]: r * row[1] + row[2] for r, row in zip(raw, codec.unpack_table)}
 
 
 def load_contract(path: str | Path | None = None) -> WireContract:
@@ -518,11 +558,13 @@ class Transmitter:
     def pack_data(self, values: Mapping[str, float], counter: int | None = None) -> bytearray:
         """Payload bytes of :meth:`pack` (same rules), without a ``can.Message``."""
         codec = self._codec
-        raw = dict(codec.raw_defaults)
         table = codec.pack_table
+        shift = codec.shift_codec
+        word = codec.default_word
+        raw = None if shift else dict(codec.raw_defaults)
         for short, value in values.items():
             try:
-                full, scale, offset, lo, hi = table[short]
+                full, scale, offset, lo, hi, start, mask, clear = table[short]
             except KeyError:
                 raise EncodeError(self._unknown(short)) from None
             r = (value - offset) / scale
@@ -534,11 +576,20 @@ class Transmitter:
                 self.clamped += 1
             elif r != r:  # NaN: no nearer limit to clamp to
                 raise EncodeError(f"{self.name}.{short}: value is NaN")
-            raw[full] = round(r)
-        if codec.crc_start < 0:
-            if counter is not None:
-                raise EncodeError(f"{self.name} has no alive counter (not E2E protected)")
-            return bytearray(self._encode(raw, scaling=False, strict=False))
+            if shift:
+                word = (word & clear) | ((round(r) & mask) << start)
+            else:
+                raw[full] = round(r)
+        if codec.crc_start >= 0:
+            return self._protect(word, raw, counter)
+        if counter is not None:
+            raise EncodeError(f"{self.name} has no alive counter (not E2E protected)")
+        if shift:
+            return bytearray(word.to_bytes(self._length, "little"))
+        return bytearray(self._encode(raw, scaling=False, strict=False))
+
+    def _protect(self, word: int, raw: dict[str, int] | None, counter: int | None) -> bytearray:
+        codec = self._codec
         if counter is None:
             counter = self._next
             # Only the internal sequence advances the internal counter; a
@@ -548,7 +599,10 @@ class Transmitter:
         elif not 0 <= counter <= 15:
             raise EncodeError(f"{self.name}: forced counter must be 0..15, got {counter}")
         self._last = counter
-        data = bytearray(self._encode(raw, scaling=False, strict=False))
+        if raw is None:
+            data = bytearray(word.to_bytes(self._length, "little"))
+        else:
+            data = bytearray(self._encode(raw, scaling=False, strict=False))
         data[1] = (data[1] & 0xF0) | counter
         crc = codec.crc_start
         table_crc = CRC8_TABLE
@@ -646,8 +700,8 @@ class Receiver:
             if msg.is_error_frame or msg.is_remote_frame:
                 name = self.name_of_msg(msg)
                 return self._result(name, FrameStatus.DECODE_ERROR, ts, "error or remote frame")
-            key = _id_key(msg.arbitration_id, msg.is_extended_id)
-            entry = self._by_id.get(key)
+            entry = self._by_id.get(
+                msg.arbitration_id | (0x8000_0000 if msg.is_extended_id else 0))
             if entry is None:
                 kind = "extended" if msg.is_extended_id else "standard"
                 return self._result(None, FrameStatus.UNKNOWN_ID, ts,
@@ -684,14 +738,24 @@ class Receiver:
                                         f"counter {counter} jumped by {delta} (resynchronised)")
                 elif p01 is P01Status.INITIAL:
                     detail = "initial"
-            raw = codec.message.decode(data, decode_choices=False, scaling=False)
             values = {}
             bad = None
-            for full, short, k, o, lo, hi, choices in codec.unpack_table:
-                r = raw[full]
-                if r < lo or r > hi or (choices and r not in choices):
-                    bad = f"{short} raw {r} outside [{lo}, {hi}]" if bad is None else bad
-                values[short] = r * k + o
+            if codec.shift_codec:
+                # fused unpack + range check: this is the per-frame hot path
+                word = int.from_bytes(data, "little")
+                for short, k, o, lo, hi, choices, start, mask, sign in codec.unpack_table:
+                    r = (word >> start) & mask
+                    if sign and r & sign:
+                        r -= mask + 1
+                    if r < lo or r > hi or (choices and r not in choices):
+                        bad = bad or f"{short} raw {r} outside [{lo}, {hi}] or its value table"
+                    values[short] = r * k + o
+            else:
+                raw = _unpack_raw(codec, data)
+                for r, (short, k, o, lo, hi, choices, _, _, _) in zip(raw, codec.unpack_table):
+                    if r < lo or r > hi or (choices and r not in choices):
+                        bad = bad or f"{short} raw {r} outside [{lo}, {hi}] or its value table"
+                    values[short] = r * k + o
             if bad is not None:
                 return self._result(name, FrameStatus.OUT_OF_RANGE, ts, bad, values)
             return self._result(name, status, ts, detail, values)
