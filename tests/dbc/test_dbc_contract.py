@@ -356,3 +356,53 @@ def test_decode_for_analysis(wc) -> None:
         wc.decode(can.Message(arbitration_id=0x91, data=bytes(3), is_extended_id=False))
     with pytest.raises(ValueError):
         wc.decode(can.Message(arbitration_id=0x91, data=bytes(9), is_extended_id=False))
+
+
+# --- the shift/mask codec against cantools' own bit layout ------------------------
+
+
+def test_decode_matches_cantools_on_random_payloads(wc, db) -> None:
+    rng = random.Random(4)
+    for name in wc.message_names:
+        ref = db.get_message_by_name(name)
+        for _ in range(200):
+            data = bytes(rng.randrange(256) for _ in range(ref.length))
+            ours = wc.decode(can.Message(arbitration_id=ref.frame_id, is_extended_id=False,
+                                         data=data))
+            theirs = ref.decode(data, decode_choices=False)
+            assert ours == pytest.approx({k[len(name) + 1:]: v for k, v in theirs.items()})
+
+
+BIG_ENDIAN_DBC = """VERSION ""
+NS_ :
+BS_:
+BU_: A B
+BO_ 291 Motorola: 8 A
+ SG_ Motorola_CRC : 0|8@1+ (1,0) [0|255] "" B
+ SG_ Motorola_Counter : 8|4@1+ (1,0) [0|14] "" B
+ SG_ Motorola_Value : 23|16@0- (0.5,-10) [-100|100] "V" B
+BA_DEF_ BO_ "E2E_DataID" INT 0 65535;
+BA_DEF_ BO_ "E2E_Profile" STRING ;
+BA_DEF_DEF_ "E2E_DataID" 0;
+BA_DEF_DEF_ "E2E_Profile" "";
+BA_ "E2E_DataID" BO_ 291 77;
+BA_ "E2E_Profile" BO_ 291 "P01";
+"""
+
+
+def test_big_endian_messages_use_the_cantools_codec(tmp_path) -> None:
+    path = tmp_path / "motorola.dbc"
+    path.write_text(BIG_ENDIAN_DBC)
+    wc = load_contract(path)
+    ref = cantools.database.load_file(str(path)).get_message_by_name("Motorola")
+    tx = wc.transmitter("Motorola")
+    rx = wc.receiver()
+    for k, value in enumerate((-100.0, -10.0, 0.5, 42.0, 99.5, 150.0)):
+        msg = tx.pack({"Value": value})
+        assert e2e.p01.e2e_p01_check(bytearray(msg.data), 77)
+        expected = min(value, 100.0)
+        assert ref.decode(bytes(msg.data))["Motorola_Value"] == pytest.approx(expected)
+        res = rx.check(msg)
+        assert res.status is FrameStatus.OK and res.values["Value"] == pytest.approx(expected)
+        assert res.values["Counter"] == k
+    assert tx.clamped == 1
