@@ -1,0 +1,459 @@
+"""``drive-emulator bench``: a scenario end to end, with its report, bus log and Rerun recording.
+
+The bench plays the BENCH node (set-points from the scenario), runs the plant
+node and drives an ECU:
+
+* SocketCAN ``vcan0`` when it exists: the ECU is a ``drive-ecu run`` child
+  process, started, watched and stopped by the bench;
+* otherwise (the embedded default) both nodes in this process on python-can's
+  ``virtual`` interface, in lockstep;
+* any other python-can bus named with ``--bus`` (the ECU as a child process,
+  unless the bus is ``virtual``).
+
+Outputs (``--out``, default ``runs/<scenario>-<time>/``): ``bus.log`` (every
+frame, candump format, written as the run goes), ``trace.parquet`` (one row per
+control period), ``report.json`` / ``report.md`` with PNG plots, ``run.rrd``
+when Rerun saves to a file. Whatever happens (the child exits, a node times
+out, Ctrl-C) the bench writes what it has and says what happened; the exit
+status is 0 only when the run completed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+from can.interfaces.virtual import VirtualBus
+
+from emulator.trace import ECU_COLUMNS, LOG_EPOCH, join_columns, write_parquet
+
+#: columns sent to Rerun (the report's plots)
+RERUN_COLUMNS = (
+    "speed_ref", "speed_true", "speed_meas", "torque_ref", "torque_true", "load_torque",
+    "isd_ref", "isq_ref", "isd", "isq", "flux_true", "flux_est", "residual", "residual_level",
+    "threshold", "alarm", "active_controller",
+)
+
+SETTLE_RERUN_EVERY = 1000  # periods per Rerun batch and progress line (1 s at 1 ms)
+
+
+@dataclass
+class BusChoice:
+    """Which bus the bench runs on, and why."""
+
+    spec: str
+    in_process: bool
+    why: str
+
+
+def choose_bus(requested: str | None) -> BusChoice:
+    """Pick the bus: the one asked for, else vcan0 when it exists, else the virtual bus."""
+    from dbc.busspec import parse_bus_spec, socketcan_available
+
+    if requested:
+        spec = parse_bus_spec(requested)
+        in_process = spec.interface == "virtual"
+        how = "both nodes in this process" if in_process else "ECU as a drive-ecu child process"
+        return BusChoice(requested, in_process, f"--bus {requested} given; {how}")
+    if socketcan_available("vcan0"):
+        return BusChoice("socketcan:vcan0", False,
+                         "SocketCAN vcan0 exists; ECU as a drive-ecu child process")
+    channel = f"bench-{uuid.uuid4().hex[:8]}"
+    return BusChoice(f"virtual:{channel}", True,
+                     "no SocketCAN vcan0 on this machine; both nodes in this process on "
+                     "python-can's virtual interface (embedded default)")
+
+
+class LockstepVirtualBus(VirtualBus):
+    """python-can's virtual bus, minus the deep copy of every frame per receiver.
+
+    ``VirtualBus.send`` deep-copies the message for each listener (about
+    20 us a frame, the largest single cost of an in-process lockstep run).
+    Neither node mutates a frame after sending it, so a constructor copy with
+    the receiver-side fields set does the same job.
+    """
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_if_open()
+        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+        for bus_queue in self.channel:
+            if bus_queue is self.queue and not self.receive_own_messages:
+                continue
+            bus_queue.put(can.Message(
+                timestamp=timestamp, arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data,
+                channel=self.channel_id, is_rx=bus_queue is not self.queue,
+                check=False,
+            ), block=True, timeout=timeout)
+
+
+class InProcessEcu:
+    """The ECU core behind its own bus end, serviced by the bench between periods.
+
+    It does what ``drive-ecu run --mode lockstep`` does in its own process:
+    collect frames, step on SimSync, send the answer (status frames before the
+    command pair, so that DriveFrame closes the period on the wire).
+    """
+
+    def __init__(self, core: Any, bus: can.BusABC, contract: Any) -> None:
+        self.core = core
+        self.bus = bus
+        self._sync_id = contract.frame_id("SimSync")
+        self._cmd_ids = {contract.frame_id("DriveCommand"), contract.frame_id("DriveFrame")}
+        self._pending: list[can.Message] = []
+        self.signals: list[tuple] = []
+
+    def service(self) -> None:
+        recv = self.bus.recv
+        while (msg := recv(0.0)) is not None:
+            if msg.arbitration_id != self._sync_id:
+                self._pending.append(msg)
+                continue
+            result = self.core.step(msg.timestamp, self._pending)
+            self._pending = []
+            frames = result.frames
+            ordered = [f for f in frames if f.arbitration_id not in self._cmd_ids]
+            ordered += [f for f in frames if f.arbitration_id in self._cmd_ids]
+            for f in ordered:
+                self.bus.send(f)
+            self.signals.append(result.signals)
+
+
+@dataclass
+class RunState:
+    """What the bench has collected so far (kept whatever stops the run)."""
+
+    truth: list[dict] = field(default_factory=list)
+    status: str = "running"
+    error: str | None = None
+    frames: int = 0
+
+
+class FrameLog:
+    """``bus.log`` (candump) plus an optional ``--record`` file, written as the run goes.
+
+    In lockstep every frame is stamped with the simulated time of its period
+    plus :data:`emulator.trace.LOG_EPOCH` (the trace's time base, shifted so
+    that pre-magnetisation is not negative); in realtime with the wall-clock
+    time the bus gave it. Frames the plant node sent are marked ``T``, frames
+    it received ``R``.
+    """
+
+    def __init__(self, paths: list[Path], channel: str, lockstep: bool) -> None:
+        self.writers = [can.Logger(str(p)) for p in paths]
+        self.channel = channel
+        self.lockstep = lockstep
+        self.count = 0
+
+    def __call__(self, msg: can.Message, t: float, is_rx: bool) -> None:
+        stamped = can.Message(
+            timestamp=t + LOG_EPOCH if self.lockstep else msg.timestamp, is_rx=is_rx,
+            arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
+            is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame,
+            dlc=msg.dlc, data=msg.data, channel=self.channel,
+        )
+        for w in self.writers:
+            w.on_message_received(stamped)
+        self.count += 1
+        if self.count % 5000 == 0:
+            self.flush()
+
+    def flush(self) -> None:
+        for w in self.writers:
+            file = getattr(w, "file", None)
+            if file is not None and not file.closed:
+                file.flush()
+
+    def close(self) -> None:
+        for w in self.writers:
+            w.stop()
+
+
+def _progress(t: float, duration: float, wall: float, sim_elapsed: float, stream) -> None:
+    rtf = sim_elapsed / wall if wall > 0 else math.inf
+    print(f"  t = {t:6.2f} s / {duration:.2f} s   real-time factor {rtf:5.1f}x", file=stream,
+          flush=True)
+
+
+def _ecu_events(columns: dict[str, np.ndarray]) -> list[Any]:
+    """Alarm, switch and safe-state events seen in the ECU's signals."""
+    from emulator.scenario import Event
+
+    t = columns["t"]
+    out = []
+
+    def edges(name: str, test) -> np.ndarray:
+        x = columns.get(name)
+        if x is None or len(x) < 2:
+            return np.array([], dtype=int)
+        flag = test(np.nan_to_num(x, nan=0.0))
+        return np.flatnonzero(flag[1:] & ~flag[:-1]) + 1
+
+    for i in edges("alarm", lambda a: a > 0.5):
+        out.append(Event(float(t[i]), "alarm", "FDI alarm raised"))
+    for i in edges("alarm", lambda a: a < 0.5):
+        out.append(Event(float(t[i]), "alarm_clear", "FDI alarm cleared"))
+    for i in edges("active_controller", lambda a: a > 1.5):
+        out.append(Event(float(t[i]), "switch", "switch to K2"))
+    for i in edges("active_controller", lambda a: (a > 0.5) & (a < 1.5)):
+        if i > 0 and columns["active_controller"][i - 1] > 1.5:
+            out.append(Event(float(t[i]), "switch", "switch back to K1"))
+    for i in edges("state", lambda a: np.abs(a - 3.0) < 0.5):
+        code = columns.get("fault_code", np.zeros_like(t))[i]
+        out.append(Event(float(t[i]), "safe_state", f"safe state (fault code {int(code)})"))
+    return out
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", required=True, help="scenario name or TOML file")
+    parser.add_argument("--preset", default="default", help="ECU preset name or TOML file")
+    parser.add_argument("--bus", help="bus spec INTERFACE:CHANNEL[,key=value...] "
+                        "(default: socketcan:vcan0 if it exists, else the in-process virtual bus)")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument("--out", help="output folder (default runs/<scenario>-<time>/)")
+    parser.add_argument("--rerun", default="save",
+                        help="spawn | save | save:PATH | connect[=URL] | off (default: save run.rrd)")
+    parser.add_argument("--record", help="also record the bus to this file (any python-can format)")
+    parser.add_argument("--timeout", type=float, default=2.0,
+                        help="lockstep: seconds to wait for the ECU's answer of a period")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def main(args: argparse.Namespace) -> int:
+    from dbc import BusSpecError, load_contract
+    from dbc.busload import bus_load
+    from controller.preset import PresetError, load_preset
+    from emulator.node import LockstepTimeout, PlantNode, run_lockstep, run_realtime, truth_row
+    from emulator.report import kpi_table, write_report
+    from emulator.scenario import ScenarioError, load_scenario
+
+    err = sys.stderr
+    contract = load_contract()
+    try:
+        scenario = load_scenario(args.scenario, contract)
+        preset = load_preset(args.preset)
+        choice = choose_bus(args.bus)
+    except (ScenarioError, PresetError, BusSpecError) as exc:
+        print(f"drive-emulator bench: {exc}", file=err)
+        return 2
+    if choice.in_process and args.mode == "realtime":
+        print("drive-emulator bench: realtime needs the ECU in its own process; "
+              "give a real bus with --bus (e.g. socketcan:vcan0)", file=err)
+        return 2
+
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{stamp}"
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"bench: scenario {scenario.name}, preset {args.preset}, {args.mode}", file=err)
+    print(f"bench: bus {choice.spec}: {choice.why}", file=err)
+    print(f"bench: output {out}/", file=err)
+
+    recording_id = f"{scenario.name}-{stamp}-{uuid.uuid4().hex[:6]}"
+    sink = args.rerun
+    if sink == "save":
+        sink = f"save:{out / 'run.rrd'}"
+
+    lockstep = args.mode == "lockstep"
+    log_paths = [out / "bus.log"] + ([Path(args.record)] if args.record else [])
+    try:
+        frame_log = FrameLog(log_paths, "vcan0" if not choice.in_process else "virtual", lockstep)
+    except (ValueError, OSError) as exc:
+        print(f"drive-emulator bench: cannot record the bus: {exc}", file=err)
+        return 2
+
+    from emulator.rerun_log import TraceLogger
+
+    rerun = TraceLogger(sink, recording_id, node="emulator", flush_every=SETTLE_RERUN_EVERY)
+    for ev in scenario.events():
+        rerun.event(ev.t, ev.text)
+
+    node = PlantNode(scenario, contract)
+    state = RunState()
+    truth_rows = state.truth
+    wall0 = time.perf_counter()
+    sim0 = scenario.time_of(0)
+    ecu_proc: subprocess.Popen | None = None
+    ecu: InProcessEcu | None = None
+    ecu_trace_path = out / "ecu-trace.parquet"
+    stopping = {"flag": False}
+
+    def on_period(rec) -> None:
+        truth_rows.append(truth_row(rec))
+        if rec.k % SETTLE_RERUN_EVERY == SETTLE_RERUN_EVERY - 1:
+            if not args.quiet:
+                _progress(rec.t, scenario.duration, time.perf_counter() - wall0, rec.t - sim0, err)
+            if rerun.enabled:
+                _rerun_block(rerun, truth_rows[-SETTLE_RERUN_EVERY:],
+                             ecu.signals[-SETTLE_RERUN_EVERY:] if ecu else None)
+
+    def should_stop() -> bool:
+        if stopping["flag"]:
+            return True
+        if ecu_proc is not None and ecu_proc.poll() is not None:
+            state.error = f"the ECU process exited with status {ecu_proc.returncode}"
+            return True
+        return False
+
+    previous_sigterm = signal.signal(signal.SIGTERM, lambda *_: stopping.update(flag=True))
+    emu_bus = ecu_bus = None
+    try:
+        if choice.in_process:
+            from controller.core import EcuCore
+            from dbc.busspec import parse_bus_spec
+
+            channel = parse_bus_spec(choice.spec).channel
+            emu_bus = LockstepVirtualBus(channel=channel, preserve_timestamps=True)
+            ecu_bus = LockstepVirtualBus(channel=channel, preserve_timestamps=True)
+            ecu = InProcessEcu(EcuCore(preset, contract, scenario.control_period), ecu_bus, contract)
+            run_lockstep(node, emu_bus, ecu_service=ecu.service, on_period=on_period,
+                         on_frame=frame_log, timeout=args.timeout, should_stop=should_stop)
+        else:
+            from dbc.busspec import open_bus
+
+            emu_bus = open_bus(choice.spec)
+            cmd = [sys.executable, "-m", "controller", "run", "--bus", choice.spec,
+                   "--preset", args.preset, "--mode", args.mode,
+                   "--t0", repr(scenario.time_of(0)), "--period", repr(scenario.control_period),
+                   "--trace", str(ecu_trace_path)]
+            print(f"bench: starting ECU: {' '.join(cmd[1:])}", file=err)
+            ecu_proc = subprocess.Popen(cmd)
+            if lockstep:
+                run_lockstep(node, emu_bus, on_period=on_period, on_frame=frame_log,
+                             timeout=args.timeout, should_stop=should_stop)
+            else:
+                run_realtime(node, emu_bus, on_period=on_period, on_frame=frame_log,
+                             should_stop=should_stop)
+        if state.error is None and stopping["flag"]:
+            state.error = "stopped by SIGTERM"
+    except LockstepTimeout as exc:
+        state.error = str(exc)
+    except KeyboardInterrupt:
+        state.error = "interrupted (Ctrl-C)"
+    finally:
+        signal.signal(signal.SIGTERM, previous_sigterm)
+        frame_log.close()
+        if ecu_proc is not None:
+            _stop_child(ecu_proc, err)
+        for b in (emu_bus, ecu_bus):
+            if b is not None:
+                b.shutdown()
+    wall = time.perf_counter() - wall0
+    state.status = "completed" if state.error is None and node.done else "incomplete"
+
+    # --- outputs: whatever the run got to ---------------------------------
+    if ecu is not None:
+        ecu_rows: Any = ecu.signals
+    else:
+        ecu_rows = _read_ecu_trace(ecu_trace_path, err)
+    cols = join_columns(truth_rows, ecu_rows)
+    write_parquet(cols, out / "trace.parquet")
+    events = sorted(list(scenario.events()) + _ecu_events(cols), key=lambda e: e.t)
+    for ev in _ecu_events(cols):
+        rerun.event(ev.t, ev.text, "WARN")
+    if rerun.enabled and len(truth_rows) % SETTLE_RERUN_EVERY:
+        tail = len(truth_rows) % SETTLE_RERUN_EVERY
+        _rerun_block(rerun, truth_rows[-tail:], ecu.signals[-tail:] if ecu else None)
+    rerun.close()
+
+    sim = len(truth_rows) * scenario.control_period
+    core = ecu.core if ecu is not None else None
+    meta = {
+        "scenario": scenario.name, "preset": args.preset, "bus": choice.spec,
+        "bus_choice": choice.why, "mode": args.mode, "status": state.status,
+        "error": state.error, "wall_time": wall, "simulated_time": sim,
+        "real_time_factor": sim / wall if wall > 0 else None,
+        "frames_logged": frame_log.count,
+        "e2e_errors": _rejects(core),
+        "emulator_commands": {"received": node.stats.received, "rejected": node.stats.rejected,
+                              "held": node.stats.held, "late": node.stats.late,
+                              "overruns": node.stats.overruns},
+        "bus_load": {label: bus_load(contract, rate, scenario.control_period).drive_load
+                     for label, rate in (("500k", 500e3), ("1M", 1e6))},
+        "limits": _limit_counts(truth_rows, node),
+        "clamped_on_send": node.injector.clamped,
+    }
+    files = write_report(out, cols, events, meta)
+    print(kpi_table(_load_json(files.json)), file=sys.stdout)
+    print(f"bench: {state.status}: {len(truth_rows)} periods ({sim:.2f} s simulated) "
+          f"in {wall:.1f} s wall, real-time factor {meta['real_time_factor'] or 0:.1f}x", file=err)
+    print(f"bench: wrote {out}/ (bus.log, trace.parquet, report.md, report.json"
+          f"{', run.rrd' if sink.startswith('save:') else ''})", file=err)
+    if state.error:
+        print(f"bench: stopped early: {state.error}", file=err)
+        return 1
+    return 0
+
+
+def _rerun_block(rerun, truth_rows: list[dict], ecu_rows: list | None) -> None:
+    cols = join_columns(truth_rows, ecu_rows if ecu_rows is not None else [])
+    rerun.log_block(cols["t"], {c: cols[c] for c in RERUN_COLUMNS if c in cols},
+                    period=cols["period"].astype(np.int64))
+
+
+def _stop_child(proc: subprocess.Popen, err) -> None:
+    """Ask the ECU child to stop (SIGTERM), then insist."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            print("bench: the ECU did not stop within 30 s; killing it", file=err)
+            proc.kill()
+            proc.wait()
+    print(f"bench: ECU process exited with status {proc.returncode}", file=err)
+
+
+def _read_ecu_trace(path: Path, err) -> dict[int, dict]:
+    """The ECU child's signals by period, from its --trace file."""
+    if not path.exists():
+        print(f"bench: the ECU wrote no trace ({path.name}); ECU columns are empty", file=err)
+        return {}
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path).to_pydict()
+    periods = table.get("period")
+    if periods is None:
+        return {}
+    names = [n for n in table if n in ECU_COLUMNS]
+    return {int(k): {n: table[n][i] for n in names} for i, k in enumerate(periods)}
+
+
+def _rejects(core) -> dict[str, int] | None:
+    if core is None:
+        return None
+    r = core.rejects
+    return {name: getattr(r, name) for name in
+            ("wrong_crc", "repeated", "wrong_sequence", "wrong_length", "unknown_id",
+             "out_of_range", "decode_error")}
+
+
+def _limit_counts(truth_rows: list[dict], node) -> dict[str, Any]:
+    if not truth_rows:
+        return {}
+    v = np.array([r["v_limit_active"] for r in truth_rows])
+    i = np.array([r["i_limit_active"] for r in truth_rows])
+    t = np.array([r["t"] for r in truth_rows])
+    return {
+        "voltage_limit_periods": int(np.count_nonzero(v > 0)),
+        "current_limit_periods": int(np.count_nonzero(i > 0)),
+        "voltage_limit_first_t": float(t[np.argmax(v > 0)]) if np.any(v > 0) else None,
+        "current_limit_first_t": float(t[np.argmax(i > 0)]) if np.any(i > 0) else None,
+    }
+
+
+def _load_json(path: Path) -> dict:
+    import json
+
+    return json.loads(Path(path).read_text())

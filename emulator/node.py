@@ -1,0 +1,426 @@
+"""The plant node: the emulator's side of the bus, in lockstep or in real time.
+
+:class:`PlantNode` is the period logic without a bus: it packs the frames of
+period k (feedback with the scenario's faults, the bench set-points, the
+lockstep ``SimSync`` marker), takes the ECU's command frames and integrates
+the plant to k+1. :func:`run_lockstep` and :func:`run_realtime` move those
+frames over any python-can bus. ``drive-emulator run`` is this node on its
+own; ``drive-emulator bench`` (emulator/bench.py) adds the ECU and the outputs.
+
+Lockstep protocol over a bus (docs/architecture.md): the emulator sends
+EncoderFeedback, PhaseCurrents, every 10th period BenchSetpoint, then SimSync(k);
+the ECU steps on SimSync and answers with its status frames and, last,
+DriveCommand and DriveFrame of period k; the emulator integrates once both
+command frames of the period are in (or, if one failed its checks, with the
+last good command held). Before period 0 the emulator waits for the ECU's
+first frame (it sends EcuStatus when it starts), so that no frame is sent to
+an ECU that is not listening yet.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import can
+
+from dbc import FrameStatus, WireContract
+from emulator.fault_injection import FaultInjector
+from emulator.plant import DrivePlant, Measurements, TruthSample
+from emulator.power_stage import CurrentCommand
+from emulator.scenario import Scenario
+
+#: BenchSetpoint cycle, in control periods (GenMsgCycleTime 10 ms at Ts = 1 ms)
+SETPOINT_EVERY = 10
+
+_CONTROLLER_MODES = {"FTC": 0, "FORCE_K1": 1, "FORCE_K2": 2}
+
+
+class LockstepTimeout(TimeoutError):
+    """The ECU did not answer within the configured time."""
+
+
+@dataclass
+class CommandStats:
+    """What the plant node saw of the ECU's command frames.
+
+    Attributes
+    ----------
+    received : int
+        Command frames that passed the checks.
+    rejected : dict
+        Command frames dropped, by :class:`dbc.FrameStatus` name.
+    held : int
+        Periods integrated with the previous command held (a command frame
+        of the period missing or rejected).
+    late : int
+        Realtime only: periods whose command did not arrive by the period end.
+    overruns : int
+        Realtime only: periods whose own computation overran the period.
+    """
+
+    received: int = 0
+    rejected: dict[str, int] = field(default_factory=dict)
+    held: int = 0
+    late: int = 0
+    overruns: int = 0
+
+
+class PlantNode:
+    """Period logic of the emulator, independent of how frames travel.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run.
+    contract : dbc.WireContract
+        The wire contract.
+    max_delta_counter : int
+        Largest alive-counter jump accepted on the command frames.
+    """
+
+    def __init__(self, scenario: Scenario, contract: WireContract, max_delta_counter: int = 2) -> None:
+        self.scenario = scenario
+        self.contract = contract
+        self.plant: DrivePlant = scenario.plant()
+        self.injector = FaultInjector.from_scenario(scenario, contract)
+        self.rx = contract.receiver(max_delta_counter=max_delta_counter)
+        self._setpoint_tx = contract.transmitter("BenchSetpoint")
+        self._sync_tx = contract.transmitter("SimSync")
+        self._ids = {contract.frame_id(n): n for n in ("DriveCommand", "DriveFrame")}
+        self.k = 0
+        self.n_periods = scenario.period_count
+        self.command = CurrentCommand(enable=False)
+        self.stats = CommandStats()
+        self.measurements: Measurements | None = None
+        self._cmd: dict[str, float] | None = None
+        self._frame: dict[str, float] | None = None
+        self.torque_ref = math.nan
+        self.flux_ref_cmd = math.nan
+
+    @property
+    def t(self) -> float:
+        """Scenario time of the present period, s."""
+        return self.scenario.time_of(self.k)
+
+    @property
+    def done(self) -> bool:
+        return self.k >= self.n_periods
+
+    def outgoing(self) -> list[can.Message]:
+        """The frames of period k: feedback (faults applied) and set-points."""
+        t = self.t
+        self.measurements = self.plant.sample()
+        frames = self.injector.frames(self.k, t, self.measurements)
+        if self.k % SETPOINT_EVERY == 0:
+            frames.append(self.setpoint_frame(t))
+        return frames
+
+    def setpoint_frame(self, t: float) -> can.Message:
+        """BenchSetpoint at time *t*: the scenario's set-points (the node plays BENCH)."""
+        sp = self.scenario.setpoints
+        return self._setpoint_tx.pack({
+            "SpeedRef": sp.speed_ref_at(t),
+            "FluxRef": sp.flux_ref,
+            "Enable": 1,
+            "ResetSafeState": 0,
+            "ControllerMode": _CONTROLLER_MODES[sp.controller_mode],
+            "FdiEnable": int(sp.fdi_enable),
+        }, timestamp=t)
+
+    def sync_frame(self) -> can.Message:
+        """SimSync(k): lockstep marker that period k's frames are all sent."""
+        return self._sync_tx.pack({"Period": self.k}, timestamp=self.t)
+
+    def accept(self, msg: can.Message) -> bool:
+        """Take one received frame; True once both command frames of the period are in."""
+        name = self._ids.get(msg.arbitration_id)
+        if name is None:
+            return False  # other ECU traffic (status frames) is for the bench, not the plant
+        res = self.rx.check(msg)
+        if not res.usable:
+            key = res.status.name
+            self.stats.rejected[key] = self.stats.rejected.get(key, 0) + 1
+            # a rejected DriveFrame still ends the period: the ECU sends it last
+            return name == "DriveFrame"
+        self.stats.received += 1
+        if name == "DriveCommand":
+            self._cmd = res.values
+            return False
+        self._frame = res.values
+        return True
+
+    def advance(self) -> TruthSample:
+        """Integrate to the next period with the command of this one (last good held)."""
+        cmd, frame = self._cmd, self._frame
+        if cmd is not None and frame is not None:
+            self.command = CurrentCommand(
+                isd_ref=cmd["IsdRef"], isq_ref=cmd["IsqRef"], theta=cmd["Theta"],
+                omega_frame=frame["OmegaFrame"], enable=bool(cmd["Enable"]),
+            )
+            self.torque_ref = frame["TorqueRef"]
+            self.flux_ref_cmd = frame["FluxRef"]
+        else:
+            self.stats.held += 1
+            # hold the frame rotating: the reference keeps turning at the last rate
+            c = self.command
+            self.command = CurrentCommand(
+                c.isd_ref, c.isq_ref,
+                (c.theta + c.omega_frame * self.scenario.control_period) % (2 * math.pi),
+                c.omega_frame, c.enable,
+            )
+        self._cmd = self._frame = None
+        truth = self.plant.advance(self.command)
+        self.k += 1
+        return truth
+
+    def no_command(self) -> None:
+        """Realtime: the period ended without a complete command."""
+        self.stats.late += 1
+
+
+@dataclass(frozen=True)
+class PeriodRecord:
+    """What one lockstep period produced, for the bench's trace and logs."""
+
+    k: int
+    t: float
+    sent: list[can.Message]
+    received: list[can.Message]
+    measurements: Measurements
+    truth: TruthSample
+    j: float
+    f_v: float
+
+
+#: ``on_frame(msg, t, is_rx)``: every frame sent (is_rx False) or received, with its period's time
+FrameSink = Callable[[can.Message, float, bool], None]
+
+
+def run_lockstep(
+    node: PlantNode,
+    bus: can.BusABC,
+    *,
+    ecu_service: Callable[[], None] | None = None,
+    on_period: Callable[[PeriodRecord], None] | None = None,
+    on_frame: FrameSink | None = None,
+    timeout: float = 2.0,
+    startup_timeout: float = 60.0,
+    send_sync: bool = True,
+    should_stop: Callable[[], bool] | None = None,
+) -> None:
+    """Run *node* to the end of its scenario in lockstep over *bus*.
+
+    Parameters
+    ----------
+    node : PlantNode
+        The plant node.
+    bus : can.BusABC
+        The bus the ECU listens on.
+    ecu_service : callable, optional
+        In-process ECU: called after the period's frames are sent, so that
+        the ECU can drain its own bus and answer (one process, virtual bus).
+        ``None`` for an ECU in another process; then the node first waits up
+        to *startup_timeout* for the ECU's first frame.
+    on_period : callable, optional
+        Called with a :class:`PeriodRecord` after each period.
+    on_frame : callable, optional
+        Called with every frame sent or received and its simulated time.
+    timeout : float
+        Wall-clock seconds to wait for the ECU's command of a period.
+    send_sync : bool
+        Send SimSync after each period's frames (needed over a real bus).
+    should_stop : callable, optional
+        Polled once per period; True ends the run early (Ctrl-C, a child died).
+
+    Raises
+    ------
+    LockstepTimeout
+        The ECU did not answer in time; the records up to the last period are
+        already delivered to *on_period*.
+    """
+    if ecu_service is None:
+        _wait_for_ecu(bus, startup_timeout, on_frame, node.t)
+    while not node.done:
+        if should_stop is not None and should_stop():
+            return
+        t = node.t
+        sent = node.outgoing()
+        if send_sync:
+            sent.append(node.sync_frame())
+        for msg in sent:
+            bus.send(msg)
+            if on_frame is not None:
+                on_frame(msg, t, False)
+        if ecu_service is not None:
+            ecu_service()
+        received: list[can.Message] = []
+        deadline = time.monotonic() + timeout
+        while True:
+            remaining = deadline - time.monotonic()
+            msg = bus.recv(timeout=max(remaining, 0.0))
+            if msg is None:
+                raise LockstepTimeout(
+                    f"the ECU did not answer period {node.k} (t = {t:.3f} s) within {timeout:g} s"
+                )
+            received.append(msg)
+            if on_frame is not None:
+                on_frame(msg, t, True)
+            if node.accept(msg):
+                break
+        measurements = node.measurements
+        truth = node.advance()
+        if on_period is not None:
+            on_period(PeriodRecord(node.k - 1, t, sent, received, measurements, truth,
+                                  *node.scenario.mechanics_at(t)))
+
+
+def _wait_for_ecu(bus: can.BusABC, timeout: float, on_frame: FrameSink | None, t: float) -> None:
+    """Block until the ECU process shows up on the bus (its first EcuStatus)."""
+    msg = bus.recv(timeout=timeout)
+    if msg is None:
+        raise LockstepTimeout(f"no frame from the ECU within {timeout:g} s of the start")
+    if on_frame is not None:
+        on_frame(msg, t, True)
+
+
+def run_realtime(
+    node: PlantNode,
+    bus: can.BusABC,
+    *,
+    on_period: Callable[[PeriodRecord], None] | None = None,
+    on_frame: FrameSink | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> None:
+    """Run *node* on the wall clock: one period per control period, latest command held.
+
+    A command that has not arrived by the end of its period is counted as
+    late (the previous one is held); a period whose own work overran the
+    period is counted as an overrun and the schedule restarts from now
+    rather than trying to catch up (which would bunch periods together).
+    Frame timestamps are wall-clock time (as the bus gives them).
+    """
+    Ts = node.scenario.control_period
+    next_start = time.monotonic()
+    while not node.done:
+        if should_stop is not None and should_stop():
+            return
+        t = node.t
+        sent = node.outgoing()
+        for msg in sent:
+            bus.send(msg)
+            if on_frame is not None:
+                on_frame(msg, time.time(), False)
+        end = next_start + Ts
+        received: list[can.Message] = []
+        complete = False
+        while True:
+            remaining = end - time.monotonic()
+            if remaining <= 0:
+                break
+            msg = bus.recv(timeout=remaining)
+            if msg is None:
+                break
+            received.append(msg)
+            if on_frame is not None:
+                on_frame(msg, msg.timestamp, True)
+            complete = node.accept(msg) or complete
+        if not complete:
+            node.no_command()
+        measurements = node.measurements
+        truth = node.advance()
+        if on_period is not None:
+            on_period(PeriodRecord(node.k - 1, t, sent, received, measurements, truth,
+                                  *node.scenario.mechanics_at(t)))
+        next_start = end
+        if time.monotonic() > next_start:
+            node.stats.overruns += 1
+            next_start = time.monotonic()
+
+
+# --- command line ----------------------------------------------------------
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--bus", required=True, help="bus spec INTERFACE:CHANNEL[,key=value...]")
+    parser.add_argument("--scenario", required=True, help="scenario name or TOML file")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument("--timeout", type=float, default=2.0,
+                        help="lockstep: seconds to wait for the ECU's command of a period")
+    parser.add_argument("--trace", help="write the truth trace to this parquet file")
+
+
+def main(args) -> int:
+    import sys
+
+    from dbc import BusSpecError, load_contract
+    from dbc.busspec import open_bus
+    from emulator.scenario import ScenarioError, load_scenario
+    from emulator.trace import Trace
+
+    contract = load_contract()
+    try:
+        scenario = load_scenario(args.scenario, contract)
+    except ScenarioError as exc:
+        print(f"drive-emulator: {exc}", file=sys.stderr)
+        return 2
+    try:
+        bus = open_bus(args.bus)
+    except BusSpecError as exc:
+        print(f"drive-emulator: {exc}", file=sys.stderr)
+        return 2
+    node = PlantNode(scenario, contract)
+    trace = Trace(TRUTH_COLUMNS, node.n_periods)
+
+    def record(rec: PeriodRecord) -> None:
+        trace.append(truth_row(rec))
+
+    status = 0
+    try:
+        if args.mode == "lockstep":
+            run_lockstep(node, bus, on_period=record, timeout=args.timeout)
+        else:
+            run_realtime(node, bus, on_period=record)
+    except LockstepTimeout as exc:
+        print(f"drive-emulator: {exc}; trace kept up to t = {node.t:.3f} s", file=sys.stderr)
+        status = 1
+    except KeyboardInterrupt:
+        print("drive-emulator: interrupted", file=sys.stderr)
+        status = 130
+    finally:
+        bus.shutdown()
+        if args.trace:
+            trace.write_parquet(args.trace)
+    print(f"drive-emulator: {node.k} periods, commands held {node.stats.held}, "
+          f"rejected {node.stats.rejected or 0}, late {node.stats.late}, overruns {node.stats.overruns}")
+    return status
+
+
+#: truth columns the plant node contributes to the trace
+TRUTH_COLUMNS = (
+    "period", "t", "speed_true", "torque_true", "load_torque", "flux_true", "flux_angle",
+    "isd", "isq", "isd_ref_ps", "isq_ref_ps", "ia", "ib", "ic", "v_alpha", "v_beta", "v_d", "v_q",
+    "v_limit_active", "i_limit_active", "speed_wire", "j", "f_v",
+)
+
+
+def truth_row(rec: PeriodRecord) -> dict[str, float]:
+    """The trace row of the plant for one period (truth never goes on the bus).
+
+    The row's ``t`` is the start of period k, when the measurements the ECU
+    got for k were taken; the truth columns are the plant state at the end of
+    period k (t + Ts), the result of period k's command.
+    """
+    tr = rec.truth
+    return {
+        "period": rec.k, "t": rec.t,
+        "speed_true": tr.speed, "torque_true": tr.torque, "load_torque": tr.load_torque,
+        "flux_true": tr.flux, "flux_angle": tr.flux_angle, "isd": tr.isd, "isq": tr.isq,
+        "isd_ref_ps": tr.isd_ref, "isq_ref_ps": tr.isq_ref,
+        "ia": tr.ia, "ib": tr.ib, "ic": tr.ic, "v_alpha": tr.v_alpha, "v_beta": tr.v_beta,
+        "v_d": tr.v_d, "v_q": tr.v_q, "v_limit_active": tr.v_limit_active,
+        "i_limit_active": float(tr.i_limit_active),
+        "speed_wire": rec.measurements.encoder_speed,
+        "j": rec.j, "f_v": rec.f_v,
+    }
