@@ -511,9 +511,11 @@ def load_contract(path: str | Path | None = None) -> WireContract:
     """
     dbc_path = default_dbc_path() if path is None else Path(path)
     try:
-        # cantools warns, e.g., about overlapping signals: for a contract that is an error.
+        # cantools reports doubtful content (e.g. overlapping signals) as a
+        # UserWarning: for a contract that is an error.  Deprecation notices
+        # of the libraries are not about the file and stay warnings.
         with warnings.catch_warnings():
-            warnings.simplefilter("error")
+            warnings.simplefilter("error", UserWarning)
             db = cantools.database.load_file(str(dbc_path), strict=True)
     except (OSError, cantools.database.errors.Error, UserWarning, ValueError) as exc:
         raise DbcError(f"cannot load {dbc_path}: {exc}") from exc

@@ -406,3 +406,12 @@ def test_big_endian_messages_use_the_cantools_codec(tmp_path) -> None:
         assert res.status is FrameStatus.OK and res.values["Value"] == pytest.approx(expected)
         assert res.values["Counter"] == k
     assert tx.clamped == 1
+
+
+def test_numpy_scalars_pack_like_floats(wc) -> None:
+    np = pytest.importorskip("numpy")
+    tx = wc.transmitter("PhaseCurrents")
+    values = wc.decode(tx.pack({"Ia": np.float64(1.234), "Ib": np.float32(-2.5), "Ic": np.int64(3)}))
+    assert values["Ia"] == pytest.approx(1.234) and values["Ib"] == -2.5 and values["Ic"] == 3
+    with pytest.raises(EncodeError):
+        tx.pack({"Ia": np.float64("nan")})
