@@ -226,9 +226,11 @@ class TraceLogger:
         self._cap = int(flush_every)
         self._n = 0
         self._next_period = 0
-        self._t = np.empty(self._cap)
-        self._k = np.empty(self._cap, dtype=np.int64)
-        self._cols: dict[str, np.ndarray] = {}
+        # Python lists, not numpy arrays: list.append is several times cheaper
+        # than a numpy element store, and the batch becomes arrays once per flush
+        self._t: list[float] = []
+        self._k: list[int] = []
+        self._cols: dict[str, list[float]] = {}
         self._styled: set[str] = set()
         #: rows sent so far (all batches)
         self.rows_sent = 0
@@ -276,17 +278,22 @@ class TraceLogger:
             return
         i = self._n
         k = self._next_period if period is None else int(period)
-        self._t[i] = t
-        self._k[i] = k
+        self._t.append(t)
+        self._k.append(k)
         self._next_period = k + 1
         cols = self._cols
         for name, v in values.items():
             col = cols.get(name)
             if col is None:
-                col = cols[name] = np.full(self._cap, np.nan)
-            col[i] = v
-        self._n = i + 1
-        if self._n == self._cap:
+                col = cols[name] = [math.nan] * i
+            col.append(v)
+        self._n = n = i + 1
+        if len(values) != len(cols):
+            # rare: a row without some column; NaN keeps the columns aligned
+            for col in cols.values():
+                if len(col) < n:
+                    col.append(math.nan)
+        if n == self._cap:
             self.flush()
 
     def log_block(self, t: np.ndarray, columns: Mapping[str, np.ndarray], period: np.ndarray | None = None) -> None:
@@ -317,14 +324,15 @@ class TraceLogger:
         """Send the rows of the current batch."""
         if not self.enabled or self._n == 0:
             return
-        n = self._n
-        self._send(self._t[:n], self._k[:n], {name: col[:n] for name, col in self._cols.items()})
-        # send_columns may keep a zero-copy view of these buffers until its
-        # background thread has encoded them: fresh buffers, never reuse
+        # fresh arrays per batch: send_columns may keep a zero-copy view of
+        # them until its background thread has encoded them
+        t = np.array(self._t, dtype=np.float64)
+        k = np.array(self._k, dtype=np.int64)
+        cols = {name: np.array(col, dtype=np.float64) for name, col in self._cols.items()}
         self._n = 0
-        self._t = np.empty(self._cap)
-        self._k = np.empty(self._cap, dtype=np.int64)
-        self._cols = {name: np.full(self._cap, np.nan) for name in self._cols}
+        self._t, self._k = [], []
+        self._cols = {name: [] for name in self._cols}
+        self._send(t, k, cols)
 
     def _send(self, t: np.ndarray, k: np.ndarray, cols: Mapping[str, np.ndarray]) -> None:
         import rerun as rr
