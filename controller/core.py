@@ -20,10 +20,11 @@ Order inside a period k (measurements sampled at t_k):
 2. state machine (INIT, MAGNETISING for t < 0, RUN, SAFE_STATE, DISABLED);
 3. Clarke/Park of the phase currents with the frame angle theta_k, current
    model -> psi_rd, omega_frame_k, theta_{k+1};
-4. FDI on (speed_k, torque applied over [t_{k-1}, t_k]); switching law;
+4. FDI residual from speed_k; switching law;
 5. flux PI -> i_sd_ref; K1 and K2 on the same error; torque limit (torque_max
    and the current circle); i_sq_ref = T_ref/(k_t psi_rd);
-6. pack DriveCommand (Theta = theta_k, the angle at the start of the period
+6. FDI state update with the torque of this period;
+7. pack DriveCommand (Theta = theta_k, the angle at the start of the period
    the command applies to) and DriveFrame (OmegaFrame = omega_frame_k).
 """
 
@@ -304,10 +305,10 @@ class EcuCore:
         i_sd, i_sq = alphabeta_to_dq(i_alpha, i_beta, theta)
         omega_frame = obs.update(i_sd, i_sq, self.speed_meas)
 
-        # FDI on the speed of t_k and the torque that acted over [t_{k-1}, t_k].
+        # FDI output from the speed of t_k; its state advances with this
+        # period's torque once that is known (controller/fdi.py).
         running = state is EcuState.RUN
-        fdi_out = self.fdi.step(self.speed_meas, self.torque_applied,
-                                self.fdi_enable and running)
+        fdi_out = self.fdi.step(self.speed_meas, self.fdi_enable and running)
         alarm = fdi_out.alarm
 
         speed_ref = self.speed_ref if running or state is EcuState.SAFE_STATE else 0.0
@@ -346,6 +347,7 @@ class EcuCore:
             self.flux_controller.reset()
         self.torque_ref = torque
         self.torque_applied = self._k_t * psi * i_sq if self._fdi_estimated else torque
+        self.fdi.update(self.torque_applied)
 
         # Frames.
         k = self.k

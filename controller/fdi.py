@@ -7,9 +7,19 @@ The evaluation is an optional LTI filter (band-pass/high-pass/low-pass) on r
 followed by a norm: ``abs`` (instantaneous magnitude) or ``rms`` (moving RMS
 over a window of whole periods). The alarm is ``level >= threshold``.
 
-Torque pairing: ``speed_meas`` sampled at t_k is the result of the torque
-reference applied over [t_{k-1}, t_k], so the core feeds the residual with
-the torque of the previous period (no algebraic loop through the controller).
+Torque pairing, two phases per period: :meth:`Fdi.step` computes
+``r_k = C x_k + D_y y_k + D_u u_{k-1}`` from the speed sampled at t_k, before
+the controller runs; :meth:`Fdi.update` then advances the state with
+``(y_k, u_k)``, ``u_k`` being the torque applied over [t_k, t_{k+1}].
+
+Discretisation (``fdi.method``): the shipped presets use **Tustin**. Tustin
+maps s = 0 to z = 1 and keeps the observer's double zero of ``r/y`` there,
+so a constant load (a speed ramp in open loop) leaves exactly no residual
+(checked in tests/controller/test_fdi.py: 1e-11 rad/s), while ZOH on the
+sampled speed leaves a residual proportional to the acceleration (1.7 rad/s
+at 3290 rad/s^2). The ``D_u u_k`` term Tustin creates is taken with
+``u_{k-1}`` (no algebraic loop through the controller); that error is a
+short pulse at torque steps, well below the noise band's threshold.
 
 Two residuals ship:
 
@@ -153,25 +163,37 @@ class Fdi:
         Discretisation of the residual generator and the filter.
     """
 
-    __slots__ = ("spec", "threshold", "generator", "evaluator")
+    __slots__ = ("spec", "threshold", "generator", "evaluator", "_y", "_u_prev")
 
     def __init__(self, spec: FdiSpec, Ts: float, method: Discretisation) -> None:
         self.spec = spec
         self.threshold = spec.threshold
-        self.generator = LtiRunner(DiscreteLti.from_continuous(spec.residual, Ts, method))
-        self.evaluator = ResidualEvaluator(spec.evaluation, Ts, method)
+        m = spec.method if spec.method is not None else method
+        self.generator = LtiRunner(DiscreteLti.from_continuous(spec.residual, Ts, m))
+        self.evaluator = ResidualEvaluator(spec.evaluation, Ts, m)
+        self._y = 0.0
+        self._u_prev = 0.0
 
-    def step(self, speed_meas: float, torque: float, enabled: bool = True) -> FdiOutput:
-        """One period: ``speed_meas`` (rad/s) at t_k, ``torque`` (N m) applied over [t_{k-1}, t_k].
+    def step(self, speed_meas: float, enabled: bool = True) -> FdiOutput:
+        """Residual, level and alarm from ``speed_meas`` (rad/s) sampled at t_k.
 
         With ``enabled`` false the residual and level are still computed (so
-        they can be watched) but the alarm is suppressed.
+        they can be watched) but the alarm is suppressed. Call :meth:`update`
+        once the torque of this period is known.
         """
-        r = self.generator.step1((speed_meas, torque))
+        self._y = speed_meas
+        r = self.generator.output1((speed_meas, self._u_prev))
         level = self.evaluator.step(r)
         return FdiOutput(r, level, enabled and level >= self.threshold)
+
+    def update(self, torque: float) -> None:
+        """Advance the generator with the torque (N m) applied over [t_k, t_{k+1}]."""
+        self.generator.update((self._y, torque))
+        self._u_prev = torque
 
     def reset(self) -> None:
         """Zero the generator and the evaluator."""
         self.generator.reset()
         self.evaluator.reset()
+        self._y = 0.0
+        self._u_prev = 0.0

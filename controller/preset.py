@@ -49,9 +49,10 @@ all required, float::
 torque (N m)]`` and one output r, then an evaluation and a threshold::
 
     threshold  (> 0, residual-level units)      # required
+    method? = speed_controller.method  # "tustin" | "zoh" for the residual
+                                   # generator and its filter (controller/fdi.py)
     torque_input? = "reference"    # "reference": the applied torque reference
-                                   # of the previous period (it acted over the
-                                   # period that produced speed_meas);
+                                   # (held over the period, as the power stage does);
                                    # "estimated": p Lm/Lr psi_rd_est i_sq_meas
     label? = ""
 
@@ -68,7 +69,7 @@ torque (N m)]`` and one output r, then an evaluation and a threshold::
                                    # absent: no filter
 
 The residual generator and the evaluation filter must be stable and are
-discretised with ``speed_controller.method``.
+discretised with ``fdi.method``.
 
 ``[ftc]`` — Eq. (1) of the paper with a hold delay::
 
@@ -194,6 +195,7 @@ class FdiSpec:
     threshold: float
     torque_input: str = "reference"
     label: str = ""
+    method: Discretisation | None = None
 
 
 @dataclass(frozen=True)
@@ -466,7 +468,9 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
                     _float(ctx, lt, "limits", "current_max", positive=True),
                     _float(ctx, lt, "limits", "psi_min", 0.05, positive=True))
 
-    fd = _table(ctx, data, "fdi", {"threshold", "torque_input", "label", "residual", "evaluation"})
+    fd = _table(ctx, data, "fdi", {"threshold", "torque_input", "label", "residual", "evaluation",
+                                   "method"})
+    fdi_method = Discretisation(_str(ctx, fd, "fdi", "method", method.value, ("tustin", "zoh")))
     threshold = _float(ctx, fd, "fdi", "threshold", positive=True)
     torque_input = _str(ctx, fd, "fdi", "torque_input", "reference", ("reference", "estimated"))
     fdi_label = _str(ctx, fd, "fdi", "label", "")
@@ -493,7 +497,8 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
     if "filter" in ev:
         flt = _tf(ctx, ev["filter"], "fdi.evaluation.filter")
         _check_stable(ctx, flt, "fdi.evaluation.filter", allow_integrator=False)
-    fdi = FdiSpec(residual, EvaluationSpec(norm, window, flt), threshold, torque_input, fdi_label)
+    fdi = FdiSpec(residual, EvaluationSpec(norm, window, flt), threshold, torque_input, fdi_label,
+                  fdi_method)
 
     ft = _table(ctx, data, "ftc", {"hold_time", "clear_time"}, required=False)
     ftc = FtcSpec(_float(ctx, ft, "ftc", "hold_time", 2.0, nonneg=True),

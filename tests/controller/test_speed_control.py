@@ -1,0 +1,84 @@
+"""Discretisation of K1/K2 against python-control, anti-windup, bump measurement."""
+
+from __future__ import annotations
+
+import control as ct
+import numpy as np
+import pytest
+
+from controller.preset import load_preset
+from controller.speed_control import (
+    ContinuousLti,
+    Discretisation,
+    DiscreteLti,
+    LtiRunner,
+    SpeedController,
+    SpeedControllerPair,
+)
+
+TS = 1e-3
+EQ22 = ([15.84, 116.0, 2.573], [1.0, 88.16, 3.604, 0.03654])
+EQ23 = ([8.478, 7.833e4, 5.761e5], [1.0, 890.5, 2.834e5, 5305.0])
+
+
+def _run(sys: DiscreteLti, u: np.ndarray) -> np.ndarray:
+    r = LtiRunner(sys)
+    return np.array([r.step1((float(x),)) for x in u])
+
+
+@pytest.mark.parametrize("numden", [EQ22, EQ23], ids=["eq22", "eq23"])
+@pytest.mark.parametrize("method", [Discretisation.TUSTIN, Discretisation.ZOH])
+def test_discretisation_matches_control_sample_system(numden, method):
+    num, den = numden
+    ours = DiscreteLti.from_continuous(ContinuousLti.from_tf(num, den), TS, method)
+    ref = ct.sample_system(ct.tf(num, den), TS, method=method.value)
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=400)
+    t = np.arange(u.size) * TS
+    y_ref = ct.forced_response(ref, T=t, U=u).outputs
+    y = _run(ours, u)
+    np.testing.assert_allclose(y, y_ref, rtol=1e-7, atol=1e-9 * np.max(np.abs(y_ref)))
+
+
+def test_tustin_frequency_response_close_to_continuous_below_crossover():
+    num, den = EQ23
+    d = DiscreteLti.from_continuous(ContinuousLti.from_tf(num, den), TS)
+    A, B, C, D = (np.asarray(x) for x in (d.Ad, d.Bd, d.Cd, d.Dd))
+    for w in (1.0, 30.0, 100.0):
+        z = np.exp(1j * w * TS)
+        hd = (C @ np.linalg.solve(z * np.eye(3) - A, B) + D)[0, 0]
+        hc = np.polyval(num, 1j * w) / np.polyval(den, 1j * w)
+        assert abs(hd - hc) / abs(hc) < 0.01
+
+
+def test_saturation_and_anti_windup_recovery():
+    # An integrator-like controller (pole near 0) driven by a large error.
+    sys = DiscreteLti.from_continuous(ContinuousLti.from_tf([10.0, 50.0], [1.0, 1e-3]), TS)
+    clamp = SpeedController(sys, anti_windup=True)
+    free = SpeedController(sys, anti_windup=False)
+    for _ in range(2000):
+        assert abs(clamp.step(20.0, 70.0)) <= 70.0
+        free.step(20.0, 70.0)
+    assert free.torque_unsat > 5 * clamp.torque_unsat
+    # After the error reverses, the clamped one leaves saturation first.
+    n_clamp = n_free = None
+    for k in range(5000):
+        if clamp.step(-1.0, 70.0) < 70.0 and n_clamp is None:
+            n_clamp = k
+        if free.step(-1.0, 70.0) < 70.0 and n_free is None:
+            n_free = k
+    assert n_clamp is not None and (n_free is None or n_clamp < n_free)
+
+
+def test_bump_is_torque_step_at_switch():
+    p = load_preset("default")
+    pair = SpeedControllerPair(DiscreteLti.from_continuous(p.K1.sys, TS),
+                               DiscreteLti.from_continuous(p.K2.sys, TS))
+    for _ in range(50):
+        pair.step(1.0, 100.0, 1)
+    t2 = pair.step(1.0, 100.0, 2)
+    assert pair.bump == pytest.approx(t2 - pair.k1.torque)
+    assert pair.k1.torque != pytest.approx(t2)
+    # Both controllers ran on the same error all the time.
+    ref1 = _run(DiscreteLti.from_continuous(p.K1.sys, TS), np.ones(51))
+    assert pair.k1.torque == pytest.approx(ref1[-1])
