@@ -38,6 +38,10 @@ def run(sink: str) -> tuple[float, float]:
 
 def main() -> None:
     out = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(tempfile.mkdtemp())
+    t0 = time.perf_counter()
+    import rerun  # noqa: F401 - timed apart: a one-off cost per process, not per row
+
+    print(f"import rerun: {time.perf_counter() - t0:.3f} s")
     for sink in ("off", f"save:{out / 'bench.rrd'}"):
         wall, cpu = run(sink)
         print(f"{sink.split(':')[0]:>5}: {ROWS} rows, wall {wall:.3f} s ({1e6 * wall / ROWS:.1f} us/row), "
