@@ -10,17 +10,6 @@
 (True, 151.8)
 """
 
-from dbc.contract import (
-    CheckResult,
-    FrameStatus,
-    MessageSpec,
-    Receiver,
-    SignalSpec,
-    Transmitter,
-    WireContract,
-    default_dbc_path,
-    load_contract,
-)
 from dbc.errors import (
     BusSpecError,
     DbcError,
@@ -29,6 +18,23 @@ from dbc.errors import (
     UnknownMessageError,
     VcanError,
 )
+
+# The codec pulls in cantools and python-can; command modules (dbc.report,
+# dbc.vcan) and light users (errors, bus specs) must not pay for that at
+# import, so the contract names are resolved on first use (PEP 562).
+_CONTRACT_NAMES = frozenset({
+    "CheckResult", "FrameStatus", "MessageSpec", "Receiver", "SignalSpec", "Transmitter",
+    "WireContract", "default_dbc_path", "load_contract",
+})
+
+
+def __getattr__(name: str):
+    if name in _CONTRACT_NAMES:
+        from dbc import contract
+
+        return getattr(contract, name)
+    raise AttributeError(f"module 'dbc' has no attribute {name!r}")
+
 
 __all__ = [
     "BusSpecError",

@@ -39,8 +39,10 @@ not counted in that budget.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from dbc.contract import WireContract
+if TYPE_CHECKING:  # the contract imports cantools; load arithmetic does not need it
+    from dbc.contract import WireContract
 
 __all__ = [
     "frame_bits",
