@@ -494,3 +494,76 @@ def read_recording(path: str) -> Recorded:
         events=sorted(events),
         has_blueprint=bool(reader.blueprints()),
     )
+
+
+# --------------------------------------------------------------------------- whole runs
+
+#: scenario event kind -> text-log level
+EVENT_LEVELS = {"fault_start": "WARN", "fault_stop": "INFO", "load": "INFO",
+                "parameter_change": "INFO", "speed_ref": "INFO", "end": "INFO"}
+
+#: EcuState code of the safe state (VAL_TABLE_ EcuState in dbc/drive.dbc)
+SAFE_STATE_CODE = 3
+
+
+def trace_events(columns: Mapping[str, np.ndarray]) -> list[tuple[float, str, str]]:
+    """Events a trace shows by itself: alarm on/off, controller switches, safe state.
+
+    Parameters
+    ----------
+    columns : Mapping[str, numpy.ndarray]
+        Trace columns; ``t`` (s) and any of ``alarm``, ``active_controller``,
+        ``state``.
+
+    Returns
+    -------
+    list of (t s, text, level), in time order.
+    """
+    t = np.asarray(columns["t"], dtype=np.float64)
+    out: list[tuple[float, str, str]] = []
+
+    def changes(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        v = np.asarray(columns[name], dtype=np.float64)
+        ok = np.isfinite(v) & (v >= 0)  # -1 / NaN: rows the bench did not fill
+        tv, v = t[ok], np.rint(v[ok])
+        k = np.flatnonzero(v[1:] != v[:-1]) + 1
+        return tv[k], v[k - 1], v[k]
+
+    if "alarm" in columns:
+        for ti, _, new in zip(*changes("alarm")):
+            out.append((float(ti), "FDI alarm raised" if new > 0.5 else "FDI alarm cleared",
+                        "WARN" if new > 0.5 else "INFO"))
+    if "active_controller" in columns:
+        for ti, old, new in zip(*changes("active_controller")):
+            out.append((float(ti), f"switch K{int(old)} -> K{int(new)}", "WARN"))
+    if "state" in columns:
+        for ti, _, new in zip(*changes("state")):
+            if new == SAFE_STATE_CODE:
+                out.append((float(ti), "safe state entered", "ERROR"))
+    return sorted(out)
+
+
+def log_run(logger: TraceLogger, columns: Mapping[str, np.ndarray], events: Iterable[Any] = ()) -> None:
+    """Log a finished run: the whole trace, its scenario events and :func:`trace_events`.
+
+    Parameters
+    ----------
+    logger : TraceLogger
+        Target (an ``off`` logger does nothing).
+    columns : Mapping[str, numpy.ndarray]
+        Trace columns (SI), ``t`` and optionally ``period`` among them.
+    events : Iterable
+        Scenario events with attributes ``t`` (s), ``kind`` and ``text``.
+    """
+    if not logger.enabled:
+        return
+    period = columns.get("period")
+    if period is not None:
+        period = np.asarray(period)
+        if not np.all(np.isfinite(period)):
+            period = None  # an unfilled index cannot be a timeline
+    logger.log_block(columns["t"], {n: v for n, v in columns.items() if n not in INDEX_COLUMNS}, period)
+    for e in events:
+        logger.event(float(e.t), f"{e.kind}: {e.text}", EVENT_LEVELS.get(e.kind, "INFO"))
+    for t, text, level in trace_events(columns):
+        logger.event(t, text, level)

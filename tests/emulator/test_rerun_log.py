@@ -93,3 +93,44 @@ def test_shared_stream_one_file_for_two_nodes(tmp_path):
     rec = read_recording(tmp_path / "run.rrd")
     assert len(rec.scalars["speed/true"].t) == 20 and len(rec.scalars["speed/ref"].t) == 20
     assert rec.events[0][2] == "[ecu] switch to K2"
+
+
+def test_log_run_derives_alarm_switch_and_safe_state_events(tmp_path):
+    from dataclasses import dataclass
+
+    from emulator.rerun_log import log_run, trace_events
+
+    @dataclass
+    class Ev:
+        t: float
+        kind: str
+        text: str
+
+    n = 100
+    t = np.arange(n) * 1e-3
+    cols = {
+        "t": t,
+        "period": np.arange(n),
+        "speed_ref": np.full(n, 10.0),
+        "alarm": ((t >= 0.02) & (t < 0.05)).astype(float),
+        "active_controller": np.where(t >= 0.04, 2.0, 1.0),
+        "state": np.where(t >= 0.09, 3.0, 2.0),
+    }
+    cols["state"][:5] = -1  # unfilled rows as trace.py writes them: no event
+    expected = [
+        (0.02, "FDI alarm raised", "WARN"),
+        (0.04, "switch K1 -> K2", "WARN"),
+        (0.05, "FDI alarm cleared", "INFO"),
+        (0.09, "safe state entered", "ERROR"),
+    ]
+    got = trace_events(cols)
+    assert [(round(a, 6), b, c) for a, b, c in got] == expected
+    with TraceLogger(f"save:{tmp_path}/run.rrd", "r", "bench") as log:
+        log_run(log, cols, [Ev(0.01, "fault_start", "enc: noise on EncoderFeedback.Speed")])
+    rec = read_recording(tmp_path / "run.rrd")
+    assert [e[2] for e in rec.events] == [
+        "[bench] fault_start: enc: noise on EncoderFeedback.Speed",
+        *[f"[bench] {b}" for _, b, _ in expected],
+    ]
+    assert len(rec.scalars["residual/alarm"].t) == n
+    np.testing.assert_array_equal(rec.scalars["controller/active"].period, np.arange(n))
