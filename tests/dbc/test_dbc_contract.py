@@ -415,3 +415,19 @@ def test_numpy_scalars_pack_like_floats(wc) -> None:
     assert values["Ia"] == pytest.approx(1.234) and values["Ib"] == -2.5 and values["Ic"] == 3
     with pytest.raises(EncodeError):
         tx.pack({"Ia": np.float64("nan")})
+
+
+def test_masquerade_under_another_id_fails_crc(wc) -> None:
+    # same payload layout and length, different data ID: E2E must catch it
+    good = wc.transmitter("EncoderFeedback").pack({"Speed": 10.0})
+    fake = can.Message(arbitration_id=wc.frame_id("PhaseCurrents"), is_extended_id=False,
+                       data=good.data)
+    assert wc.receiver().check(fake).status is FrameStatus.WRONG_CRC
+
+
+def test_invalid_counter_leaves_sequence_state_alone(wc) -> None:
+    tx = wc.transmitter("EncoderFeedback")
+    rx = wc.receiver()
+    assert rx.check(tx.pack({})).status is FrameStatus.OK          # counter 0
+    assert rx.check(tx.pack({}, counter=15)).status is FrameStatus.OUT_OF_RANGE
+    assert rx.check(tx.pack({})).status is FrameStatus.OK          # counter 1 follows 0
