@@ -7,7 +7,8 @@ timestamps, in the DBC's units; the signals the bench also logs live are
 mapped onto the bench's entity paths too (see :data:`WIRE_TO_TRACE`), so the
 default layout of a live run (``emulator.rerun_log.default_blueprint``) shows
 the log as it would show the bench. E2E failures (CRC, counter, length,
-range) and undecodable frames are text events at ``events``, and their running
+range) and undecodable frames are text events at ``events``, with the alarm,
+switch and safe-state events that ``EcuStatus`` shows, and their running
 count is the series ``e2e/errors``. The E2E check follows the ECU: a cycle
 without a usable frame (a gap in the log, or a rejected frame) widens the
 counter jump accepted next, so one lost frame is OK_SOME_LOST.
@@ -263,7 +264,7 @@ def write_recording(decoded: Decoded, out: Path, recording_id: str, spawn: bool 
     """
     import rerun as rr
 
-    from emulator.rerun_log import APPLICATION_ID, EVENTS_ENTITY, default_blueprint, entity_for
+    from emulator.rerun_log import APPLICATION_ID, EVENTS_ENTITY, default_blueprint, entity_for, trace_events
 
     blueprint = default_blueprint(extra_origins=sorted(decoded.series) + ["e2e"])
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
@@ -296,8 +297,17 @@ def write_recording(decoded: Decoded, out: Path, recording_id: str, spawn: bool 
     if decoded.error_t:
         et = np.asarray(decoded.error_t, dtype=np.float64)
         rows += send("e2e/errors", et, np.arange(1, len(et) + 1, dtype=np.float64), "rejected frames (running count)")
-    if decoded.events:
-        evs = sorted(decoded.events)
+    evs = list(decoded.events)
+    status = decoded.series.get("EcuStatus")
+    if status is not None:
+        # the same alarm / switch / safe-state events a live run logs
+        cols = {"t": np.asarray(status.t)}
+        for sig, col in (("Alarm", "alarm"), ("ActiveController", "active_controller"), ("State", "state")):
+            if sig in status.values:
+                cols[col] = np.asarray(status.values[sig], dtype=np.float64)
+        evs += [(t, level, f"[ecu] {text}") for t, text, level in trace_events(cols)]
+    if evs:
+        evs.sort()
         rec.send_columns(
             EVENTS_ENTITY,
             indexes=[rr.TimeColumn("t", duration=[e[0] for e in evs])],

@@ -68,6 +68,8 @@ def test_log_to_rrd(tmp_path, log_path, capsys):
     # jumped by 2 after a period without usable data: some lost, not a sequence error)
     assert not any("wrong_sequence" in e[2] for e in rec.events)
     assert [e[1] for e in rec.events if "0x123" in e[2]] == ["INFO"]
+    switch = [e for e in rec.events if "switch" in e[2]]
+    assert [(round(e[0], 4), e[2]) for e in switch] == [(0.0301, "[ecu] switch K1 -> K2")]
     assert capsys.readouterr().err == ""  # --quiet: no progress lines
 
 
