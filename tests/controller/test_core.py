@@ -1,0 +1,204 @@
+"""EcuCore: frame cadence, integrity checks, feedback timeout and the safe state."""
+
+from __future__ import annotations
+
+import math
+
+import can
+import pytest
+
+from controller.core import EcuCore
+from controller.ftc import SwitchReason
+from controller.preset import load_preset
+from controller.safety import EcuState, FaultCode
+from dbc import load_contract
+
+TS = 1e-3
+N_TIMEOUT = load_preset("default").safety.feedback_timeout_periods
+
+
+class Feeder:
+    """Valid emulator/bench traffic at a constant operating point."""
+
+    def __init__(self, wc, speed=100.0):
+        self.wc = wc
+        self.enc = wc.transmitter("EncoderFeedback")
+        self.cur = wc.transmitter("PhaseCurrents")
+        self.bench = wc.transmitter("BenchSetpoint")
+        self.speed = speed
+        self.setpoint = {"SpeedRef": speed, "FluxRef": 1.0, "Enable": 1, "ResetSafeState": 0,
+                         "ControllerMode": 0, "FdiEnable": 1}
+
+    def encoder(self, t, **over):
+        values = {"Position": 0, "Speed": self.speed, "Edges": 0}
+        counter = over.pop("counter", None)
+        values.update(over)
+        return self.enc.pack(values, timestamp=t, counter=counter)
+
+    def currents(self, t):
+        return self.cur.pack({"Ia": 5.0, "Ib": -2.5, "Ic": -2.5}, timestamp=t)
+
+    def setpoints(self, t, **over):
+        return self.bench.pack({**self.setpoint, **over}, timestamp=t)
+
+    def period(self, t, k, encoder=True, currents=True):
+        frames = []
+        if encoder:
+            frames.append(self.encoder(t))
+        if currents:
+            frames.append(self.currents(t))
+        if k % 10 == 0:
+            frames.append(self.setpoints(t))
+        return frames
+
+
+@pytest.fixture()
+def rig():
+    wc = load_contract()
+    core = EcuCore(load_preset("default"), wc, TS)
+    return wc, core, Feeder(wc)
+
+
+def _run(core, feeder, k0, n, **kw):
+    out = []
+    for k in range(k0, k0 + n):
+        out.append(core.step(k * TS, feeder.period(k * TS, k, **kw)))
+    return out
+
+
+def _names(wc, result):
+    return [wc.name_of(m.arbitration_id) for m in result.frames]
+
+
+def test_frame_cadence_and_shared_counter(rig):
+    wc, core, feeder = rig
+    results = _run(core, feeder, 0, 201)
+    for k, res in enumerate(results):
+        names = _names(wc, res)
+        assert names[:2] == ["DriveCommand", "DriveFrame"]
+        assert ("EcuStatus" in names) == (k % 10 == 0)
+        assert ("EcuFdi" in names) == (k % 10 == 0)
+        assert ("EcuDiagnostics" in names) == (k % 100 == 0)
+        cmd = wc.decode(res.frames[0])
+        frm = wc.decode(res.frames[1])
+        assert cmd["Counter"] == frm["Counter"] == k % 15
+        assert cmd["Theta"] == pytest.approx(res.signals.theta, abs=1e-4)
+        assert frm["OmegaFrame"] == pytest.approx(res.signals.omega_frame, abs=0.011)
+    assert results[-1].signals.state == EcuState.RUN
+    # Every outgoing frame passes an independent receiver's E2E check.
+    rx = wc.receiver()
+    for res in results:
+        for m in res.frames:
+            assert rx.check(m).usable
+
+
+def test_magnetising_before_t0_with_zero_speed_ref(rig):
+    wc, core, feeder = rig
+    for k in range(-300, 0):
+        s = core.step(k * TS, feeder.period(k * TS, k)).signals
+        if k > -299:
+            assert s.state == EcuState.MAGNETISING and s.speed_ref == 0.0
+    # Flux is being built (d-current commanded); the fed currents are not a plant.
+    assert s.isd_ref > 0.0
+    assert core.step(0.0, feeder.period(0.0, 0)).signals.state == EcuState.RUN
+
+
+def test_bad_frames_are_counted_and_never_reach_the_control_law(rig):
+    wc, core, feeder = rig
+    _run(core, feeder, 0, 50)
+    t = 50 * TS
+    bad_speed = 300.0   # above speed_max: used by mistake it would trip OVERSPEED
+    good = feeder.encoder(t)
+    c = feeder.enc.last_counter
+    crc = feeder.encoder(t, Speed=bad_speed, counter=(c + 1) % 15)
+    crc.data[0] ^= 0xFF
+    repeated = feeder.encoder(t, Speed=bad_speed, counter=c)
+    short = can.Message(arbitration_id=good.arbitration_id, data=bytes(good.data[:6]), dlc=6,
+                        is_extended_id=False, timestamp=t)
+    foreign = can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False, timestamp=t)
+    out_of_range = feeder.setpoints(t, SpeedRef=bad_speed)
+    out_of_range.data[4] |= 0b1100   # ControllerMode raw 3, outside 0..2
+    frames = [good, crc, repeated, short, foreign, out_of_range, feeder.currents(t)]
+    s = core.step(t, frames).signals
+    assert s.speed_meas == pytest.approx(100.0) and s.speed_ref == pytest.approx(100.0)
+    assert s.state == EcuState.RUN and s.fault_code == FaultCode.NONE
+    rej = core.rejects
+    assert (rej.wrong_crc, rej.repeated, rej.wrong_length, rej.unknown_id, rej.out_of_range) \
+        == (1, 1, 1, 1, 1)
+    # Skipped counters: a jump beyond max_delta_counter is WRONG_SEQUENCE.
+    k = 51
+    skipped = feeder.encoder(k * TS, Speed=bad_speed, counter=(feeder.enc.counter + 5) % 15)
+    s = core.step(k * TS, [skipped, feeder.currents(k * TS)]).signals
+    assert rej.wrong_sequence == 1 and s.speed_meas == pytest.approx(100.0)
+    assert s.e2e_errors == 5   # unknown identifiers are counted apart
+    # The counts go out in EcuDiagnostics (period 100).
+    results = _run(core, feeder, 52, 49)
+    diag = next(m for m in results[-1].frames if wc.name_of(m.arbitration_id) == "EcuDiagnostics")
+    d = wc.decode(diag)
+    assert (d["WrongCrc"], d["Repeated"], d["WrongLength"], d["UnknownId"], d["OutOfRange"]) \
+        == (1, 1, 1, 1, 1)
+    assert d["WrongSequence"] >= 1
+    assert all(r.signals.fault_code == FaultCode.NONE for r in results)
+
+
+@pytest.mark.parametrize("missing, code", [("encoder", FaultCode.ENCODER_TIMEOUT),
+                                           ("currents", FaultCode.CURRENT_TIMEOUT)])
+def test_feedback_timeout_enters_safe_state_within_n_periods(rig, missing, code):
+    wc, core, feeder = rig
+    _run(core, feeder, 0, 100)
+    states = []
+    torques = []
+    enables = []
+    for k in range(100, 400):
+        kw = {missing: False}
+        s = core.step(k * TS, feeder.period(k * TS, k, **kw)).signals
+        states.append(s.state)
+        torques.append(s.torque_ref)
+        enables.append(s.enable)
+    first_safe = states.index(EcuState.SAFE_STATE)
+    assert first_safe == N_TIMEOUT - 1          # the N-th missing period
+    assert all(st == EcuState.RUN for st in states[:first_safe])
+    assert core.fault_code is code
+    # Torque ramped to zero at the preset rate, then pulses off.
+    ramp = load_preset("default").safety.torque_ramp_rate * TS
+    mags = [abs(x) for x in torques[first_safe:]]
+    assert all(b <= a + 1e-12 and a - b <= ramp + 1e-9 for a, b in zip(mags, mags[1:]))
+    assert mags[-1] == 0.0 and enables[-1] == 0.0
+    # Feedback back: still safe until the reset edge.
+    res = _run(core, feeder, 400, 20)
+    assert all(r.signals.state == EcuState.SAFE_STATE for r in res)
+    assert res[-1].signals.switch_reason == SwitchReason.SAFE_STATE
+    status = next(m for r in res for m in r.frames if wc.name_of(m.arbitration_id) == "EcuStatus")
+    assert wc.decode(status)["FaultCode"] == code
+    t = 420 * TS
+    s = core.step(t, [feeder.encoder(t), feeder.currents(t), feeder.setpoints(t, ResetSafeState=1)]).signals
+    assert s.state == EcuState.RUN and s.fault_code == FaultCode.NONE
+
+
+def test_held_value_used_while_missing(rig):
+    wc, core, feeder = rig
+    _run(core, feeder, 0, 20)
+    feeder.speed = 50.0
+    s = core.step(20 * TS, feeder.period(20 * TS, 20, encoder=False)).signals
+    assert s.speed_meas == pytest.approx(100.0) and s.state == EcuState.RUN
+
+
+def test_overspeed_trips(rig):
+    wc, core, feeder = rig
+    _run(core, feeder, 0, 20)
+    feeder.speed = 260.0
+    s = core.step(20 * TS, feeder.period(20 * TS, 20)).signals
+    assert s.state == EcuState.SAFE_STATE and s.fault_code == FaultCode.OVERSPEED
+
+
+def test_disable_and_forced_controller(rig):
+    wc, core, feeder = rig
+    _run(core, feeder, 0, 20)
+    t = 20 * TS
+    s = core.step(t, [feeder.encoder(t), feeder.currents(t),
+                      feeder.setpoints(t, ControllerMode=2)]).signals
+    assert s.active_controller == 2 and s.switch_reason == SwitchReason.FORCED_BY_BENCH
+    assert s.torque_ref == pytest.approx(s.torque_k2)
+    t = 21 * TS
+    s = core.step(t, [feeder.encoder(t), feeder.currents(t), feeder.setpoints(t, Enable=0)]).signals
+    assert s.state == EcuState.DISABLED and s.enable == 0.0 and s.isq_ref == 0.0
