@@ -89,10 +89,12 @@ class _Series:
                 # a signal first seen late (it was absent from earlier frames)
                 col = self.values[name] = [np.nan] * i
             col.append(v)
-        self.rows = i + 1
-        for name, col in self.values.items():
-            if len(col) < self.rows:
-                col.append(np.nan)
+        self.rows = n = i + 1
+        if len(values) != len(self.values):
+            # a frame without some signal: NaN keeps the columns aligned
+            for col in self.values.values():
+                if len(col) < n:
+                    col.append(np.nan)
 
 
 @dataclass
@@ -343,5 +345,5 @@ def main(args: argparse.Namespace) -> int:
     note = f" (timestamps relative to {decoded.t0:.6f})" if decoded.t0 else ""
     more = f", {decoded.dropped_events} events not written" if decoded.dropped_events else ""
     print(f"{out}: {decoded.frames} frames, {len(decoded.series)} messages, {rows} samples, "
-          f"{len(decoded.events)} events{more}{note}; {counts}; {time.perf_counter() - t_start:.2f} s")
+          f"{len(decoded.events)} frame events{more}{note}; {counts}; {time.perf_counter() - t_start:.2f} s")
     return 0
