@@ -52,6 +52,7 @@ from __future__ import annotations
 import cmath
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -322,14 +323,20 @@ class Motor:
         Motor parameters.
     state : MotorState, optional
         Initial state (default: at rest, demagnetised).
-    method : {"rk4", "rk2"}
-        Explicit Runge-Kutta method for one step. The voltage and the load
-        torque are held constant over a step (zero-order hold).
+    method : {"exact", "rk4", "rk2"}
+        One-step method. The voltage and the load torque are held constant
+        over a step (zero-order hold). ``"exact"``: the electrical states are
+        advanced by the exact ZOH map at the speed predicted for the middle
+        of the step (:func:`electrical_transition`), the mechanics by the
+        trapezoid rule (friction implicit); it is the fastest and the
+        default of the bench, because the power stage reuses one map for a
+        whole control period. ``"rk4"``/``"rk2"``: classical explicit
+        Runge-Kutta on all five states, kept as cross-checks.
     """
 
-    def __init__(self, params: MotorParams, state: MotorState | None = None, method: str = "rk4") -> None:
-        if method not in ("rk4", "rk2"):
-            raise ValueError(f"Motor method must be 'rk4' or 'rk2', got {method!r}")
+    def __init__(self, params: MotorParams, state: MotorState | None = None, method: str = "exact") -> None:
+        if method not in ("exact", "rk4", "rk2"):
+            raise ValueError(f"Motor method must be 'exact', 'rk4' or 'rk2', got {method!r}")
         self.method = method
         state = state if state is not None else MotorState()
         self.i_s: complex = complex(state.i_s)
@@ -351,6 +358,11 @@ class Motor:
         self._k_t = params.torque_constant
         self._inv_j = 1.0 / params.j
         self._f_v = params.f_v
+        self._a11 = -self._inv_sls * (params.r_s + self._k_r * self._b_r)
+
+    def transition(self, omega_m: float, h: float) -> ElectricalStep:
+        """Exact electrical one-step map at a frozen speed (see :func:`electrical_transition`)."""
+        return _transition(self._a11, self._inv_sls, self._inv_sls * self._k_r, self._b_r, self._a_r, self._p * omega_m, h)
 
     @property
     def state(self) -> MotorState:
@@ -374,6 +386,9 @@ class Motor:
         h : float
             Step [s].
         """
+        if self.method == "exact":
+            self._step_exact(v_s, load_torque, h)
+            return
         a_r = self._a_r
         b_r = self._b_r
         k_r = self._k_r
@@ -433,6 +448,49 @@ class Motor:
         self.theta_m += h6 * (w0 + 2.0 * (w1 + w2) + w3)
 
 
+    def _step_exact(self, v_s: complex, load_torque: float, h: float) -> None:
+        """One ``"exact"`` step; the speed for the map is predicted from the present acceleration."""
+        w0 = self.omega_m
+        te0 = self.torque
+        acc = (te0 - self._f_v * w0 - load_torque) * self._inv_j
+        tr = self.transition(w0 + 0.5 * h * acc, h)
+        self.advance_electrical(tr, v_s, load_torque, h, te0)
+
+    def advance_electrical(self, tr: ElectricalStep, v_s: complex, load_torque: float, h: float, te0: float) -> float:
+        """Apply an electrical map ``tr`` for one step and the trapezoid rule to the mechanics.
+
+        Parameters
+        ----------
+        tr : ElectricalStep
+            Map for this step (from :meth:`transition`).
+        v_s : complex
+            Stator voltage held over the step [V].
+        load_torque : float
+            Load torque [N m].
+        h : float
+            Step [s].
+        te0 : float
+            Electromagnetic torque at the start of the step [N m].
+
+        Returns
+        -------
+        float
+            Electromagnetic torque at the end of the step [N m].
+        """
+        i0 = self.i_s
+        f0 = self.psi_r
+        i1 = tr.p11 * i0 + tr.p12 * f0 + tr.g1 * v_s
+        f1 = tr.p21 * i0 + tr.p22 * f0 + tr.g2 * v_s
+        te1 = self._k_t * (f1.real * i1.imag - f1.imag * i1.real)
+        w0 = self.omega_m
+        q = 0.5 * h * self._f_v * self._inv_j
+        w1 = (w0 * (1.0 - q) + h * self._inv_j * (0.5 * (te0 + te1) - load_torque)) / (1.0 + q)
+        self.i_s = i1
+        self.psi_r = f1
+        self.omega_m = w1
+        self.theta_m += 0.5 * h * (w0 + w1)
+        return te1
+
     def step_open(self, load_torque: float, h: float) -> None:
         """Advance ``h`` seconds with the stator open (inverter disabled).
 
@@ -460,6 +518,93 @@ class Motor:
     def open_circuit_voltage(self) -> complex:
         """Stator terminal voltage with ``i_s = 0``, ``(l_m/l_r) dpsi_r/dt`` [V]."""
         return self._k_r * complex(-self._a_r, self._p * self.omega_m) * self.psi_r
+
+
+class ElectricalStep(NamedTuple):
+    """Exact one-step map of the electrical states for a frozen speed.
+
+    ``i_s' = p11 i_s + p12 psi_r + g1 v_s`` and
+    ``psi_r' = p21 i_s + p22 psi_r + g2 v_s`` (complex coefficients) for a
+    voltage held over the step; see :func:`electrical_transition`.
+    """
+
+    p11: complex
+    p12: complex
+    p21: complex
+    p22: complex
+    g1: complex
+    g2: complex
+
+
+def electrical_transition(params: MotorParams, omega_m: float, h: float) -> ElectricalStep:
+    """Exact zero-order-hold discretisation of the electrical equations at a frozen speed.
+
+    With the speed frozen, ``d/dt [i_s, psi_r] = A [i_s, psi_r] + B v_s`` is
+    linear with a complex 2x2 ``A``; ``Phi = exp(A h)`` and
+    ``Gamma = integral_0^h exp(A s) ds B`` are evaluated in closed form with
+    Sylvester's formula over the two eigenvalues (plain complex arithmetic,
+    no numpy, because this runs once per control period of the bench).
+
+    Parameters
+    ----------
+    params : MotorParams
+        Motor parameters.
+    omega_m : float
+        Mechanical speed held over the step [rad/s].
+    h : float
+        Step [s].
+
+    Returns
+    -------
+    ElectricalStep
+        Coefficients of the one-step map.
+    """
+    g = 1.0 / (params.sigma * params.l_s)
+    a_r = params.r_r / params.l_r
+    b_r = params.r_r * params.l_m / params.l_r
+    k_r = params.l_m / params.l_r
+    return _transition(-g * (params.r_s + k_r * b_r), g, g * k_r, b_r, a_r, params.p * omega_m, h)
+
+
+def _transition(a11: float, g: float, gk_r: float, b_r: float, a_r: float, omega_e: float, h: float) -> ElectricalStep:
+    """:func:`electrical_transition` from precomputed constants (the bench's hot path)."""
+    c = complex(-a_r, omega_e)
+    a12 = -gk_r * c
+    a21 = b_r
+    a22 = c
+    half_tr = 0.5 * (a11 + a22)
+    disc = cmath.sqrt(half_tr * half_tr - (a11 * a22 - a12 * a21))
+    l1 = half_tr + disc
+    l2 = half_tr - disc
+    e1 = cmath.exp(l1 * h)
+    e2 = cmath.exp(l2 * h)
+    if abs(disc) > 1e-9 * abs(half_tr):
+        # f(A) = (f(l1)(A - l2 I) - f(l2)(A - l1 I))/(l1 - l2)
+        d = 1.0 / (l1 - l2)
+        alpha = (l1 * e2 - l2 * e1) * d  # coefficient of I
+        beta = (e1 - e2) * d  # coefficient of A
+        f1 = (e1 - 1.0) / l1
+        f2 = (e2 - 1.0) / l2
+        gal = (l1 * f2 - l2 * f1) * d
+        gbe = (f1 - f2) * d
+    else:
+        # Repeated eigenvalue: f(A) = f(l) I + f'(l)(A - l I).
+        lam = half_tr
+        e = cmath.exp(lam * h)
+        beta = h * e
+        alpha = e - lam * beta
+        f0 = (e - 1.0) / lam
+        gbe = (h * e - f0) / lam
+        gal = f0 - lam * gbe
+    # Positional: a keyword-built named tuple costs several microseconds more.
+    return ElectricalStep(
+        alpha + beta * a11,
+        beta * a12,
+        beta * a21,
+        alpha + beta * a22,
+        (gal + gbe * a11) * g,
+        gbe * a21 * g,
+    )
 
 
 def steady_state_voltage(
@@ -568,6 +713,8 @@ __all__ = [
     "MotorParams",
     "MotorState",
     "Motor",
+    "ElectricalStep",
+    "electrical_transition",
     "derivatives",
     "electromagnetic_torque",
     "rotor_current",

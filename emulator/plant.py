@@ -176,8 +176,8 @@ class DrivePlant:
         Scheduled changes of J and f_v.
     initial_state : MotorState or None
         Initial motor state (default: at rest, demagnetised).
-    method : {"rk4", "rk2"}
-        Integrator of the motor.
+    method : {"exact", "rk4", "rk2"}
+        Integrator of the motor (see :class:`emulator.motor.Motor`).
     substeps : int
         Motor integration steps per inner (controller) step.
     """
@@ -194,7 +194,7 @@ class DrivePlant:
         control_period: float = 1e-3,
         mechanics_changes: Sequence[MechanicsChange] = (),
         initial_state: MotorState | None = None,
-        method: str = "rk4",
+        method: str = "exact",
         substeps: int = 1,
     ) -> None:
         n = power_stage.f_inner * control_period

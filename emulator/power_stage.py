@@ -343,6 +343,9 @@ class PowerStage:
             return
         step = motor.step
         voltage = self.voltage
+        if motor.method == "exact":
+            self._run_exact(motor, n_steps, load_torque, substeps, h)
+            return
         if substeps == 1:
             for _ in range(n_steps):
                 step(voltage(motor.i_s), load_torque, h)
@@ -351,6 +354,95 @@ class PowerStage:
             v = voltage(motor.i_s)
             for _ in range(substeps):
                 step(v, load_torque, h)
+
+
+    def _run_exact(self, motor: Motor, n_steps: int, load_torque: float, substeps: int, h: float) -> None:
+        """The bench's hot path: controller and ``"exact"`` motor steps fused, in local variables.
+
+        One electrical map ``Phi(w_bar)`` serves the whole period, at the speed
+        ``w_bar`` predicted for the middle of the period from the acceleration
+        at its start. The speed still moves by up to a few rad/s in 1 ms, so
+        each step adds the first-order correction of the map in the speed:
+        ``A(w) = A(w_bar) + j p (w - w_bar) N`` with ``N x = [-g k_r psi, psi]``
+        (the rotational EMF), and ``d Phi/dw = j p (h N + h**2/2 (A N + N A))``
+        to second order in ``|A| h``, evaluated at the step's mid-point speed. Without it, the speed trace
+        drifted 0.2 rpm from a solve_ivp reference after a load step; with it,
+        the map agrees with per-step maps and RK4. Same controller arithmetic
+        as :meth:`voltage`, inlined because method calls and attribute
+        look-ups cost more than the arithmetic in CPython.
+        """
+        w = motor.omega_m
+        i_s = motor.i_s
+        psi = motor.psi_r
+        k_t = motor._k_t
+        inv_j = motor._inv_j
+        te = k_t * (psi.real * i_s.imag - psi.imag * i_s.real)
+        acc = (te - motor._f_v * w - load_torque) * inv_j
+        w_bar = w + 0.5 * acc * n_steps * self._h
+        tr = motor.transition(w_bar, h)
+        p11, p12, p21, p22, g1, g2 = tr
+        # d Phi/dw = j p (h N + h**2/2 (A N + N A) + O(h**3)), A at w_bar, N = [[0, -gk_r], [0, 1]].
+        gk_r = motor._inv_sls * motor._k_r
+        c = complex(-motor._a_r, motor._p * w_bar)
+        a11, a12, a21, a22 = motor._a11, -gk_r * c, motor._b_r, c
+        h2 = 0.5 * h * h
+        jp = 1j * motor._p
+        m11 = jp * h2 * (-gk_r * a21)
+        m12 = jp * (-h * gk_r + h2 * (a12 - gk_r * (a11 + a22)))
+        m21 = jp * h2 * a21
+        m22 = jp * (h + h2 * (2.0 * a22 - gk_r * a21))
+        f_v = motor._f_v
+        q = 0.5 * h * motor._f_v * inv_j
+        c0 = (1.0 - q) / (1.0 + q)
+        c1 = h * inv_j / (1.0 + q)
+        hh = 0.5 * h
+        theta = motor.theta_m
+        kp = self._kp
+        ki_h = self._ki_h
+        v_max = self._v_max
+        v_ff = self._v_ff
+        i_ref = self._i_ref
+        x = self._x
+        rot = self._rot
+        rot_step = self._rot_step
+        rot_half = self._rot_half
+        n_lim = 0
+        v = 0j
+        v_ab = 0j
+        for _ in range(n_steps):
+            e = i_ref - i_s * rot.conjugate()
+            v_u = kp * e + x + v_ff
+            m = abs(v_u)
+            if m > v_max:
+                v = v_u * (v_max / m)
+                n_lim += 1
+                x += ki_h * e + (v - v_u)  # back-calculation anti-windup, as in voltage()
+            else:
+                v = v_u
+                x += ki_h * e
+            v_ab = v * rot * rot_half
+            rot = rot * rot_step
+            for _ in range(substeps):
+                w_mid = w + hh * inv_j * (te - load_torque - f_v * w)
+                dw = w_mid - w_bar
+                i1 = (p11 + dw * m11) * i_s + (p12 + dw * m12) * psi + g1 * v_ab
+                psi = (p21 + dw * m21) * i_s + (p22 + dw * m22) * psi + g2 * v_ab
+                i_s = i1
+                te1 = k_t * (psi.real * i_s.imag - psi.imag * i_s.real)
+                w1 = c0 * w + c1 * (0.5 * (te + te1) - load_torque)
+                theta += hh * (w + w1)
+                w = w1
+                te = te1
+        motor.i_s = i_s
+        motor.psi_r = psi
+        motor.omega_m = w
+        motor.theta_m = theta
+        self._x = x
+        self._rot = rot
+        self.v_dq = v
+        self.v_alphabeta = v_ab
+        self.v_limit_steps += n_lim
+        self.period_v_limit_steps = n_lim
 
 
 __all__ = [
