@@ -3,6 +3,9 @@
 Simplifications: each sensor is memoryless (no bandwidth limit, no sampling
 jitter), gain error is not modelled (a fault injector can add it), the noise
 is white Gaussian drawn from the generator passed in (never a global one).
+The noise is drawn in blocks of ``NOISE_BLOCK`` samples per phase, because one
+``Generator.normal`` call costs about as much as the rest of a plant sample;
+the sequence is still fixed by the generator's seed.
 """
 
 from __future__ import annotations
@@ -52,6 +55,10 @@ class CurrentSensorParams:
         object.__setattr__(self, "offset", off)
 
 
+#: Samples per phase drawn from the generator at a time.
+NOISE_BLOCK = 1024
+
+
 class CurrentSensor:
     """Measures three phase currents.
 
@@ -69,22 +76,34 @@ class CurrentSensor:
         self._off = params.offset
         self._lsb = params.lsb
         self._fs = params.full_scale
+        self._noise: list[tuple[float, float, float]] = []
+        self._k = 0
+
+    def _next_noise(self) -> tuple[float, float, float]:
+        if self._k >= len(self._noise):
+            block = self.rng.normal(0.0, self.params.noise_std, (NOISE_BLOCK, 3))
+            self._noise = [tuple(row) for row in block.tolist()]
+            self._k = 0
+        n = self._noise[self._k]
+        self._k += 1
+        return n
+
+    def _reading(self, x: float) -> float:
+        fs = self._fs
+        x = fs if x > fs else (-fs if x < -fs else x)
+        if self._lsb > 0.0:
+            x = round(x / self._lsb) * self._lsb
+        return float(x)
 
     def measure(self, i_a: float, i_b: float, i_c: float) -> tuple[float, float, float]:
         """Readings of the three sensors [A] for true phase currents [A]."""
         oa, ob, oc = self._off
         xa, xb, xc = i_a + oa, i_b + ob, i_c + oc
         if self.params.noise_std > 0.0:
-            na, nb, nc = self.rng.normal(0.0, self.params.noise_std, 3)
+            na, nb, nc = self._next_noise()
             xa, xb, xc = xa + na, xb + nb, xc + nc
-        fs = self._fs
-        out = []
-        for x in (xa, xb, xc):
-            x = fs if x > fs else (-fs if x < -fs else x)
-            if self._lsb > 0.0:
-                x = round(x / self._lsb) * self._lsb
-            out.append(float(x))
-        return out[0], out[1], out[2]
+        r = self._reading
+        return r(xa), r(xb), r(xc)
 
 
 __all__ = ["CurrentSensorParams", "CurrentSensor"]

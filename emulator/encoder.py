@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 _TWO_PI = 2.0 * math.pi
 
@@ -76,9 +77,8 @@ class EncoderParams:
         return _TWO_PI / (4 * self.lines * window)
 
 
-@dataclass(frozen=True)
-class EncoderSample:
-    """What the encoder module reports for one control period.
+class EncoderSample(NamedTuple):
+    """What the encoder module reports for one control period (a named tuple: cheap to build).
 
     Parameters
     ----------
