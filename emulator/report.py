@@ -487,6 +487,10 @@ def compute_kpis(
             "preset": meta.get("preset"),
             "bus": meta.get("bus"),
             "mode": meta.get("mode"),
+            "bus_choice": meta.get("bus_choice"),
+            "status": meta.get("status"),
+            "error": meta.get("error"),
+            "emulator_commands": meta.get("emulator_commands"),
             "periods": int(len(t)),
             "t_start_s": float(t[0]),
             "t_end_s": float(t[-1]),
@@ -536,6 +540,8 @@ def _summary_rows(k: Mapping[str, Any]) -> list[tuple[str, str]]:
     rows = [
         ("scenario / preset", f"{k['run']['scenario'] or '-'} / {k['run']['preset'] or '-'}"),
         ("bus / mode", f"{k['run']['bus'] or '-'} / {k['run']['mode'] or '-'}"),
+        ("run", (k["run"].get("status") or "-")
+         + (f": {k['run']['error']}" if k["run"].get("error") else "")),
         ("first fault start", _fmt(det["first_fault_start_s"], "s")),
         ("speed-fault onset", _fmt(det["speed_fault_start_s"], "s")),
         ("alarms (rising edges)", _fmt(len(det["alarm_times_s"]) if det["alarm_times_s"] is not None else None)),
