@@ -9,6 +9,7 @@ file can build them by field name.
 from __future__ import annotations
 
 import bisect
+import math
 from dataclasses import dataclass
 
 
@@ -60,7 +61,7 @@ class Step(LoadProfile):
 
     # Source: the paper's test 1/2 apply the rated load at 1 s.
     time: float = 1.0
-    final: float = 5000.0 / (1450.0 * 3.141592653589793 / 30.0)
+    final: float = 5000.0 / (1450.0 * math.pi / 30.0)
     initial: float = 0.0
 
     def torque(self, t: float, omega: float) -> float:

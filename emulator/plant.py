@@ -10,7 +10,10 @@ Simplifications, on top of those of the blocks: the load torque is evaluated
 once per control period, at its start, and held over the period (a load step
 is therefore applied on the control-period grid, and a speed-proportional
 load sees the speed of the period start); a change of ``J`` or ``f_v`` takes
-effect at the first period start at or after its time.
+effect at the first period start at or after its time. "At its start" means
+``t + 1e-6 * control_period``: the period grid ``t0 + k Ts`` falls a few ulp
+below round times (``-0.3 + 1300e-3`` may be ``0.99999...``), and a step at
+1 s must not slip by a whole period because of that.
 
 Samples are ``NamedTuple`` (immutable, read by field name): building a frozen
 dataclass with 26 fields costs about 7 us in CPython, a named tuple 0.4 us,
@@ -277,13 +280,14 @@ class DrivePlant:
         if dt_control is not None and abs(dt_control - self.control_period) > 1e-12:
             raise ValueError(f"dt_control {dt_control} differs from control_period {self.control_period}")
         t = self.t
+        t_eval = t + 1e-6 * self.control_period  # guard against round-off of the period grid
         changes = self._changes
-        while self._next_change < len(changes) and changes[self._next_change].time <= t + 1e-12:
+        while self._next_change < len(changes) and changes[self._next_change].time <= t_eval:
             c = changes[self._next_change]
             self.set_mechanics(c.j, c.f_v)
             self._next_change += 1
         m = self.motor
-        load_torque = self.load.torque(t, m.omega_m)
+        load_torque = self.load.torque(t_eval, m.omega_m)
         ps = self.power_stage
         ps.run_period(m, command, self.n_inner, load_torque, self.substeps)
         self._k += 1

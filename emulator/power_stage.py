@@ -29,7 +29,7 @@ DC-link voltage for the paper's scenarios (DESIGN.md, finding 4)
 ----------------------------------------------------------------
 At 1450 rpm (151.8 rad/s), 1 Wb rotor flux and rated torque 32.9 N·m, the
 steady state in the flux frame is ``i_sd = 6.06 A``, ``i_sq = 10.39 A``
-(power-invariant), slip 27.6 rad/s, ``omega_e = 331.4 rad/s`` and
+(power-invariant), slip 27.7 rad/s, ``omega_e = 331.4 rad/s`` and
 ``v = r_s i + j omega_e (sigma l_s i + l_m/l_r psi_r) = -103.6 + j 611.0 V``,
 ``|v| = 619.7 V``: a phase peak of 506 V (358 V rms) against the name-plate
 220 V rms. The linear SVM range needs ``v_dc >= sqrt(2) |v| = 876 V`` (768 V at

@@ -186,3 +186,14 @@ def test_control_period_must_be_a_multiple_of_the_inner_step():
     plant = make_plant()
     with pytest.raises(ValueError):
         plant.advance(CurrentCommand(), dt_control=2e-3)
+
+
+def test_load_step_lands_on_its_period_despite_grid_round_off():
+    # -0.3 + k*1e-3 falls below round times for many k; the step at 1 s must start at the period t = 1 s.
+    plant = make_plant(load=Step(time=1.0, final=5.0), t0=-0.3)
+    loads = {}
+    while plant.t < 1.01 - 1e-9:
+        t_start = plant.t
+        loads[round(t_start, 6)] = plant.advance(CurrentCommand()).load_torque
+    assert loads[0.999] == 0.0
+    assert loads[1.0] == 5.0
