@@ -389,6 +389,19 @@ class EcuCore:
             float(e2e), 1.0 if enable else 0.0)
         return EcuStepResult(frames_out, sig)
 
+    def hello(self, t: float) -> can.Message:
+        """An EcuStatus frame of the present state, sent by a node when it starts listening.
+
+        It uses the core's own EcuStatus transmitter, so the alive-counter
+        sequence seen by the receivers stays continuous.
+        """
+        lvl = 0.0
+        return self._tx_status.pack({
+            "ActiveController": int(self.ftc.active), "Alarm": 0.0,
+            "State": int(self.safety.state), "SwitchReason": int(self.reason),
+            "FaultCode": int(self.safety.fault), "ResidualLevel": lvl,
+            "E2EErrors": min(self.rejects.e2e_errors, 65535)}, timestamp=t)
+
     def _restart(self) -> None:
         """Leaving the safe state: controllers, FDI and switching law start afresh."""
         self.speed.reset()

@@ -1,0 +1,174 @@
+"""``drive-ecu run``: the ECU node on a CAN bus, in lockstep or in real time.
+
+Lockstep (the default, deterministic): frames are collected until the
+emulator's ``SimSync`` frame (id 0x7F0, DLC 4, period index uint32 little
+endian) closes period k; the core then steps once with every frame received
+since the previous step, at ``t = t0 + k Ts``. The answer goes out with the
+status frames first and DriveCommand, DriveFrame last, so that DriveFrame
+closes the period on the wire (emulator/node.py waits for it).
+
+Realtime: the core steps on its own 1 ms (``--period``) timer with the frames
+received in that period; SimSync frames, if any, are ignored. Overruns are
+counted and the timer re-synchronised instead of bursting.
+
+Both modes send one EcuStatus when they start (the emulator waits for it
+before period 0), run until SIGINT/SIGTERM and shut down cleanly: the bus is
+closed and the ``--trace`` file (parquet: ``period`` plus every
+:class:`controller.core.EcuSignals` field) is written; exit status 0.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from pathlib import Path
+
+SIMSYNC_ID = 0x7F0
+
+
+def add_arguments(parser) -> None:
+    """Register the ``run`` options."""
+    parser.add_argument("--bus", required=True, help="bus spec, e.g. virtual:bench or socketcan:vcan0")
+    parser.add_argument("--preset", default="default", help="preset name (controller/presets) or TOML file")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument("--period", type=float, default=1e-3, help="control period Ts (s)")
+    parser.add_argument("--t0", type=float, default=0.0,
+                        help="scenario time of period 0 (s), negative with pre-magnetisation")
+    parser.add_argument("--trace", type=Path, default=None, help="write the signals to FILE.parquet at exit")
+    parser.add_argument("--max-periods", type=int, default=None,
+                        help="stop after this many periods (tests); default: until a signal")
+
+
+class _Stop:
+    """Set by SIGINT/SIGTERM; polled by the loops (no exception through the bus code)."""
+
+    def __init__(self) -> None:
+        self.flag = False
+
+    def __call__(self, *_args) -> None:
+        self.flag = True
+
+
+def _ordered(frames, cmd_ids):
+    return [f for f in frames if f.arbitration_id not in cmd_ids] + \
+           [f for f in frames if f.arbitration_id in cmd_ids]
+
+
+def run_lockstep(core, bus, t0: float, Ts: float, stop, rows: list, max_periods: int | None,
+                 cmd_ids: set[int]) -> None:
+    """Step on every SimSync; ``rows`` receives ``(period, signals)``."""
+    pending = []
+    n = 0
+    while not stop.flag:
+        msg = bus.recv(timeout=0.1)
+        if msg is None:
+            continue
+        if msg.arbitration_id != SIMSYNC_ID or msg.is_extended_id:
+            pending.append(msg)
+            continue
+        if len(msg.data) < 4:
+            continue  # a malformed marker cannot close a period
+        k = int.from_bytes(bytes(msg.data[:4]), "little")
+        result = core.step(t0 + k * Ts, pending)
+        pending = []
+        for f in _ordered(result.frames, cmd_ids):
+            bus.send(f)
+        rows.append((k, result.signals))
+        n += 1
+        if max_periods is not None and n >= max_periods:
+            return
+
+
+def run_realtime(core, bus, t0: float, Ts: float, stop, rows: list, max_periods: int | None,
+                 cmd_ids: set[int]) -> int:
+    """Step on the wall clock every ``Ts``; returns the number of overruns."""
+    pending = []
+    k = 0
+    overruns = 0
+    deadline = time.monotonic() + Ts
+    while not stop.flag:
+        remaining = deadline - time.monotonic()
+        if remaining > 0.0:
+            msg = bus.recv(timeout=remaining)
+            if msg is not None:
+                if msg.arbitration_id != SIMSYNC_ID:
+                    pending.append(msg)
+                continue
+        result = core.step(t0 + k * Ts, pending)
+        pending = []
+        for f in _ordered(result.frames, cmd_ids):
+            bus.send(f)
+        rows.append((k, result.signals))
+        k += 1
+        if max_periods is not None and k >= max_periods:
+            break
+        deadline += Ts
+        late = time.monotonic() - deadline
+        if late > Ts:
+            overruns += 1
+            deadline = time.monotonic() + Ts
+    return overruns
+
+
+def write_trace(rows: list, path: Path) -> None:
+    """Signals as parquet: ``period`` (int64) and one float64 column per signal."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from controller.core import EcuSignals
+
+    cols = {"period": pa.array([k for k, _ in rows], type=pa.int64())}
+    for j, name in enumerate(EcuSignals._fields):
+        cols[name] = pa.array([float(s[j]) for _, s in rows], type=pa.float64())
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pq.write_table(pa.table(cols), path)
+
+
+def main(args) -> int:
+    """Run the node until SIGINT/SIGTERM (or ``--max-periods``); 0 on a clean stop."""
+    from controller.core import EcuCore
+    from controller.preset import PresetError, load_preset
+    from dbc import BusSpecError, load_contract
+    from dbc.busspec import open_bus
+
+    try:
+        preset = load_preset(args.preset)
+    except PresetError as exc:
+        print(f"drive-ecu: {exc}", file=sys.stderr)
+        return 2
+    if not args.period > 0:
+        print(f"drive-ecu: --period must be > 0, got {args.period}", file=sys.stderr)
+        return 2
+    contract = load_contract()
+    core = EcuCore(preset, contract, args.period)
+    try:
+        bus = open_bus(args.bus)
+    except BusSpecError as exc:
+        print(f"drive-ecu: {exc}", file=sys.stderr)
+        return 2
+    stop = _Stop()
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    cmd_ids = {contract.frame_id("DriveCommand"), contract.frame_id("DriveFrame")}
+    rows: list = []
+    overruns = 0
+    print(f"drive-ecu: running preset {preset.name} on {args.bus}, {args.mode}, "
+          f"Ts = {args.period * 1e3:g} ms", file=sys.stderr, flush=True)
+    try:
+        bus.send(core.hello(args.t0))
+        if args.mode == "lockstep":
+            run_lockstep(core, bus, args.t0, args.period, stop, rows, args.max_periods, cmd_ids)
+        else:
+            overruns = run_realtime(core, bus, args.t0, args.period, stop, rows,
+                                    args.max_periods, cmd_ids)
+    finally:
+        bus.shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if args.trace is not None:
+            write_trace(rows, args.trace)
+    r = core.rejects
+    print(f"drive-ecu: {len(rows)} periods, state {core.state.name}, fault {core.fault_code.name}, "
+          f"dropped frames {r.e2e_errors} (+{r.unknown_id} unknown ids)"
+          + (f", {overruns} overruns" if args.mode == "realtime" else ""), file=sys.stderr)
+    return 0

@@ -1,0 +1,110 @@
+"""drive-ecu run: lockstep over a virtual bus, trace file, clean stop on SIGTERM."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+import uuid
+from pathlib import Path
+
+import can
+import pytest
+
+from controller import node
+from dbc import load_contract
+
+N = 30
+
+
+def _args(**kw):
+    p = argparse.ArgumentParser()
+    node.add_arguments(p)
+    argv = []
+    for k, v in kw.items():
+        argv += [f"--{k.replace('_', '-')}", str(v)]
+    return p.parse_args(argv)
+
+
+def _emulator(channel: str, answers: list, errors: list) -> None:
+    """A minimal lockstep emulator: feedback, SimSync(k), wait for DriveFrame."""
+    wc = load_contract()
+    enc = wc.transmitter("EncoderFeedback")
+    cur = wc.transmitter("PhaseCurrents")
+    frame_id = wc.frame_id("DriveFrame")
+    try:
+        with can.Bus(interface="virtual", channel=channel) as bus:
+            hello = bus.recv(timeout=20.0)
+            if hello is None or wc.name_of(hello.arbitration_id) != "EcuStatus":
+                errors.append(f"no hello EcuStatus: {hello}")
+                return
+            for k in range(N):
+                t = -0.01 + k * 1e-3
+                bus.send(enc.pack({"Position": 0, "Speed": 0.0, "Edges": 0}, timestamp=t))
+                bus.send(cur.pack({"Ia": 0.0, "Ib": 0.0, "Ic": 0.0}, timestamp=t))
+                bus.send(can.Message(arbitration_id=node.SIMSYNC_ID, is_extended_id=False,
+                                     data=k.to_bytes(4, "little"), timestamp=t))
+                got = []
+                while True:
+                    msg = bus.recv(timeout=5.0)
+                    if msg is None:
+                        errors.append(f"no answer in period {k}")
+                        return
+                    got.append(wc.name_of(msg.arbitration_id))
+                    if msg.arbitration_id == frame_id:
+                        break
+                answers.append(got)
+    except Exception as exc:  # reported to the test thread
+        errors.append(repr(exc))
+
+
+def test_lockstep_over_virtual_bus_writes_trace(tmp_path):
+    pq = pytest.importorskip("pyarrow.parquet")
+    channel = f"ecu-test-{uuid.uuid4().hex}"
+    answers: list = []
+    errors: list = []
+    th = threading.Thread(target=_emulator, args=(channel, answers, errors), daemon=True)
+    th.start()
+    trace = tmp_path / "ecu.parquet"
+    rc = node.main(_args(bus=f"virtual:{channel}", preset="default", mode="lockstep",
+                         t0=-0.01, trace=trace, max_periods=N))
+    th.join(timeout=10.0)
+    assert rc == 0 and not errors, errors
+    assert len(answers) == N
+    for k, names in enumerate(answers):
+        assert names[-2:] == ["DriveCommand", "DriveFrame"]
+        assert ("EcuStatus" in names) == (k % 10 == 0)
+    table = pq.read_table(trace).to_pydict()
+    assert table["period"] == list(range(N))
+    assert table["t"][0] == pytest.approx(-0.01) and table["t"][-1] == pytest.approx(-0.01 + (N - 1) * 1e-3)
+    assert table["state"][5] == 1.0 and table["state"][-1] == 2.0   # MAGNETISING for t < 0, then RUN
+
+
+def test_bad_preset_refused_before_start(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = 'x'\n", encoding="utf-8")
+    assert node.main(_args(bus="virtual:nothing", preset=bad)) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml" in err and "motor" in err
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGTERM")
+def test_sigterm_stops_cleanly_with_trace(tmp_path):
+    trace = tmp_path / "rt.parquet"
+    root = Path(__file__).resolve().parents[2]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "controller", "run", "--bus", "virtual:sig", "--mode", "realtime",
+         "--trace", str(trace)], cwd=root, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stderr.readline()
+        assert "running" in line, line
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert rc == 0
+    assert trace.exists()
