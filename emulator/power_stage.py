@@ -247,9 +247,16 @@ class PowerStage:
         """
         self.period_v_limit_steps = 0
         self.enabled = bool(command.enable)
+        w = command.omega_frame
+        h = self._h
+        # The frame turns even when disabled, so the truth's frame currents stay defined.
+        self._rot = cmath.exp(1j * command.theta)
+        self._rot_step = cmath.exp(1j * w * h)
+        self._rot_half = cmath.exp(0.5j * w * h)
         if not self.enabled:
             self._x = 0j
             self._i_ref = 0j
+            self._v_ff = 0j
             self.period_i_limit = False
             return
         i_max = self._i_max
@@ -269,15 +276,10 @@ class PowerStage:
         if limited:
             self.i_limit_periods += 1
         self._i_ref = complex(isd, isq)
-        w = command.omega_frame
-        h = self._h
         if self.params.feedforward:
             self._v_ff = 1j * w * (self._sls * self._i_ref + self._lm2_lr * isd)
         else:
             self._v_ff = 0j
-        self._rot = cmath.exp(1j * command.theta)
-        self._rot_step = cmath.exp(1j * w * h)
-        self._rot_half = cmath.exp(0.5j * w * h)
 
     def voltage(self, i_s: complex) -> complex:
         """One inner step of the current controller.
@@ -338,8 +340,9 @@ class PowerStage:
         if not self.enabled:
             for _ in range(n_steps * substeps):
                 motor.step_open(load_torque, h)
-            self.v_dq = 0j
+            self._rot = self._rot * self._rot_step**n_steps
             self.v_alphabeta = motor.open_circuit_voltage
+            self.v_dq = self.v_alphabeta * self._rot.conjugate()
             return
         step = motor.step
         voltage = self.voltage

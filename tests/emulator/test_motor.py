@@ -145,13 +145,14 @@ def test_energy_balance_over_a_start():
     assert abs(r2) < abs(r1) / 3.0
 
 
-def test_motor_step_matches_solve_ivp_of_derivatives():
+@pytest.mark.parametrize("method", ["exact", "rk4", "rk2"])
+def test_motor_step_matches_solve_ivp_of_derivatives(method):
     # The fixed-step integrator against a tight-tolerance general-purpose one, same equations.
     p = MotorParams()
     amp = math.sqrt(3.0) * V_RMS
     t_end = 0.3
     h = 1e-5  # small enough that the staircase (ZOH) source is within 1e-6 of the sine
-    m = Motor(p)
+    m = Motor(p, method=method)
     states = run_voltage_source(m, V_RMS, W_SUPPLY, t_end, h=h)
 
     def rhs(t, x):

@@ -197,3 +197,15 @@ def test_load_step_lands_on_its_period_despite_grid_round_off():
         loads[round(t_start, 6)] = plant.advance(CurrentCommand()).load_torque
     assert loads[0.999] == 0.0
     assert loads[1.0] == 5.0
+
+
+def test_disabled_inverter_reports_open_circuit_truth():
+    plant = make_plant(load=Constant(0.0), t0=-0.3)
+    while plant.t < 0.0 - 1e-9:
+        plant.advance(field_oriented_command(plant, 1.0 / MP.l_m, 0.0))
+    flux0 = abs(plant.motor.psi_r)
+    tr = plant.advance(CurrentCommand(6.0, 0.0, 0.0, 0.0, enable=False))
+    assert not tr.enabled and tr.i_alpha == 0.0 and tr.isd == 0.0
+    assert tr.flux == pytest.approx(flux0 * math.exp(-1e-3 / MP.tau_r), rel=1e-6)
+    # Terminal voltage is the rotor EMF (l_m/l_r) dpsi_r/dt, at standstill -(l_m/l_r)(r_r/l_r) psi_r.
+    assert math.hypot(tr.v_alpha, tr.v_beta) == pytest.approx(MP.l_m / MP.tau_r / MP.l_r * tr.flux, rel=1e-6)
