@@ -158,14 +158,16 @@ class FrameLog:
         self.count = 0
 
     def __call__(self, msg: can.Message, t: float, is_rx: bool) -> None:
-        stamped = can.Message(
-            timestamp=t + LOG_EPOCH if self.lockstep else msg.timestamp, is_rx=is_rx,
-            arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-            is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame,
-            dlc=msg.dlc, data=msg.data, channel=self.channel,
-        )
+        # Re-stamped in place: every frame handed here is the bench's own object
+        # (sent frames were copied into the receivers' queues on send, received
+        # ones are the copies), and a constructor copy per frame costs as much
+        # as the log line itself.
+        if self.lockstep:
+            msg.timestamp = t + LOG_EPOCH
+        msg.is_rx = is_rx
+        msg.channel = self.channel
         for w in self.writers:
-            w.on_message_received(stamped)
+            w.on_message_received(msg)
         self.count += 1
         if self.count % 5000 == 0:
             self.flush()
