@@ -162,8 +162,7 @@ class FrameLog:
         # (sent frames were copied into the receivers' queues on send, received
         # ones are the copies), and a constructor copy per frame costs as much
         # as the log line itself.
-        if self.lockstep:
-            msg.timestamp = t + LOG_EPOCH
+        msg.timestamp = t + LOG_EPOCH if self.lockstep else t
         msg.is_rx = is_rx
         msg.channel = self.channel
         for w in self.writers:
