@@ -170,7 +170,10 @@ class LoadSum(LoadProfile):
         object.__setattr__(self, "parts", tuple(self.parts))
 
     def torque(self, t: float, omega: float) -> float:
-        return sum(part.torque(t, omega) for part in self.parts)
+        total = 0.0  # a plain loop: a generator in sum() costs more per call
+        for part in self.parts:
+            total += part.torque(t, omega)
+        return total
 
 
 __all__ = ["LoadProfile", "Constant", "Step", "Ramp", "SpeedProportional", "Table", "LoadSum"]
