@@ -78,7 +78,9 @@ def main() -> int:
     ref, *_ = run("rk4", 2, args.duration)
     rpm = 30.0 / math.pi
     print(f"plant cost per 1 ms control period (10 inner steps at 10 kHz), {len(ref)} periods")
-    print(f"{'method':>10} {'advance us':>11} {'sample us':>10} {'total us':>9} {'RTF cpu':>8} {'RTF wall':>9} {'max dv rpm':>11}")
+    heads = ("method", "advance us", "sample us", "total us", "RTF cpu", "RTF wall", "max dv rpm")
+    widths = (10, 11, 10, 9, 8, 9, 11)
+    print(" ".join(f"{h:>{w}}" for h, w in zip(heads, widths)))
     for method, sub in (("exact", 1), ("rk4", 1), ("rk2", 1), ("exact", 2)):
         w, adv, smp, wall, n = run(method, sub, args.duration)
         total = adv + smp

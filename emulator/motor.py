@@ -362,7 +362,8 @@ class Motor:
 
     def transition(self, omega_m: float, h: float) -> ElectricalStep:
         """Exact electrical one-step map at a frozen speed (see :func:`electrical_transition`)."""
-        return _transition(self._a11, self._inv_sls, self._inv_sls * self._k_r, self._b_r, self._a_r, self._p * omega_m, h)
+        g = self._inv_sls
+        return _transition(self._a11, g, g * self._k_r, self._b_r, self._a_r, self._p * omega_m, h)
 
     @property
     def state(self) -> MotorState:
