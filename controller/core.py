@@ -35,7 +35,7 @@ from typing import NamedTuple, Sequence
 
 import can
 
-from controller.fdi import Fdi
+from controller.fdi import Fdi, load_torque_observer
 from controller.foc import (
     TWO_PI,
     CurrentModelFluxObserver,
@@ -47,7 +47,7 @@ from controller.foc import (
 from controller.ftc import ActiveController, ControllerMode, SwitchingLaw, SwitchReason
 from controller.preset import Preset
 from controller.safety import EcuState, FaultCode, SafetyInputs, SafetySupervisor
-from controller.speed_control import DiscreteLti, SpeedControllerPair
+from controller.speed_control import DiscreteLti, LtiRunner, SpeedControllerPair
 
 #: Messages the ECU receives; any other identifier is UNKNOWN_ID.
 RECEIVED = ("EncoderFeedback", "PhaseCurrents", "BenchSetpoint")
@@ -209,6 +209,12 @@ class EcuCore:
             anti_windup=preset.anti_windup == "clamp")
         self.fdi = Fdi(preset.fdi, Ts, preset.method)
         self._fdi_estimated = preset.fdi.torque_input == "estimated"
+        # Model-based speed estimate for the orientation in sensor-fault mode.
+        self._orient_by_observer = preset.foc.orientation_speed == "observer_when_k2"
+        self.speed_observer = LtiRunner(DiscreteLti.from_continuous(
+            load_torque_observer(m.J, m.fv, preset.foc.observer_bandwidth, output="speed"),
+            Ts, preset.method))
+        self._obs_u_prev = 0.0
         self.ftc = SwitchingLaw(preset.ftc.hold_time, preset.ftc.clear_time, Ts)
         self.safety = SafetySupervisor(preset.safety, Ts)
 
@@ -303,7 +309,15 @@ class EcuCore:
         psi = obs.psi_rd
         i_alpha, i_beta = clarke(ia, ib, ic)
         i_sd, i_sq = alphabeta_to_dq(i_alpha, i_beta, theta)
-        omega_frame = obs.update(i_sd, i_sq, self.speed_meas)
+        # The decision of the previous period selects the orientation speed:
+        # in sensor-fault mode the noisy measurement puts its noise into the
+        # slip and hence into the torque (preset [foc], off by default).
+        omega_orient = self.speed_meas
+        if self._orient_by_observer:
+            omega_hat = self.speed_observer.output1((self.speed_meas, self._obs_u_prev))
+            if self.ftc.active == 2 and state is EcuState.RUN:
+                omega_orient = omega_hat
+        omega_frame = obs.update(i_sd, i_sq, omega_orient)
 
         # FDI output from the speed of t_k; its state advances with this
         # period's torque once that is known (controller/fdi.py).
@@ -348,6 +362,9 @@ class EcuCore:
         self.torque_ref = torque
         self.torque_applied = self._k_t * psi * i_sq if self._fdi_estimated else torque
         self.fdi.update(self.torque_applied)
+        if self._orient_by_observer:
+            self.speed_observer.update((self.speed_meas, self.torque_applied))
+            self._obs_u_prev = self.torque_applied
 
         # Frames.
         k = self.k
@@ -408,6 +425,8 @@ class EcuCore:
         self.speed.active = int(ActiveController.K1)
         self.flux_controller.reset()
         self.fdi.reset()
+        self.speed_observer.reset()
+        self._obs_u_prev = 0.0
         self.ftc.reset()
         self.torque_ref = 0.0
         self.torque_applied = 0.0

@@ -47,7 +47,7 @@ from controller.preset import EvaluationSpec, FdiSpec
 from controller.speed_control import ContinuousLti, Discretisation, DiscreteLti, LtiRunner
 
 
-def load_torque_observer(J: float, fv: float, omega_0: float) -> ContinuousLti:
+def load_torque_observer(J: float, fv: float, omega_0: float, output: str = "innovation") -> ContinuousLti:
     """Observer residual generator for ``[omega, T_L]``, both observer poles at ``-omega_0``.
 
     Parameters
@@ -58,11 +58,14 @@ def load_torque_observer(J: float, fv: float, omega_0: float) -> ContinuousLti:
         Model viscous friction (N m s/rad).
     omega_0 : float
         Observer bandwidth (rad/s), double pole.
+    output : {"innovation", "speed"}
+        ``r = y - omega_hat`` (the residual) or ``omega_hat`` itself (a
+        model-based speed estimate, used for the orientation in K2 mode).
 
     Returns
     -------
     ContinuousLti
-        Inputs ``[y (rad/s), T (N m)]``, output the innovation ``r = y - omega_hat`` (rad/s).
+        Inputs ``[y (rad/s), T (N m)]``, one output (rad/s).
 
     Notes
     -----
@@ -75,8 +78,12 @@ def load_torque_observer(J: float, fv: float, omega_0: float) -> ContinuousLti:
     l2 = -J * omega_0 ** 2
     A = [[-a - l1, -1.0 / J], [-l2, 0.0]]
     B = [[l1, 1.0 / J], [l2, 0.0]]
-    C = [[-1.0, 0.0]]
-    D = [[1.0, 0.0]]
+    if output == "innovation":
+        C, D = [[-1.0, 0.0]], [[1.0, 0.0]]
+    elif output == "speed":
+        C, D = [[1.0, 0.0]], [[0.0, 0.0]]
+    else:
+        raise ValueError(f"output must be 'innovation' or 'speed', got {output!r}")
     return ContinuousLti.from_ss(A, B, C, D)
 
 

@@ -38,6 +38,19 @@ all required, float::
     Kp  (A/Wb)   Ki (A/(Wb s))     # required, float >= 0
     feedforward? = true            # add psi_ref/Lm to i_sd_ref
 
+``[foc]`` (optional) — speed used by the current model for the frame angle::
+
+    orientation_speed? = "measured"   # "measured": the encoder speed always
+                                      # (the paper's DR-FOC); "observer_when_k2":
+                                      # while K2 is active (sensor-fault mode) the
+                                      # speed estimate of a load-torque observer
+                                      # (model + torque, so no lag in accelerations)
+                                      # replaces the noisy measurement
+    observer_bandwidth? = 30.0 (rad/s, > 0)   # double pole of that observer
+    # Bench paper-test2 (default preset otherwise): K2-phase speed std 66 rpm
+    # with "measured", 200/91/82 rpm with the observer at 30/100/300 rad/s, so
+    # the shipped presets keep "measured"; the option stays for designed presets.
+
 ``[limits]``::
 
     torque_max  (N m, > 0)         # required
@@ -168,6 +181,14 @@ class FluxControllerSpec:
 
 
 @dataclass(frozen=True)
+class FocSpec:
+    """Orientation speed source ("measured" | "observer_when_k2") and observer bandwidth (rad/s)."""
+
+    orientation_speed: str = "measured"
+    observer_bandwidth: float = 30.0
+
+
+@dataclass(frozen=True)
 class Limits:
     """torque_max (N m), current_max (A, |i_s|), psi_min (Wb)."""
 
@@ -246,6 +267,7 @@ class Preset:
     method: Discretisation = Discretisation.TUSTIN
     anti_windup: str = "clamp"
     description: str = ""
+    foc: FocSpec = field(default_factory=FocSpec)
 
 
 # --------------------------------------------------------------------------- parsing
@@ -438,7 +460,7 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
     """
     ctx = _Ctx(source)
     top = {"name", "description", "motor", "speed_controller", "flux_controller", "limits",
-           "fdi", "ftc", "safety", "defaults"}
+           "fdi", "ftc", "safety", "defaults", "foc"}
     unknown = sorted(set(data) - top)
     if unknown:
         raise ctx.fail(unknown[0], f"unknown key (allowed: {', '.join(sorted(top))})")
@@ -462,6 +484,11 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
     flux = FluxControllerSpec(_float(ctx, f, "flux_controller", "Kp", nonneg=True),
                               _float(ctx, f, "flux_controller", "Ki", nonneg=True),
                               _bool(ctx, f, "flux_controller", "feedforward", True))
+
+    fo = _table(ctx, data, "foc", {"orientation_speed", "observer_bandwidth"}, required=False)
+    foc = FocSpec(_str(ctx, fo, "foc", "orientation_speed", "measured",
+                       ("measured", "observer_when_k2")),
+                  _float(ctx, fo, "foc", "observer_bandwidth", 30.0, positive=True))
 
     lt = _table(ctx, data, "limits", {"torque_max", "current_max", "psi_min"})
     limits = Limits(_float(ctx, lt, "limits", "torque_max", positive=True),
@@ -524,7 +551,7 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
 
     return Preset(name=name, source=source, motor=motor, K1=k1, K2=k2, flux=flux, limits=limits,
                   fdi=fdi, ftc=ftc, safety=safety, defaults=defaults, method=method,
-                  anti_windup=anti_windup, description=description)
+                  anti_windup=anti_windup, description=description, foc=foc)
 
 
 def resolve_preset_path(name_or_path: str | Path) -> Path:

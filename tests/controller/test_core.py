@@ -202,3 +202,26 @@ def test_disable_and_forced_controller(rig):
     t = 21 * TS
     s = core.step(t, [feeder.encoder(t), feeder.currents(t), feeder.setpoints(t, Enable=0)]).signals
     assert s.state == EcuState.DISABLED and s.enable == 0.0 and s.isq_ref == 0.0
+
+
+def test_orientation_from_observer_only_in_k2(tmp_path):
+    from controller.preset import PRESET_DIR
+
+    text = (PRESET_DIR / "default.toml").read_text(encoding="utf-8")
+    text = text.replace("[limits]", '[foc]\norientation_speed = "observer_when_k2"\n'
+                                    'observer_bandwidth = 30.0\n\n[limits]')
+    path = tmp_path / "obs.toml"
+    path.write_text(text, encoding="utf-8")
+    wc = load_contract()
+    plain = EcuCore(load_preset("default"), wc, TS)
+    obs = EcuCore(load_preset(path), wc, TS)
+    fa, fb = Feeder(wc), Feeder(wc)
+    for k in range(30):
+        sa = plain.step(k * TS, fa.period(k * TS, k)).signals
+        sb = obs.step(k * TS, fb.period(k * TS, k)).signals
+        assert sb.omega_frame == sa.omega_frame          # K1: measured speed in both
+    fa.setpoint["ControllerMode"] = fb.setpoint["ControllerMode"] = 2
+    for k in range(30, 60):
+        sa = plain.step(k * TS, fa.period(k * TS, k)).signals
+        sb = obs.step(k * TS, fb.period(k * TS, k)).signals
+    assert sb.active_controller == 2 and sb.omega_frame != pytest.approx(sa.omega_frame)
