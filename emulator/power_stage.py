@@ -395,25 +395,32 @@ class PowerStage:
         m21 = jp * h2 * a21
         m22 = jp * (h + h2 * (2.0 * a22 - gk_r * a21))
         f_v = motor._f_v
-        q = 0.5 * h * motor._f_v * inv_j
+        q = 0.5 * h * f_v * inv_j
         c0 = (1.0 - q) / (1.0 + q)
-        c1 = h * inv_j / (1.0 + q)
+        c1h = 0.5 * h * inv_j / (1.0 + q)
+        l0 = -2.0 * c1h * load_torque
         hh = 0.5 * h
-        theta = motor.theta_m
+        # Mid-step speed deviation from w_bar, w + h/2 (te - load - f_v w)/J - w_bar, as d0 + d1 w + d2 te.
+        d2 = hh * inv_j
+        d1 = 1.0 - d2 * f_v
+        d0 = -w_bar - d2 * load_torque
+        theta0 = motor.theta_m
+        w_sum = 0.0  # sum of (w_start + w_end) over the steps: theta = theta0 + h/2 w_sum
         kp = self._kp
         ki_h = self._ki_h
         v_max = self._v_max
         v_ff = self._v_ff
         i_ref = self._i_ref
         x = self._x
-        rot = self._rot
+        rot_c = self._rot.conjugate()  # frame at the step start, conjugated (stationary -> frame)
+        rot_c_step = self._rot_step.conjugate()
+        rot_mid = self._rot * self._rot_half  # frame at the step middle (frame -> stationary)
         rot_step = self._rot_step
-        rot_half = self._rot_half
         n_lim = 0
         v = 0j
         v_ab = 0j
         for _ in range(n_steps):
-            e = i_ref - i_s * rot.conjugate()
+            e = i_ref - i_s * rot_c
             v_u = kp * e + x + v_ff
             m = abs(v_u)
             if m > v_max:
@@ -423,25 +430,25 @@ class PowerStage:
             else:
                 v = v_u
                 x += ki_h * e
-            v_ab = v * rot * rot_half
-            rot = rot * rot_step
+            v_ab = v * rot_mid
+            rot_c *= rot_c_step
+            rot_mid *= rot_step
             for _ in range(substeps):
-                w_mid = w + hh * inv_j * (te - load_torque - f_v * w)
-                dw = w_mid - w_bar
+                dw = d0 + d1 * w + d2 * te
                 i1 = (p11 + dw * m11) * i_s + (p12 + dw * m12) * psi + g1 * v_ab
                 psi = (p21 + dw * m21) * i_s + (p22 + dw * m22) * psi + g2 * v_ab
                 i_s = i1
                 te1 = k_t * (psi.real * i_s.imag - psi.imag * i_s.real)
-                w1 = c0 * w + c1 * (0.5 * (te + te1) - load_torque)
-                theta += hh * (w + w1)
+                w1 = c0 * w + c1h * (te + te1) + l0
+                w_sum += w + w1
                 w = w1
                 te = te1
         motor.i_s = i_s
         motor.psi_r = psi
         motor.omega_m = w
-        motor.theta_m = theta
+        motor.theta_m = theta0 + hh * w_sum
         self._x = x
-        self._rot = rot
+        self._rot = rot_c.conjugate()
         self.v_dq = v
         self.v_alphabeta = v_ab
         self.v_limit_steps += n_lim
