@@ -225,3 +225,29 @@ def test_orientation_from_observer_only_in_k2(tmp_path):
         sa = plain.step(k * TS, fa.period(k * TS, k)).signals
         sb = obs.step(k * TS, fb.period(k * TS, k)).signals
     assert sb.active_controller == 2 and sb.omega_frame != pytest.approx(sa.omega_frame)
+
+
+def test_core_switches_to_k2_exactly_hold_time_after_the_alarm(rig):
+    import numpy as np
+
+    wc, core, feeder = rig
+    hold = load_preset("default").ftc.hold_time
+    rng = np.random.default_rng(5)
+    k_noise = 300
+    n_hold = int(round(hold / TS))
+    alarm_k = switch_k = None
+    for k in range(k_noise + n_hold + 100):
+        feeder.speed = 100.0 + (rng.normal(0.0, 10.0) if k >= k_noise else 0.0)
+        s = core.step(k * TS, feeder.period(k * TS, k)).signals
+        # The rig has no plant: a speed of 100 rad/s from the first frame is a
+        # start-up transient for the observer; it must have died out by k = 200.
+        if 200 <= k < k_noise:
+            assert not s.alarm
+        if s.alarm and alarm_k is None and k >= k_noise:
+            alarm_k = k
+        if s.active_controller == 2 and switch_k is None:
+            switch_k = k
+            assert s.switch_reason == SwitchReason.ALARM_HOLD_ELAPSED
+            assert s.bump == pytest.approx(s.torque_k2 - s.torque_k1)
+    assert alarm_k is not None and k_noise <= alarm_k < k_noise + 50
+    assert switch_k - alarm_k == n_hold
