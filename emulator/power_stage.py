@@ -369,8 +369,9 @@ class PowerStage:
         ``A(w) = A(w_bar) + j p (w - w_bar) N`` with ``N x = [-g k_r psi, psi]``
         (the rotational EMF), and ``d Phi/dw = j p (h N + h**2/2 (A N + N A))``
         to second order in ``|A| h``, evaluated at the step's mid-point speed. Without it, the speed trace
-        drifted 0.2 rpm from a solve_ivp reference after a load step; with it,
-        the map agrees with per-step maps and RK4. Same controller arithmetic
+        drifted 0.2 rpm from a solve_ivp reference after a rated load step;
+        with it, 0.01 rpm (tests/emulator/test_plant.py), and 0.022 rpm from
+        RK4 over a 3.3 s run-up with a load step (benchmarks/bench_plant.py). Same controller arithmetic
         as :meth:`voltage`, inlined because method calls and attribute
         look-ups cost more than the arithmetic in CPython.
         """
