@@ -1,0 +1,242 @@
+"""``drive-ecu analyze``: margins and mu analysis of a preset's speed controllers.
+
+For each controller (K1 with the generalized plant of Fig. 3, K2 with that of
+Fig. 5) it reports the gain, phase and disk margins of L = K G and the
+mu upper and lower bounds (robust stability, nominal performance, robust
+performance) on a frequency grid with their peaks, the gap and the
+worst-case perturbation at the RP peak, and writes PNG plots: S, T, KS
+against the inverse weights (paper Fig. 6-7) and the mu bounds.
+
+Usage::
+
+    drive-ecu analyze --preset designed [--json] [--plots DIR]
+    drive-ecu analyze --paper          # eq. 22 and eq. 23 directly
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ControllerAnalysis", "analyze_controller", "add_arguments", "main", "default_grid"]
+
+
+def default_grid(n: int = 200):
+    """Analysis grid: 1e-3 .. 1e4 rad/s, log-spaced, ``n`` points."""
+    return np.geomspace(1e-3, 1e4, n)
+
+
+@dataclass(frozen=True)
+class ControllerAnalysis:
+    """Margins and mu results of one controller.
+
+    Attributes
+    ----------
+    name : str
+    margins : LoopMargins
+    rs, np_, rp : MuSweep
+        Robust stability, nominal performance, robust performance sweeps.
+    closed_loop_stable : bool
+        Nominal closed loop of the generalized plant stable.
+    """
+
+    name: str
+    margins: object
+    rs: object
+    np_: object
+    rp: object
+    closed_loop_stable: bool
+    worst_case: dict
+
+    def as_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "closed_loop_stable": self.closed_loop_stable,
+            "margins": self.margins.as_dict(),
+            "mu": {"RS": self.rs.as_dict(), "NP": self.np_.as_dict(), "RP": self.rp.as_dict()},
+            "worst_case_at_rp_peak": self.worst_case,
+        }
+
+
+def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: bool = False,
+                       omega=None, lower: bool = True) -> ControllerAnalysis:
+    """Margins and mu bounds of one speed controller.
+
+    Parameters
+    ----------
+    K : control.LTI
+        Speed controller, speed error (rad/s) to torque (N·m).
+    name : str
+    unc : SpeedPlantUncertainty, optional
+    weights : PerformanceWeights, optional
+    with_fault : bool
+        Use the K2 plant (additive sensor fault input).
+    omega : array_like, optional
+        Grid (default :func:`default_grid`).
+    lower : bool
+        Compute lower bounds too.
+
+    Returns
+    -------
+    ControllerAnalysis
+    """
+    from .margins import loop_margins
+    from .models import PerformanceWeights, SpeedPlantUncertainty, generalized_plant, nominal_plant
+    from .mu import frequency_response, mu_sweep
+
+    unc = SpeedPlantUncertainty() if unc is None else unc
+    weights = PerformanceWeights() if weights is None else weights
+    omega = default_grid() if omega is None else np.asarray(omega, dtype=float)
+    gp = generalized_plant(unc, weights, with_fault=with_fault)
+    N = gp.closed_loop(K)
+    stable = bool(np.all(np.real(N.poles()) < 0))
+    H = frequency_response(N, omega)
+    sweeps = {}
+    for kind in ("RS", "NP", "RP"):
+        i, o = gp.channels(kind)
+        sweeps[kind] = mu_sweep(H[:, o][:, :, i], gp.structure(kind), omega, lower=lower)
+    rp = sweeps["RP"]
+    dp = np.diag(rp.delta_peak[:3, :3]) if rp.delta_peak.size else np.zeros(3)
+    kp = int(np.argmax(rp.upper))
+    local = float(rp.lower[kp]) if lower else 0.0
+    scale = local if local > 0 else float("nan")
+    worst = {
+        "omega": rp.omega_peak,
+        # normalised: the perturbation times the lower bound (unit size in the structure)
+        "delta_k": float(np.real(dp[0]) * scale) if np.isfinite(scale) else None,
+        "delta_a": float(np.real(dp[1]) * scale) if np.isfinite(scale) else None,
+        "Delta_p": [float(np.real(dp[2]) * scale), float(np.imag(dp[2]) * scale)] if np.isfinite(scale) else None,
+        "lower_bound_there": local,
+        "size": (1.0 / local) if local > 0 else None,
+    }
+    return ControllerAnalysis(name=name, margins=loop_margins(K, nominal_plant(unc)),
+                              rs=sweeps["RS"], np_=sweeps["NP"], rp=rp,
+                              closed_loop_stable=stable, worst_case=worst)
+
+
+def plot_analysis(K, analysis: ControllerAnalysis, path, unc=None, weights=None) -> None:
+    """PNG: |S|, |T|, |KS| with 1/|We|, 1/|Wp|, 1/|Wu| and the mu bounds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .models import PerformanceWeights, SpeedPlantUncertainty, nominal_plant
+
+    unc = SpeedPlantUncertainty() if unc is None else unc
+    weights = PerformanceWeights() if weights is None else weights
+    w = analysis.rp.omega
+    s = 1j * w
+    G = np.asarray(nominal_plant(unc)(s)).reshape(-1)
+    Kj = np.asarray(K(s)).reshape(-1)
+    L = Kj * G
+    S = 1 / (1 + L)
+    T = L * S
+    KS = Kj * S
+    We = np.asarray(weights.tf("We")(s)).reshape(-1)
+    Wu = np.asarray(weights.tf("Wu")(s)).reshape(-1)
+    Wp = np.asarray(unc.Wp()(s)).reshape(-1)
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
+    db = lambda x: 20 * np.log10(np.abs(x))  # noqa: E731
+    ax[0].semilogx(w, db(S), label="|S|")
+    ax[0].semilogx(w, db(1 / We), "--", label="1/|We|")
+    ax[0].semilogx(w, db(T), label="|T|")
+    ax[0].semilogx(w, db(1 / Wp), "--", label="1/|Wp|")
+    ax[0].semilogx(w, db(KS), label="|KS|")
+    ax[0].semilogx(w, db(1 / Wu), "--", label="1/|Wu|")
+    ax[0].set_xlabel("rad/s")
+    ax[0].set_ylabel("dB")
+    ax[0].set_title(f"{analysis.name}: sensitivities and inverse weights")
+    ax[0].grid(True, which="both", alpha=0.3)
+    ax[0].legend(fontsize=8)
+    for sw, lab in ((analysis.rs, "RS"), (analysis.np_, "NP"), (analysis.rp, "RP")):
+        line, = ax[1].semilogx(w, sw.upper, label=f"{lab} upper")
+        ax[1].semilogx(w, sw.lower, ":", color=line.get_color(), label=f"{lab} lower")
+    ax[1].axhline(1.0, color="k", lw=0.8)
+    ax[1].set_xlabel("rad/s")
+    ax[1].set_title("mu bounds")
+    ax[1].grid(True, which="both", alpha=0.3)
+    ax[1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _lti_from_spec(spec):
+    import control
+
+    sys = spec.sys
+    if sys.nstates == 0:
+        return control.ss([], [], [], np.asarray(sys.D, dtype=float))
+    return control.ss(np.asarray(sys.A, float), np.asarray(sys.B, float),
+                      np.asarray(sys.C, float), np.asarray(sys.D, float))
+
+
+def add_arguments(parser) -> None:
+    """Register the options of ``drive-ecu analyze``."""
+    parser.add_argument("--preset", default=None, help="preset name or TOML file")
+    parser.add_argument("--paper", action="store_true",
+                        help="analyse the paper's eq. 22 and eq. 23 directly (no preset)")
+    parser.add_argument("--json", action="store_true", help="print JSON instead of text")
+    parser.add_argument("--plots", default=None, metavar="DIR", help="write PNG plots into DIR")
+    parser.add_argument("--points", type=int, default=200, help="frequency grid points (default 200)")
+    parser.add_argument("--no-lower", action="store_true", help="skip the (slower) lower bounds")
+
+
+def _fmt(x, spec=".3g"):
+    return "inf" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
+
+
+def main(args) -> int:
+    """Run ``drive-ecu analyze``; returns the exit code."""
+    from .models import PAPER_K1_EQ22, PAPER_K2_EQ23, SpeedPlantUncertainty, tf_from_coeffs
+
+    if args.preset is None and not args.paper:
+        args.paper = True
+    items = []
+    unc = SpeedPlantUncertainty()
+    if args.paper:
+        items = [("eq22", tf_from_coeffs(*PAPER_K1_EQ22)), ("eq23", tf_from_coeffs(*PAPER_K2_EQ23))]
+        roles = [False, False]
+    else:
+        from controller.preset import PresetError, load_preset
+
+        try:
+            preset = load_preset(args.preset)
+        except PresetError as exc:
+            print(f"drive-ecu analyze: {exc}")
+            return 2
+        unc = SpeedPlantUncertainty(J=preset.motor.J, fv=preset.motor.fv)
+        items = [("K1", _lti_from_spec(preset.K1)), ("K2", _lti_from_spec(preset.K2))]
+        roles = [False, True]
+    omega = default_grid(args.points)
+    results = []
+    for (name, K), with_fault in zip(items, roles):
+        res = analyze_controller(K, name=name, unc=unc, with_fault=with_fault, omega=omega,
+                                 lower=not args.no_lower)
+        results.append(res)
+        if args.plots:
+            from pathlib import Path
+
+            out = Path(args.plots)
+            out.mkdir(parents=True, exist_ok=True)
+            plot_analysis(K, res, out / f"analyze-{name}.png", unc=unc)
+    if args.json:
+        print(json.dumps({"uncertainty": unc.__dict__, "controllers": [r.as_dict() for r in results]},
+                         indent=2))
+        return 0
+    print(f"uncertainty: J={unc.J} fv={unc.fv} e_k={unc.e_k} e_a={unc.e_a} tau_m={unc.tau_m}")
+    for r in results:
+        m = r.margins
+        print(f"{r.name}: GM {_fmt(m.gain_margin_db)} dB  PM {m.phase_margin_deg:.1f} deg  "
+              f"wc {m.omega_gain_crossover:.3g} rad/s  disk alpha {m.disk_alpha:.3f} "
+              f"(+-{_fmt(m.disk_gain_db)} dB, +-{m.disk_phase_deg:.1f} deg)  "
+              f"stable={r.closed_loop_stable}")
+        for lab, sw in (("RS", r.rs), ("NP", r.np_), ("RP", r.rp)):
+            print(f"   mu {lab}: upper {sw.peak_upper:.4f} at {sw.omega_peak:.3g} rad/s, "
+                  f"lower {sw.peak_lower:.4f} at {sw.omega_peak_lower:.3g} rad/s, gap {sw.gap:.1%}")
+        print(f"   worst case at RP peak: {r.worst_case}")
+    return 0

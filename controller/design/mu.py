@@ -1,0 +1,463 @@
+"""Structured singular value: mixed real/complex upper and lower bounds.
+
+Upper bound
+    SLICOT ``AB13MD`` through :func:`slycot.ab13md` (Fan, Tits and Doyle,
+    1991: D and G scalings).  AB13MD needs square blocks, so a non-square
+    full block (the fictitious performance block) is padded with zero rows
+    or columns, which leaves mu unchanged.
+
+Lower bound
+    Every bound returned comes with the perturbation that attains it, and
+    ``det(I - M Δ) = 0`` holds for it, so it is a true lower bound, not an
+    estimate.
+
+    * Complex blocks only: the power iteration of Packard, Fan and Doyle
+      (1988).  For any vector b the rank-one blocks
+      :math:`\\Delta_i = b_i a_i^H / \\|a_i\\|^2` with :math:`a = M b` give
+      :math:`M \\Delta a = a`, hence
+      :math:`\\mu \\ge \\min_i \\|a_i\\| / \\|b_i\\|`; the iteration aligns b.
+    * Real blocks only: :math:`\\mu = \\max_{\\Delta} \\rho_R(M \\Delta)`
+      over the unit box (Young and Doyle); a grid over the box including
+      the vertices.
+    * Mixed: for a real direction s (grid of the box) and a level β, the
+      real loops are closed with :math:`\\delta = s/\\beta` and the complex
+      lower bound of the remaining matrix is compared with β; the largest
+      level that passes is kept (scan and bisection).
+
+Conventions: N maps w (inputs) to z (outputs); a block Δ_i maps its
+``n_z`` outputs back to its ``n_w`` inputs.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "Block",
+    "BlockStructure",
+    "MuPoint",
+    "MuSweep",
+    "mu_upper",
+    "mu_lower",
+    "mu_sweep",
+    "frequency_response",
+]
+
+
+@dataclass(frozen=True)
+class Block:
+    """One uncertainty block.
+
+    Parameters
+    ----------
+    n_w : int
+        Number of N inputs (columns) it drives.
+    n_z : int
+        Number of N outputs (rows) it reads.
+    real : bool
+        Real scalar (only 1x1) or complex full block.
+    """
+
+    n_w: int = 1
+    n_z: int = 1
+    real: bool = False
+
+    def __post_init__(self):
+        if self.n_w < 1 or self.n_z < 1:
+            raise ValueError("block sizes must be positive")
+        if self.real and (self.n_w, self.n_z) != (1, 1):
+            raise ValueError("real blocks must be 1x1 scalars")
+
+    @property
+    def size(self) -> int:
+        """Side of the square padded block."""
+        return max(self.n_w, self.n_z)
+
+
+@dataclass(frozen=True)
+class BlockStructure:
+    """Block-diagonal structure Δ = diag(Δ_1, ..., Δ_m)."""
+
+    blocks: tuple
+
+    @property
+    def n_w(self) -> int:
+        """Columns of M (inputs)."""
+        return sum(b.n_w for b in self.blocks)
+
+    @property
+    def n_z(self) -> int:
+        """Rows of M (outputs)."""
+        return sum(b.n_z for b in self.blocks)
+
+    @property
+    def has_real(self) -> bool:
+        return any(b.real for b in self.blocks)
+
+    @property
+    def has_complex(self) -> bool:
+        return any(not b.real for b in self.blocks)
+
+    def row_slices(self):
+        """Slices of M's rows (z) per block."""
+        out, i = [], 0
+        for b in self.blocks:
+            out.append(slice(i, i + b.n_z))
+            i += b.n_z
+        return out
+
+    def col_slices(self):
+        """Slices of M's columns (w) per block."""
+        out, i = [], 0
+        for b in self.blocks:
+            out.append(slice(i, i + b.n_w))
+            i += b.n_w
+        return out
+
+    def pad(self, M):
+        """Square matrix for AB13MD: each block padded to ``size`` with zeros."""
+        M = np.asarray(M, dtype=complex)
+        n = sum(b.size for b in self.blocks)
+        Z = np.zeros((n, n), dtype=complex)
+        rs, cs = self.row_slices(), self.col_slices()
+        ro = co = 0
+        prow = []
+        for b in self.blocks:
+            prow.append((ro, co))
+            ro += b.size
+            co += b.size
+        for i, bi in enumerate(self.blocks):
+            for j, bj in enumerate(self.blocks):
+                r0, c0 = prow[i][0], prow[j][1]
+                Z[r0:r0 + bi.n_z, c0:c0 + bj.n_w] = M[rs[i], cs[j]]
+        return Z
+
+
+@dataclass(frozen=True)
+class MuPoint:
+    """Bounds of mu for one matrix.
+
+    Attributes
+    ----------
+    upper : float
+        Upper bound (AB13MD).
+    lower : float
+        Lower bound with its perturbation.
+    d : ndarray
+        D scaling per block (last block normalised to 1) from AB13MD.
+    delta : ndarray
+        A perturbation of norm 1/lower with det(I - M Δ) = 0 (zeros if lower is 0).
+    """
+
+    upper: float
+    lower: float
+    d: np.ndarray
+    delta: np.ndarray
+
+
+def mu_upper(M, structure: BlockStructure, x=None):
+    """Upper bound of mu (SLICOT AB13MD, mixed real/complex).
+
+    Parameters
+    ----------
+    M : (n_z, n_w) array_like
+        Complex matrix.
+    structure : BlockStructure
+    x : ndarray, optional
+        Warm start from a previous call (same structure).
+
+    Returns
+    -------
+    bound : float
+    d : ndarray
+        D scale per block, normalised so that the last block's is 1.
+    x : ndarray
+        Warm start for the next call.
+    """
+    from slycot import ab13md
+
+    Z = structure.pad(M)
+    nblock = np.array([b.size for b in structure.blocks], dtype=int)
+    itype = np.array([1 if b.real else 2 for b in structure.blocks], dtype=int)
+    if Z.shape == (1, 1) and itype[0] == 1:
+        # AB13MD returns 0 for a real scalar; mu is |Z| if Z is real, else 0.
+        z = Z[0, 0]
+        val = abs(z.real) if abs(z.imag) <= 1e-12 * max(abs(z), 1e-300) else 0.0
+        return float(val), np.ones(1), x
+    if x is None:
+        bound, d, g, xout = ab13md(Z, nblock, itype)
+    else:
+        bound, d, g, xout = ab13md(Z, nblock, itype, x)
+    starts = np.cumsum(np.r_[0, nblock[:-1]])
+    dblk = np.abs(np.asarray(d)[starts])
+    if dblk[-1] > 0:
+        dblk = dblk / dblk[-1]
+    return float(bound), dblk, xout
+
+
+def _complex_lower(M, structure: BlockStructure, iters: int = 60, restarts: int = 2, rng=None):
+    """Power-iteration lower bound for complex full blocks; returns (bound, Δ)."""
+    M = np.asarray(M, dtype=complex)
+    rs, cs = structure.row_slices(), structure.col_slices()
+    nz, nw = M.shape
+    rng = np.random.default_rng(0) if rng is None else rng
+    best, best_delta = 0.0, np.zeros((nw, nz), dtype=complex)
+    # start vectors: the top right singular vector, then random ones
+    U, s, Vh = np.linalg.svd(M)
+    starts = [Vh[0].conj()]
+    for _ in range(restarts):
+        starts.append(rng.standard_normal(nw) + 1j * rng.standard_normal(nw))
+    for b in starts:
+        b = b / max(np.linalg.norm(b), 1e-300)
+        w = b.copy()
+        for _ in range(iters):
+            a = M @ b
+            # verified bound for this b
+            ratios = []
+            for r, c in zip(rs, cs):
+                nb = np.linalg.norm(b[c])
+                ratios.append(np.inf if nb == 0 else np.linalg.norm(a[r]) / nb)
+            lb = min(ratios)
+            if np.isfinite(lb) and lb > best:
+                delta = np.zeros((nw, nz), dtype=complex)
+                for r, c in zip(rs, cs):
+                    na2 = np.vdot(a[r], a[r]).real
+                    if na2 > 0:
+                        delta[c, r] = np.outer(b[c], a[r].conj()) / na2
+                best, best_delta = lb, delta
+            # Packard-Fan-Doyle update
+            z = np.zeros(nz, dtype=complex)
+            for r, c in zip(rs, cs):
+                na = np.linalg.norm(a[r])
+                nwn = np.linalg.norm(w[c])
+                z[r] = (nwn / na) * a[r] if na > 0 else 0.0
+            w = M.conj().T @ z
+            nrm = np.linalg.norm(w)
+            if nrm == 0:
+                break
+            w = w / nrm
+            bn = np.zeros(nw, dtype=complex)
+            for r, c in zip(rs, cs):
+                nwn = np.linalg.norm(w[c])
+                bn[c] = (np.linalg.norm(a[r]) / nwn) * w[c] if nwn > 0 else 0.0
+            nb = np.linalg.norm(bn)
+            if nb == 0:
+                break
+            b = bn / nb
+    return best, best_delta
+
+
+def _real_directions(nr: int):
+    """Grid of the real unit box [-1, 1]^nr (vertices first)."""
+    levels = (-1.0, 1.0) if nr > 3 else (-1.0, -0.5, 0.0, 0.5, 1.0)
+    verts = list(itertools.product((-1.0, 1.0), repeat=nr))
+    rest = [p for p in itertools.product(levels, repeat=nr) if p not in verts and any(p)]
+    return [np.array(p) for p in verts + rest]
+
+
+def mu_lower(M, structure: BlockStructure, upper: float | None = None):
+    """Verified lower bound of mu with the perturbation that attains it.
+
+    Parameters
+    ----------
+    M : (n_z, n_w) array_like
+    structure : BlockStructure
+    upper : float, optional
+        Known upper bound (limits the search for mixed structures).
+
+    Returns
+    -------
+    bound : float
+    delta : (n_w, n_z) ndarray
+        Perturbation with ||Δ_i|| <= 1/bound and det(I - M Δ) = 0.
+    """
+    M = np.asarray(M, dtype=complex)
+    nz, nw = M.shape
+    if not structure.has_real:
+        return _complex_lower(M, structure)
+    rs, cs = structure.row_slices(), structure.col_slices()
+    ridx = [i for i, b in enumerate(structure.blocks) if b.real]
+    cidx = [i for i, b in enumerate(structure.blocks) if not b.real]
+    rrows = np.array([rs[i].start for i in ridx])
+    rcols = np.array([cs[i].start for i in ridx])
+    best, best_delta = 0.0, np.zeros((nw, nz), dtype=complex)
+    # real blocks alone (complex blocks zero): real eigenvalues of Mrr diag(s)
+    Mrr = M[np.ix_(rrows, rcols)]
+    for s in _real_directions(len(ridx)):
+        lam = np.linalg.eigvals(Mrr @ np.diag(s))
+        for lv in lam:
+            if abs(lv.imag) <= 1e-9 * max(abs(lv), 1e-300) and lv.real > best:
+                best = float(lv.real)
+                best_delta = np.zeros((nw, nz), dtype=complex)
+                best_delta[rcols, rrows] = s / best
+    if not cidx:
+        return best, best_delta
+    crow = np.concatenate([np.arange(rs[i].start, rs[i].stop) for i in cidx])
+    ccol = np.concatenate([np.arange(cs[i].start, cs[i].stop) for i in cidx])
+    cstruct = BlockStructure(tuple(structure.blocks[i] for i in cidx))
+    Mrr, Mrc = M[np.ix_(rrows, rcols)], M[np.ix_(rrows, ccol)]
+    Mcr, Mcc = M[np.ix_(crow, rcols)], M[np.ix_(crow, ccol)]
+    # complex part alone (real deltas zero) is a valid start
+    lb0, dc0 = _complex_lower(Mcc, cstruct, iters=30, restarts=0)
+    if lb0 > best:
+        best = lb0
+        best_delta = np.zeros((nw, nz), dtype=complex)
+        best_delta[np.ix_(ccol, crow)] = dc0
+    hi = upper if upper is not None else float(np.linalg.svd(M, compute_uv=False)[0])
+    if hi <= 0:
+        return best, best_delta
+
+    def level(beta, s):
+        S = np.diag(s / beta)
+        X = np.eye(len(s)) - Mrr @ S
+        try:
+            Mc = Mcc + Mcr @ S @ np.linalg.solve(X, Mrc)
+        except np.linalg.LinAlgError:
+            return None
+        lb, dc = _complex_lower(Mc, cstruct, iters=25, restarts=0)
+        return lb, dc
+
+    def record(beta, s, dc, lbc):
+        nonlocal best, best_delta
+        # complex part scaled to norm 1/beta (dc has norm 1/lbc <= 1/beta)
+        delta = np.zeros((nw, nz), dtype=complex)
+        delta[rcols, rrows] = s / beta
+        delta[np.ix_(ccol, crow)] = dc
+        best, best_delta = beta, delta
+
+    base = hi * np.geomspace(1.0, 0.05, 10)
+    for s in _real_directions(len(ridx))[: 2 ** len(ridx) + 4]:
+        # near-real eigenvalues of Mrr diag(s): the levels where the real loop
+        # alone is close to singular, where a small complex part closes it
+        lam = np.abs(np.linalg.eigvals(Mrr @ np.diag(s)))
+        extra = [m * f for m in lam if 0 < m <= hi for f in 1.0 - np.geomspace(1e-9, 0.1, 9)]
+        betas = np.array(sorted(set(base.tolist() + extra), reverse=True))
+        passed, failed_above = None, hi
+        for beta in betas:
+            if beta <= best:
+                break
+            res = level(beta, s)
+            if res is not None and res[0] >= beta:
+                passed = beta
+                record(beta, s, res[1], res[0])
+                break
+            failed_above = beta
+        if passed is None:
+            continue
+        lo_b, hi_b = passed, min(failed_above, hi)
+        for _ in range(8):
+            mid = 0.5 * (lo_b + hi_b)
+            res = level(mid, s)
+            if res is not None and res[0] >= mid:
+                lo_b = mid
+                if mid > best:
+                    record(mid, s, res[1], res[0])
+            else:
+                hi_b = mid
+    return best, best_delta
+
+
+def frequency_response(sys, omega):
+    """Complex frequency response of an LTI system, shape (n_omega, ny, nu)."""
+    import control
+
+    sys = control.ss(sys)
+    A, B, C, D = (np.asarray(x, dtype=float) for x in (sys.A, sys.B, sys.C, sys.D))
+    n = A.shape[0]
+    out = np.empty((len(omega), C.shape[0], B.shape[1]), dtype=complex)
+    I = np.eye(n)
+    for k, w in enumerate(omega):
+        if n:
+            out[k] = C @ np.linalg.solve(1j * w * I - A, B) + D
+        else:
+            out[k] = D
+    return out
+
+
+@dataclass(frozen=True)
+class MuSweep:
+    """Mu bounds over a frequency grid.
+
+    Attributes
+    ----------
+    omega : ndarray
+        Frequencies (rad/s).
+    upper, lower : ndarray
+        Bounds per frequency (lower <= upper).
+    d : ndarray
+        D scales per frequency and block, shape (n_omega, n_blocks).
+    peak_upper, peak_lower : float
+        Maxima over the grid.
+    omega_peak : float
+        Frequency of the upper-bound peak.
+    delta_peak : ndarray
+        Worst-case perturbation found at the peak (from the lower bound;
+        its norm is 1/lower there).
+    """
+
+    omega: np.ndarray
+    upper: np.ndarray
+    lower: np.ndarray
+    d: np.ndarray
+    peak_upper: float
+    peak_lower: float
+    omega_peak: float
+    omega_peak_lower: float
+    delta_peak: np.ndarray
+
+    @property
+    def gap(self) -> float:
+        """Relative gap of the peaks, (upper - lower)/upper."""
+        return float((self.peak_upper - self.peak_lower) / self.peak_upper) if self.peak_upper > 0 else 0.0
+
+    def as_dict(self) -> dict:
+        """JSON-ready summary."""
+        return {
+            "peak_upper": self.peak_upper,
+            "peak_lower": self.peak_lower,
+            "omega_peak": self.omega_peak,
+            "omega_peak_lower": self.omega_peak_lower,
+            "gap": self.gap,
+        }
+
+
+def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True) -> MuSweep:
+    """Upper and lower bounds of mu of N(jω) on a frequency grid.
+
+    Parameters
+    ----------
+    N : control.LTI or ndarray
+        System (n_z x n_w) or precomputed response of shape (n_omega, n_z, n_w).
+    structure : BlockStructure
+    omega : array_like
+        Frequencies (rad/s).
+    lower : bool
+        Also compute the lower bound (slower for mixed structures).
+
+    Returns
+    -------
+    MuSweep
+    """
+    omega = np.asarray(omega, dtype=float)
+    H = N if isinstance(N, np.ndarray) else frequency_response(N, omega)
+    nb = len(structure.blocks)
+    up = np.zeros(len(omega))
+    lo = np.zeros(len(omega))
+    dd = np.ones((len(omega), nb))
+    deltas = []
+    for k in range(len(omega)):
+        # no warm start: AB13MD is fast on these sizes and a stale x can stall it
+        up[k], dd[k], _ = mu_upper(H[k], structure)
+        if lower:
+            lo[k], delta = mu_lower(H[k], structure, upper=up[k])
+            deltas.append(delta)
+    kp = int(np.argmax(up))
+    kl = int(np.argmax(lo)) if lower else kp
+    delta_peak = deltas[kp] if lower else np.zeros((structure.n_w, structure.n_z))
+    return MuSweep(omega=omega, upper=up, lower=lo, d=dd, peak_upper=float(up[kp]),
+                   peak_lower=float(lo[kl]) if lower else float("nan"),
+                   omega_peak=float(omega[kp]), omega_peak_lower=float(omega[kl]),
+                   delta_peak=delta_peak)
