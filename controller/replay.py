@@ -1,0 +1,881 @@
+"""``drive-ecu replay``: recorded CAN traffic fed into the ECU core off-line, outputs compared.
+
+Reading
+    Any format python-can reads (``.log`` candump, ``.asc``, ``.blf``,
+    ``.trc``, ``.csv``, each optionally ``.gz``), through its readers. For
+    candump the file is read through ``can.CanutilsLogReader`` one line at a
+    time from our own line source, so that a line its parser refuses
+    (garbage, a truncated last line) is skipped and counted and the reading
+    goes on; other formats stop at the first error and keep what was read.
+
+Which frames go where
+    Frames whose identifier the project DBC says the ECU sends (DriveCommand,
+    DriveFrame, EcuStatus, EcuFdi, EcuDiagnostics) are the *recorded
+    outputs*; SimSync frames mark period boundaries; every other frame
+    (including unknown identifiers, which the core counts as a live ECU
+    would) is fed to the core, in the recorded order, with its recorded
+    timestamp. With ``--map`` the log is another drive's: its frames are
+    translated first (:mod:`controller.replay_map`) and nothing is compared
+    unless the log also holds frames of our ECU.
+
+Stepping rule
+    *SimSync in the log* (a lockstep bench log): the core steps on each
+    SimSync with the frames since the previous one, at
+    ``t = round(timestamp - epoch, 6)``, as ``drive-ecu run`` and the bench's
+    in-process ECU do. Frames after the last SimSync are not stepped (the
+    live ECU never stepped them either).
+
+    *No SimSync* (another drive, a realtime run): one step per control
+    period. The period being collected is closed, just before the next
+    frame, when (a) both feedback messages (EncoderFeedback and
+    PhaseCurrents, or what the mapping makes of the foreign frames) are in
+    and the next frame is stamped later than the period's last frame (so
+    frames stamped together stay together, as a set-point sent with the
+    feedback), or (b) the next frame repeats a feedback message already in
+    the period, or (c) the next frame is stamped one control period or more
+    after the period's first frame. The step's ``t`` is the period's last
+    timestamp minus the epoch. A silence of n >= 2 periods before the next
+    frame adds n - 1 empty steps (at most :data:`MAX_EMPTY_STEPS`), so the
+    feedback watchdog sees a dropout as the live ECU's timer would.
+    The log ends with a step of whatever is pending.
+
+Time base (``--epoch auto``)
+    The bench stamps lockstep logs with scenario time + 1000 s
+    (:data:`BENCH_LOG_EPOCH`); a SimSync log whose first frame lies in
+    [900 s, 1001 s) gets that epoch, so the core sees the very t of the live
+    run. Any other log gets its first timestamp as epoch (t = 0 at the first
+    frame). ``--epoch SECONDS`` overrides it (e.g. an ``.asc`` or ``.blf``
+    copy of a bench log, whose readers give timestamps relative to the
+    first frame: ``--epoch -0.3`` for a 0.3 s pre-magnetisation).
+    ``replay.log`` is written on the input's time base (``t + epoch``).
+
+Comparison and exit status
+    Per ECU message: recorded and replayed frame counts (must match), the
+    maximum deviation of every signal (physical units), and the frames out
+    of tolerance. DriveCommand and DriveFrame are compared bit for bit (the
+    whole payload, CRC and alive counter included); the other messages per
+    signal within 0.001 in physical units, CRC left out (it follows from
+    the other bytes). ``--tolerance`` changes that (see its help). The first
+    divergence (earliest recorded frame out of tolerance, or the first
+    frame one side has and the other has not) is reported with its time,
+    message, signal and both values. Exit status: 0 within tolerance (or
+    nothing recorded to compare), 1 out of tolerance, 2 on a bad input
+    (no file, unknown format, nothing readable, bad mapping/preset/option,
+    or a damaged log: skipped lines or a read error; a damaged log is still
+    replayed and reported). Unknown identifiers and timestamps going
+    backwards are reported with counts but do not change the status.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+#: Offset of lockstep bench-log timestamps from scenario time (s). The same
+#: value as emulator.trace.LOG_EPOCH (a test keeps them equal); not imported
+#: because the ECU side shares nothing with the emulator but dbc/.
+BENCH_LOG_EPOCH = 1000.0
+#: a SimSync log whose first timestamp is in this window is a bench log
+_BENCH_WINDOW = (BENCH_LOG_EPOCH - 100.0, BENCH_LOG_EPOCH + 1.0)
+#: messages compared bit for bit unless ``--tolerance`` says otherwise
+BITWISE_DEFAULT = ("DriveCommand", "DriveFrame")
+#: default tolerance of the other ECU messages, physical units
+DEFAULT_TOLERANCE = 1e-3
+#: longest silence (in periods) filled with empty steps when stepping without SimSync
+MAX_EMPTY_STEPS = 1000
+#: bad lines quoted in the report
+_QUOTED_LINES = 5
+_FEEDBACK = ("EncoderFeedback", "PhaseCurrents")
+
+
+class ReplayInputError(ValueError):
+    """An input the replay cannot use at all (exit status 2); one clear line."""
+
+
+# --------------------------------------------------------------------------- reading
+
+
+@dataclass
+class LogRead:
+    """Frames of a log and what was wrong with it.
+
+    Attributes
+    ----------
+    frames : list of can.Message
+        In recorded order.
+    format : str
+        Reader used (``candump``, ``asc``, ...).
+    skipped_lines : int
+        Lines the candump parser refused (skipped).
+    bad_lines : list of str
+        The first few of them, ``"line N: text"``.
+    read_error : str or None
+        Why reading stopped early (truncated binary/compressed file, ...).
+    backwards : int
+        Frames stamped earlier than the frame before them (kept in order).
+    """
+
+    frames: list = field(default_factory=list)
+    format: str = ""
+    skipped_lines: int = 0
+    bad_lines: list[str] = field(default_factory=list)
+    read_error: str | None = None
+    backwards: int = 0
+
+    @property
+    def damaged(self) -> bool:
+        """True if part of the file could not be read."""
+        return self.skipped_lines > 0 or self.read_error is not None
+
+
+class _Lines:
+    """A text stream as the candump reader iterates it, remembering the current line.
+
+    ``CanutilsLogReader`` iterates ``self.file`` and closes it at the end;
+    the stream is closed by :func:`read_log` instead, so a new reader can
+    carry on after a line the previous one refused.
+    """
+
+    def __init__(self, stream) -> None:
+        self._it = iter(stream)
+        self.number = 0
+        self.text = ""
+
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> str:
+        self.text = next(self._it)
+        self.number += 1
+        return self.text
+
+    def close(self) -> None:
+        """Nothing: the owner closes the stream."""
+
+
+def _suffixes(path: Path) -> tuple[str, bool]:
+    suffixes = [s.lower() for s in path.suffixes]
+    gz = bool(suffixes) and suffixes[-1] == ".gz"
+    if gz:
+        suffixes = suffixes[:-1]
+    return (suffixes[-1] if suffixes else ""), gz
+
+
+def _known_suffixes() -> list[str]:
+    from can.io.player import MESSAGE_READERS
+
+    return sorted(MESSAGE_READERS)
+
+
+def read_log(path: str | Path) -> LogRead:
+    """Read every frame python-can's reader for *path* gives, skipping what it refuses.
+
+    Raises
+    ------
+    ReplayInputError
+        Missing file, unknown format, or a file the reader cannot open.
+    """
+    import can
+
+    path = Path(path)
+    if not path.is_file():
+        raise ReplayInputError(f"no such log file: {path}")
+    suffix, gz = _suffixes(path)
+    if suffix not in _known_suffixes():
+        raise ReplayInputError(
+            f"{path.name}: unknown log format {''.join(path.suffixes) or '(no suffix)'} "
+            f"(python-can reads {', '.join(_known_suffixes())}, optionally .gz)")
+    out = LogRead(format=suffix.lstrip(".") if suffix != ".log" else "candump")
+    try:
+        if suffix == ".log":
+            _read_candump(path, gz, out)
+        else:
+            _read_other(path, out)
+    except (OSError, EOFError) as exc:
+        # gzip and the binary readers report truncation and junk this way
+        if not out.frames:
+            raise ReplayInputError(f"{path.name}: cannot read: {exc}") from None
+        out.read_error = f"{type(exc).__name__}: {exc} (after {len(out.frames)} frames)"
+    if not out.frames:
+        raise ReplayInputError(f"{path.name}: no CAN frame could be read"
+                               + (f" ({out.skipped_lines} lines refused)" if out.skipped_lines else ""))
+    last = -math.inf
+    for msg in out.frames:
+        if msg.timestamp < last:
+            out.backwards += 1
+        last = msg.timestamp
+    return out
+
+
+def _read_candump(path: Path, gz: bool, out: LogRead) -> None:
+    import gzip
+
+    import can
+
+    opener = gzip.open if gz else open
+    with opener(path, "rt", errors="replace") as stream:
+        lines = _Lines(stream)
+        frames = out.frames
+        while True:
+            try:
+                for msg in can.CanutilsLogReader(lines):
+                    frames.append(msg)
+                return
+            except (OSError, EOFError):
+                raise
+            except Exception:  # the reader's parser raises ValueError/IndexError on junk
+                out.skipped_lines += 1
+                if len(out.bad_lines) < _QUOTED_LINES:
+                    out.bad_lines.append(f"line {lines.number}: {lines.text.strip()[:80]!r}")
+
+
+def _read_other(path: Path, out: LogRead) -> None:
+    import can
+
+    try:
+        reader = can.LogReader(str(path))
+    except (OSError, EOFError):
+        raise
+    except Exception as exc:  # each reader has its own parse error type
+        raise ReplayInputError(f"{path.name}: cannot open as {out.format}: {exc}") from None
+    try:
+        for msg in reader:
+            out.frames.append(msg)
+    except (OSError, EOFError):
+        raise
+    except Exception as exc:
+        out.read_error = f"{type(exc).__name__}: {exc} (after {len(out.frames)} frames)"
+    finally:
+        try:
+            reader.stop()
+        except Exception:  # closing a half-read file must not hide what was read
+            pass
+
+
+# --------------------------------------------------------------------------- tolerances
+
+
+@dataclass
+class Tolerances:
+    """Which messages are compared bit for bit, and the signal tolerances of the others.
+
+    Attributes
+    ----------
+    bitwise : set of str
+        Messages whose payloads must be equal.
+    signal : dict of (str, str) to float
+        Per message and signal (physical units).
+    message : dict of str to float
+        Per message, all its signals.
+    default : float
+        Every other signal.
+    """
+
+    bitwise: set[str] = field(default_factory=lambda: set(BITWISE_DEFAULT))
+    signal: dict[tuple[str, str], float] = field(default_factory=dict)
+    message: dict[str, float] = field(default_factory=dict)
+    default: float = DEFAULT_TOLERANCE
+
+    def of(self, message: str, signal: str) -> float:
+        """Tolerance of one signal of a message that is not compared bit for bit."""
+        tol = self.signal.get((message, signal))
+        if tol is not None:
+            return tol
+        if message in self.message:
+            return self.message[message]
+        # A message taken out of the bit-for-bit set by a per-signal entry
+        # keeps its other signals exact.
+        return 0.0 if message in BITWISE_DEFAULT else self.default
+
+    def describe(self, messages) -> dict[str, Any]:
+        """Tolerances in force, for the report."""
+        out: dict[str, Any] = {}
+        for name in messages:
+            if name in self.bitwise:
+                out[name] = "bit-exact"
+            else:
+                per = {s: t for (m, s), t in self.signal.items() if m == name}
+                out[name] = {"all": self.message.get(name, 0.0 if name in BITWISE_DEFAULT
+                                                     else self.default), **per}
+        return out
+
+
+def parse_tolerances(specs: list[str], contract) -> Tolerances:
+    """Apply ``--tolerance`` entries in order.
+
+    ``VALUE`` (every non-bit-exact signal), ``MSG=VALUE``, ``MSG.SIGNAL=VALUE``,
+    ``MSG=exact`` (bit for bit). A value is in the signal's physical units.
+
+    Raises
+    ------
+    ReplayInputError
+        Unknown message or signal, or a value that is not a number >= 0.
+    """
+    tol = Tolerances()
+    ecu = contract.sent_by("ECU")
+    for spec in specs:
+        target, sep, value_text = spec.partition("=")
+        if not sep:
+            target, value_text = "*", spec
+        target = target.strip()
+        value_text = value_text.strip()
+        msg, _, sig = target.partition(".")
+        if msg != "*" and msg not in ecu:
+            raise ReplayInputError(f"--tolerance {spec}: {msg!r} is not a message the ECU sends "
+                                   f"({', '.join(ecu)})")
+        if sig and sig not in contract.signal_names(msg):
+            raise ReplayInputError(f"--tolerance {spec}: {msg} has no signal {sig!r} "
+                                   f"({', '.join(contract.signal_names(msg))})")
+        if value_text.lower() == "exact":
+            if msg == "*" or sig:
+                raise ReplayInputError(f"--tolerance {spec}: 'exact' applies to a whole message")
+            tol.bitwise.add(msg)
+            continue
+        try:
+            value = float(value_text)
+        except ValueError:
+            value = math.nan
+        if not value >= 0.0 or math.isinf(value):
+            raise ReplayInputError(f"--tolerance {spec}: {value_text!r} is not a number >= 0")
+        if msg == "*":
+            tol.default = value
+        elif sig:
+            tol.signal[(msg, sig)] = value
+            tol.bitwise.discard(msg)
+        else:
+            tol.message[msg] = value
+            tol.bitwise.discard(msg)
+    return tol
+
+
+# --------------------------------------------------------------------------- stepping
+
+
+@dataclass
+class ReplayRun:
+    """What the core did with the log.
+
+    Attributes
+    ----------
+    outputs : list of (float, can.Message)
+        Replayed ECU frames with their log timestamp (``t + epoch``), in
+        the order the ECU sends them (status frames before the command pair).
+    recorded : list of (int, can.Message)
+        Recorded ECU frames with their index in the log.
+    periods : int
+        Core steps.
+    empty_steps : int
+        Steps added for silences (stepping without SimSync).
+    not_stepped : int
+        Frames after the last SimSync.
+    stepping : str
+        ``"simsync"`` or ``"period"``.
+    unknown_ids : int
+        Frames with an identifier neither the ECU nor the mapping knows.
+    wall : float
+        CPU-bound wall time of the stepping (s).
+    """
+
+    outputs: list = field(default_factory=list)
+    recorded: list = field(default_factory=list)
+    periods: int = 0
+    empty_steps: int = 0
+    not_stepped: int = 0
+    stepping: str = ""
+    unknown_ids: int = 0
+    wall: float = 0.0
+    first_t: float = math.nan
+    last_t: float = math.nan
+
+
+def _emit(run: ReplayRun, result, epoch: float, cmd_ids: frozenset[int]) -> None:
+    frames = result.frames
+    out = run.outputs
+    # The ECU node sends its status frames before the command pair, so that
+    # DriveFrame closes the period on the wire (controller/node.py).
+    for f in frames:
+        if f.arbitration_id not in cmd_ids:
+            out.append((f.timestamp + epoch, f))
+    for f in frames:
+        if f.arbitration_id in cmd_ids:
+            out.append((f.timestamp + epoch, f))
+
+
+def step_log(core, contract, frames, epoch: float, control_period: float,
+             translate=None) -> ReplayRun:
+    """Feed *frames* to *core* by the module's stepping rule.
+
+    Parameters
+    ----------
+    core : controller.core.EcuCore
+    contract : dbc.WireContract
+    frames : list of can.Message
+        The log, in recorded order.
+    epoch : float
+        Log timestamp of t = 0 (s).
+    control_period : float
+        Ts (s), for stepping without SimSync.
+    translate : callable or None
+        Foreign frame -> list of project frames (``Translator.translate``);
+        None for a log of the project's own traffic.
+
+    Returns
+    -------
+    ReplayRun
+    """
+    run = ReplayRun()
+    sync_id = contract.frame_id("SimSync")
+    ecu_ids = frozenset(contract.frame_id(n) for n in contract.sent_by("ECU"))
+    cmd_ids = frozenset(contract.frame_id(n) for n in ("DriveCommand", "DriveFrame"))
+    known = frozenset(contract.frame_id(n) for n in contract.message_names)
+    has_sync = translate is None and any(
+        m.arbitration_id == sync_id and not m.is_extended_id for m in frames)
+    step = core.step
+    t0 = time.perf_counter()
+    if has_sync:
+        run.stepping = "simsync"
+        pending: list = []
+        for i, msg in enumerate(frames):
+            aid = msg.arbitration_id
+            if not msg.is_extended_id:
+                if aid == sync_id:
+                    t = round(msg.timestamp - epoch, 6)
+                    _emit(run, step(t, pending), epoch, cmd_ids)
+                    run.periods += 1
+                    pending = []
+                    continue
+                if aid in ecu_ids:
+                    run.recorded.append((i, msg))
+                    continue
+            if aid not in known or msg.is_extended_id:
+                run.unknown_ids += 1
+            pending.append(msg)
+        run.not_stepped = len(pending)
+    else:
+        run.stepping = "period"
+        _step_by_period(run, core, frames, epoch, control_period, translate,
+                        ecu_ids, cmd_ids, known, contract)
+    run.wall = time.perf_counter() - t0
+    if run.outputs:
+        run.first_t = run.outputs[0][0] - epoch
+        run.last_t = run.outputs[-1][0] - epoch
+    return run
+
+
+def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, translate,
+                    ecu_ids, cmd_ids, known, contract) -> None:
+    enc_id, cur_id = (contract.frame_id(n) for n in _FEEDBACK)
+    step = core.step
+    pending: list = []
+    have_enc = have_cur = False
+    first_ts = last_ts = 0.0
+    eps = 1e-6 * Ts  # timestamps are rounded to the log's resolution
+
+    def close(next_ts: float | None) -> None:
+        nonlocal pending, have_enc, have_cur
+        t = last_ts - epoch
+        _emit(run, step(t, pending), epoch, cmd_ids)
+        run.periods += 1
+        pending = []
+        have_enc = have_cur = False
+        if next_ts is not None:
+            missing = int((next_ts - last_ts) / Ts + 1e-6) - 1
+            for j in range(1, min(missing, MAX_EMPTY_STEPS) + 1):
+                _emit(run, step(t + j * Ts, []), epoch, cmd_ids)
+                run.periods += 1
+                run.empty_steps += 1
+
+    for i, foreign in enumerate(frames):
+        if translate is None:
+            if foreign.arbitration_id in ecu_ids and not foreign.is_extended_id:
+                run.recorded.append((i, foreign))
+                continue
+            if foreign.arbitration_id not in known or foreign.is_extended_id:
+                run.unknown_ids += 1
+            batch = (foreign,)
+        else:
+            batch = translate(foreign)
+        for msg in batch:
+            ts = msg.timestamp
+            is_enc = msg.arbitration_id == enc_id and not msg.is_extended_id
+            is_cur = msg.arbitration_id == cur_id and not msg.is_extended_id
+            if pending and ((have_enc and have_cur and ts > last_ts + eps)
+                            or (is_enc and have_enc) or (is_cur and have_cur)
+                            or ts >= first_ts + Ts - eps):
+                close(ts)
+            if not pending:
+                first_ts = ts
+            pending.append(msg)
+            last_ts = ts
+            have_enc = have_enc or is_enc
+            have_cur = have_cur or is_cur
+    if pending:
+        close(None)
+
+
+# --------------------------------------------------------------------------- comparison
+
+
+def compare(run: ReplayRun, frames, contract, tol: Tolerances, epoch: float) -> dict[str, Any]:
+    """Recorded against replayed ECU frames, message by message.
+
+    Returns
+    -------
+    dict
+        ``compared`` (bool), ``ok`` (bool), ``messages`` (per message:
+        ``recorded``, ``replayed``, ``out_of_tolerance``, ``max_deviation``
+        by signal, ``tolerance``), ``first_divergence`` (None or ``t``,
+        ``log_time``, ``message``, ``signal``, ``recorded``, ``replayed``,
+        ``detail``).
+    """
+    from dbc import DecodeError
+
+    names = contract.sent_by("ECU")
+    rec: dict[str, list] = {n: [] for n in names}
+    rep: dict[str, list] = {n: [] for n in names}
+    for i, msg in run.recorded:
+        rec[contract.name_of(msg.arbitration_id)].append((msg.timestamp, i, msg))
+    for ts, msg in run.outputs:
+        rep[contract.name_of(msg.arbitration_id)].append((ts, msg))
+    messages: dict[str, Any] = {}
+    first = None
+    decode = contract.decode
+
+    def candidate(ts: float, index: float, message: str, signal: str | None,
+                  a: float | None, b: float | None, detail: str) -> None:
+        nonlocal first
+        if first is None or (ts, index) < (first["log_time"], first["_index"]):
+            first = {"t": round(ts - epoch, 9), "log_time": ts, "message": message,
+                     "signal": signal, "recorded": a, "replayed": b, "detail": detail,
+                     "_index": index}
+
+    compared = bool(run.recorded)
+    for name in names:
+        r_list, p_list = rec[name], rep[name]
+        if not compared:
+            messages[name] = {"recorded": 0, "replayed": len(p_list)}
+            continue
+        bitwise = name in tol.bitwise
+        signals = [s for s in contract.signal_names(name)]
+        maxdev = dict.fromkeys(signals, 0.0)
+        bad = 0
+        undecodable = 0
+        for (ts, index, a), (_, b) in zip(r_list, p_list):
+            try:
+                va = decode(a)
+            except DecodeError as exc:
+                undecodable += 1
+                bad += 1
+                candidate(ts, index, name, None, None, None, f"recorded frame undecodable: {exc}")
+                continue
+            vb = decode(b)
+            worst = None
+            for s in signals:
+                d = abs(va[s] - vb[s])
+                if d > maxdev[s]:
+                    maxdev[s] = d
+                if bitwise or s == "CRC":
+                    continue
+                if d > tol.of(name, s) + 1e-9 and worst is None:
+                    worst = s
+            if bitwise and bytes(a.data) != bytes(b.data):
+                diff = [s for s in signals if va[s] != vb[s] and s != "CRC"]
+                worst = diff[0] if diff else "CRC"
+            if worst is not None:
+                bad += 1
+                candidate(ts, index, name, worst, va[worst], vb[worst],
+                          "payload differs" if bitwise else "outside tolerance")
+        n_r, n_p = len(r_list), len(p_list)
+        if n_r != n_p:
+            n = min(n_r, n_p)
+            if n_r > n_p:
+                ts, index, _ = r_list[n]
+                detail = f"recorded {n_r} frames, replayed {n_p}: recorded frame {n + 1} has no replayed counterpart"
+            else:
+                ts, _ = p_list[n]
+                index = math.inf
+                detail = f"recorded {n_r} frames, replayed {n_p}: replayed frame {n + 1} has no recorded counterpart"
+            candidate(ts, index, name, None, None, None, detail)
+        messages[name] = {
+            "recorded": n_r, "replayed": n_p, "out_of_tolerance": bad,
+            "undecodable_recorded": undecodable,
+            "max_deviation": {s: v for s, v in maxdev.items()},
+            "ok": n_r == n_p and bad == 0,
+        }
+    if first is not None:
+        first.pop("_index")
+    ok = not compared or all(m.get("ok", True) for m in messages.values())
+    return {"compared": compared, "ok": ok, "tolerance": tol.describe(names),
+            "messages": messages, "first_divergence": first}
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def add_arguments(parser) -> None:
+    """Register the ``replay`` options."""
+    parser.add_argument("log", help="recorded CAN log (.log candump, .asc, .blf, .trc, .csv; .gz ok)")
+    parser.add_argument("--preset", default="default",
+                        help="ECU preset name (controller/presets) or TOML file (default: default)")
+    parser.add_argument("--dbc", default=None,
+                        help="the foreign drive's DBC (with --map; default: the mapping's 'dbc')")
+    parser.add_argument("--map", default=None, dest="mapping",
+                        help="mapping file (TOML) from the foreign DBC to the ECU's inputs "
+                             "(controller/replay_map.py documents it)")
+    parser.add_argument("--out", default=None,
+                        help="folder for replay.log (the ECU's frames, candump) and replay.json")
+    parser.add_argument("--json", default=None, help="also write the JSON result to FILE")
+    parser.add_argument("--tolerance", action="append", default=[], metavar="SPEC",
+                        help="VALUE | MSG=VALUE | MSG.SIGNAL=VALUE | MSG=exact (physical units; "
+                             "repeatable; default: DriveCommand, DriveFrame bit for bit, "
+                             f"other ECU signals {DEFAULT_TOLERANCE:g})")
+    parser.add_argument("--epoch", default="auto",
+                        help="log timestamp of t = 0 in seconds, or auto (default; see the "
+                             "module docs: 1000 s for bench lockstep logs)")
+    parser.add_argument("--period", type=float, default=None,
+                        help="control period Ts (s); default: from the SimSync timestamps, "
+                             "the mapping, or 1 ms")
+
+
+def _infer_period(frames, sync_id: int) -> float | None:
+    first = last = None
+    for msg in frames:
+        if msg.arbitration_id == sync_id and not msg.is_extended_id and len(msg.data) >= 4:
+            k = int.from_bytes(bytes(msg.data[:4]), "little")
+            if first is None:
+                first = (k, msg.timestamp)
+            last = (k, msg.timestamp)
+    if first is None or last[0] <= first[0]:
+        return None
+    return round((last[1] - first[1]) / (last[0] - first[0]), 9)
+
+
+def _epoch(arg: str, frames, has_sync: bool) -> tuple[float, str]:
+    if arg != "auto":
+        try:
+            value = float(arg)
+        except ValueError:
+            raise ReplayInputError(f"--epoch {arg!r}: seconds or 'auto'") from None
+        if not math.isfinite(value):
+            raise ReplayInputError(f"--epoch {arg!r}: seconds or 'auto'")
+        return value, "given"
+    ts0 = frames[0].timestamp
+    if has_sync and _BENCH_WINDOW[0] <= ts0 < _BENCH_WINDOW[1]:
+        return BENCH_LOG_EPOCH, "bench lockstep log"
+    return ts0, "first frame"
+
+
+def _write_log(path: Path, outputs, channel) -> None:
+    import can
+
+    with can.Logger(str(path)) as writer:
+        for ts, f in outputs:
+            writer.on_message_received(can.Message(
+                timestamp=ts, arbitration_id=f.arbitration_id, is_extended_id=f.is_extended_id,
+                dlc=f.dlc, data=f.data, channel=channel, is_rx=False))
+
+
+def _fmt(v: float | None) -> str:
+    return "-" if v is None else f"{v:.6g}"
+
+
+def summary_lines(result: dict[str, Any]) -> list[str]:
+    """The few lines a CI log shows."""
+    inp = result["input"]
+    run = result["run"]
+    lines = [f"replay: {inp['file']} ({inp['format']}, {inp['frames']} frames), preset "
+             f"{result['preset']}, {run['periods']} periods stepped on {run['stepping']}, "
+             f"epoch {run['epoch']:g} s ({run['epoch_source']}), Ts {run['control_period'] * 1e3:g} ms"]
+    problems = []
+    if inp["skipped_lines"]:
+        problems.append(f"{inp['skipped_lines']} unreadable line(s) skipped "
+                        f"(first: {inp['bad_lines'][0]})")
+    if inp["read_error"]:
+        problems.append(f"reading stopped: {inp['read_error']}")
+    if inp["backwards"]:
+        problems.append(f"{inp['backwards']} timestamp(s) going backwards (kept in recorded order)")
+    if run["unknown_ids"]:
+        problems.append(f"{run['unknown_ids']} frame(s) with identifiers the ECU does not know")
+    if run["not_stepped"]:
+        problems.append(f"{run['not_stepped']} frame(s) after the last SimSync not stepped")
+    if result.get("mapping"):
+        m = result["mapping"]
+        problems.append(f"mapping {m['file']}: {m['translated']} foreign frames translated, "
+                        f"{m['unmapped']} unmapped, {m['undecodable']} undecodable")
+    for p in problems:
+        lines.append(f"replay: warning: {p}" if "mapping" not in p else f"replay: {p}")
+    cmp_ = result["comparison"]
+    if cmp_["compared"]:
+        parts = []
+        for name, m in cmp_["messages"].items():
+            how = "bit-exact" if cmp_["tolerance"][name] == "bit-exact" else "in tol"
+            flag = "" if m["ok"] else f" {m['out_of_tolerance']} off"
+            parts.append(f"{name} {m['replayed']}/{m['recorded']}{flag}" +
+                         (f" {how}" if m["ok"] else ""))
+        lines.append("replay: " + "; ".join(parts))
+        fd = cmp_["first_divergence"]
+        if fd is not None:
+            where = f"{fd['message']}.{fd['signal']}" if fd["signal"] else fd["message"]
+            lines.append(f"replay: first divergence at t = {fd['t']:.6f} s (log {fd['log_time']:.6f}): "
+                         f"{where} recorded {_fmt(fd['recorded'])} replayed {_fmt(fd['replayed'])} "
+                         f"({fd['detail']})")
+    else:
+        lines.append("replay: the log holds no frames of this ECU; nothing compared")
+    rtf = run["real_time_factor"]
+    lines.append(f"replay: {result['status'].upper()} (exit {result['exit_status']}); "
+                 f"{run['simulated_time']:.3f} s of traffic replayed in {run['wall_time']:.2f} s"
+                 + (f", {rtf:.0f}x real time" if rtf else ""))
+    return lines
+
+
+def run_replay(args) -> dict[str, Any]:
+    """Do the replay described by the parsed *args*; the result as :func:`main` reports it.
+
+    Raises
+    ------
+    ReplayInputError
+        Anything that makes the input unusable (exit status 2).
+    """
+    from controller.core import EcuCore
+    from controller.preset import PresetError, load_preset
+    from dbc import DbcError, load_contract
+
+    wall0 = time.perf_counter()
+    try:
+        preset = load_preset(args.preset)
+    except PresetError as exc:
+        raise ReplayInputError(str(exc)) from None
+    contract = load_contract()
+    tol = parse_tolerances(args.tolerance, contract)
+    translator = None
+    mapping_info = None
+    mapping = None
+    if args.dbc and not args.mapping:
+        raise ReplayInputError("--dbc needs --map (the mapping says which signals carry what)")
+    if args.mapping:
+        import cantools
+
+        from controller.replay_map import MappingError, Translator, load_mapping
+
+        try:
+            mapping = load_mapping(args.mapping)
+            dbc_path = Path(args.dbc) if args.dbc else mapping.dbc
+            if dbc_path is None:
+                raise MappingError(f"{Path(args.mapping).name}: no 'dbc' key and no --dbc given")
+            try:
+                foreign = cantools.database.load_file(str(dbc_path))
+            except Exception as exc:  # cantools: OSError, ParseError, UnsupportedDatabaseFormatError
+                raise MappingError(f"cannot load DBC {dbc_path}: {exc}") from None
+            d = preset.defaults
+            translator = Translator(mapping, foreign, contract, {
+                "speed_ref": d.speed_ref, "flux_ref": d.flux_ref, "enable": float(d.enable),
+                "controller_mode": float(["FTC", "FORCE_K1", "FORCE_K2"].index(d.controller_mode)),
+                "fdi_enable": float(d.fdi_enable)})
+        except MappingError as exc:
+            raise ReplayInputError(str(exc)) from None
+    log = read_log(args.log)
+    frames = log.frames
+    sync_id = contract.frame_id("SimSync")
+    has_sync = translator is None and any(
+        m.arbitration_id == sync_id and not m.is_extended_id for m in frames)
+    epoch, epoch_source = _epoch(args.epoch, frames, has_sync)
+    if args.period is not None:
+        if not args.period > 0.0:
+            raise ReplayInputError(f"--period must be > 0, got {args.period}")
+        Ts, ts_source = args.period, "given"
+    elif has_sync and (inferred := _infer_period(frames, sync_id)):
+        Ts, ts_source = inferred, "SimSync"
+    elif mapping is not None and mapping.control_period:
+        Ts, ts_source = mapping.control_period, "mapping"
+    else:
+        Ts, ts_source = 1e-3, "default"
+    try:
+        core = EcuCore(preset, contract, Ts)
+    except (ValueError, DbcError) as exc:
+        raise ReplayInputError(f"cannot build the ECU core: {exc}") from None
+    run = step_log(core, contract, frames, epoch, Ts,
+                   translator.translate if translator is not None else None)
+    comparison = compare(run, frames, contract, tol, epoch)
+    if translator is not None:
+        mapping_info = {"file": Path(args.mapping).name, "translated": translator.translated,
+                        "unmapped": translator.unmapped, "undecodable": translator.undecodable}
+    sim = run.periods * Ts
+    wall = time.perf_counter() - wall0
+    if log.damaged:
+        status, code = "bad-input", 2
+    elif comparison["ok"]:
+        status, code = "pass", 0
+    else:
+        status, code = "fail", 1
+    r = core.rejects
+    result = {
+        "status": status, "exit_status": code, "preset": preset.name,
+        "input": {"file": Path(args.log).name, "format": log.format, "frames": len(frames),
+                  "skipped_lines": log.skipped_lines, "bad_lines": log.bad_lines,
+                  "read_error": log.read_error, "backwards": log.backwards},
+        "mapping": mapping_info,
+        "run": {"stepping": run.stepping, "periods": run.periods, "empty_steps": run.empty_steps,
+                "not_stepped": run.not_stepped, "unknown_ids": run.unknown_ids,
+                "epoch": epoch, "epoch_source": epoch_source,
+                "control_period": Ts, "control_period_source": ts_source,
+                "first_t": None if math.isnan(run.first_t) else run.first_t,
+                "last_t": None if math.isnan(run.last_t) else run.last_t,
+                "simulated_time": sim, "wall_time": wall, "step_wall_time": run.wall,
+                "real_time_factor": sim / wall if wall > 0 else None,
+                "ecu_state": core.state.name, "ecu_fault": core.fault_code.name,
+                "ecu_rejects": {k: getattr(r, k) for k in (
+                    "wrong_crc", "repeated", "wrong_sequence", "wrong_length", "unknown_id",
+                    "out_of_range", "decode_error")}},
+        "comparison": comparison,
+    }
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        channel = frames[0].channel if frames[0].channel is not None else "replay"
+        _write_log(out / "replay.log", run.outputs, channel)
+        result["outputs"] = {"log": "replay.log", "json": "replay.json"}
+    return result
+
+
+def main(args) -> int:
+    """Replay, print the summary, write the outputs; 0 pass, 1 fail, 2 bad input."""
+    err = sys.stderr
+    try:
+        result = run_replay(args)
+    except ReplayInputError as exc:
+        print(f"drive-ecu replay: {exc}", file=err)
+        if args.json:
+            _dump({"status": "bad-input", "exit_status": 2, "error": str(exc)}, Path(args.json))
+        return 2
+    text = json.dumps(result, indent=2, allow_nan=False, default=_jsonable)
+    targets = ([Path(args.out) / "replay.json"] if args.out else []) + \
+              ([Path(args.json)] if args.json else [])
+    try:
+        for path in targets:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(text + "\n")
+    except OSError as exc:
+        print(f"drive-ecu replay: cannot write {exc.filename}: {exc.strerror}", file=err)
+        return 2
+    for line in summary_lines(result):
+        print(line)
+    return result["exit_status"]
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return str(value)
+
+
+def _dump(obj: dict, path: Path) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(obj, indent=2) + "\n")
+    except OSError:
+        pass  # the message on stderr already says what went wrong

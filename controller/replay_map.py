@@ -1,0 +1,291 @@
+"""Bring your own DBC: another drive's frames translated into the ECU's input frames.
+
+A mapping file (TOML) names, for each input the ECU logic needs, the message
+and signal of the foreign DBC that carries it and the linear conversion of
+the foreign physical value (as the foreign DBC decodes it) to SI::
+
+    si = dbc_value * scale + offset
+
+Roles (``?`` = optional)::
+
+    [feedback.speed]      mechanical speed (rad/s)            -> EncoderFeedback.Speed
+    [feedback.position]?  mechanical angle (rad)              -> EncoderFeedback.Position
+    [feedback.ia]         phase currents (A)                  -> PhaseCurrents.Ia/Ib/Ic
+    [feedback.ib]
+    [feedback.ic]?        absent: ic = -(ia + ib)
+    [setpoints.speed_ref]? mechanical speed reference (rad/s) -> BenchSetpoint.SpeedRef
+    [setpoints.flux_ref]?  rotor-flux reference (Wb)          -> BenchSetpoint.FluxRef
+    [setpoints.enable]?    drive enable (>= 0.5 is on)        -> BenchSetpoint.Enable
+
+Each role is a table ``{ message = "...", signal = "...", scale? = 1.0,
+offset? = 0.0 }``; a set-point may instead be a constant ``{ value = ... }``.
+A set-point that is not given at all keeps the preset's default. Top-level
+keys: ``dbc?`` (the foreign DBC, relative to the mapping file; ``--dbc``
+overrides it), ``control_period?`` (s), ``description?``.
+
+Example (tests/data/replay/other_drive.toml)::
+
+    dbc = "other_drive.dbc"
+    [feedback.speed]
+    message = "InverterFeedback"
+    signal = "MotorSpeed"
+    scale = 0.10471975511965977   # rpm -> rad/s
+
+The foreign drive has no E2E protection of ours, so the translated frames are
+packed by the project's own transmitters (valid CRC, continuous alive
+counter): the ECU's E2E checks see a healthy producer and the replay tests
+the control logic on the foreign values. A foreign frame that carries speed
+(or position) yields one EncoderFeedback; one that carries ``ia`` yields one
+PhaseCurrents (so a combined message yields both, speed first); one that
+carries a set-point yields a BenchSetpoint with the latest value of every
+set-point. Values a message does not carry are the latest ones seen.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+__all__ = ["MappingError", "RoleMap", "Mapping", "load_mapping", "Translator",
+           "FEEDBACK_ROLES", "SETPOINT_ROLES"]
+
+#: feedback roles and whether they are required
+FEEDBACK_ROLES = {"speed": True, "position": False, "ia": True, "ib": True, "ic": False}
+#: set-point roles (all optional)
+SETPOINT_ROLES = ("speed_ref", "flux_ref", "enable")
+#: encoder resolution of the project's EncoderFeedback_Position (drive.dbc
+#: comment: 2048 lines x4 = 8192 counts/rev, wrapping at 2^16)
+COUNTS_PER_REV = 8192
+_POSITION_WRAP = 1 << 16
+
+
+class MappingError(ValueError):
+    """A mapping that cannot be used; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class RoleMap:
+    """Where one ECU input comes from.
+
+    Attributes
+    ----------
+    role : str
+        ``"speed"``, ``"ia"``, ``"speed_ref"``, ...
+    message, signal : str
+        Foreign message and signal names (empty for a constant).
+    scale, offset : float
+        ``si = dbc_value * scale + offset``.
+    value : float or None
+        Constant SI value instead of a signal (set-points only).
+    """
+
+    role: str
+    message: str = ""
+    signal: str = ""
+    scale: float = 1.0
+    offset: float = 0.0
+    value: float | None = None
+
+
+@dataclass(frozen=True)
+class Mapping:
+    """A parsed mapping file.
+
+    Attributes
+    ----------
+    path : Path
+    dbc : Path or None
+        Foreign DBC named in the file (resolved against its folder).
+    control_period : float or None
+    roles : dict of str to RoleMap
+    """
+
+    path: Path
+    dbc: Path | None
+    control_period: float | None
+    roles: dict[str, RoleMap] = field(default_factory=dict)
+
+
+def _number(where: str, table: dict, key: str, default: float) -> float:
+    value = table.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise MappingError(f"{where}.{key}: a finite number is needed, got {value!r}")
+    return float(value)
+
+
+def _role(where: str, role: str, table: Any, constant_ok: bool) -> RoleMap:
+    if not isinstance(table, dict):
+        raise MappingError(f"{where}: a table is needed, got {table!r}")
+    if "value" in table:
+        if not constant_ok:
+            raise MappingError(f"{where}: a constant 'value' is allowed for set-points only")
+        extra = set(table) - {"value"}
+        if extra:
+            raise MappingError(f"{where}: 'value' excludes {', '.join(sorted(extra))}")
+        return RoleMap(role, value=_number(where, table, "value", 0.0))
+    unknown = set(table) - {"message", "signal", "scale", "offset"}
+    if unknown:
+        raise MappingError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
+    for key in ("message", "signal"):
+        if not isinstance(table.get(key), str) or not table[key]:
+            raise MappingError(f"{where}.{key}: a name is needed")
+    scale = _number(where, table, "scale", 1.0)
+    if scale == 0.0:
+        raise MappingError(f"{where}.scale: must not be 0")
+    return RoleMap(role, table["message"], table["signal"], scale,
+                   _number(where, table, "offset", 0.0))
+
+
+def load_mapping(path: str | Path) -> Mapping:
+    """Parse and validate a mapping file (names are checked against a DBC by :class:`Translator`).
+
+    Raises
+    ------
+    MappingError
+        Unreadable file, TOML error, unknown or missing key, bad number.
+    """
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise MappingError(f"cannot read mapping {path}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise MappingError(f"{path.name}: not valid TOML: {exc}") from None
+    unknown = set(doc) - {"dbc", "control_period", "description", "feedback", "setpoints"}
+    if unknown:
+        raise MappingError(f"{path.name}: unknown key(s) {', '.join(sorted(unknown))}")
+    roles: dict[str, RoleMap] = {}
+    feedback = doc.get("feedback", {})
+    setpoints = doc.get("setpoints", {})
+    for section, table, allowed in (("feedback", feedback, FEEDBACK_ROLES),
+                                    ("setpoints", setpoints, SETPOINT_ROLES)):
+        if not isinstance(table, dict):
+            raise MappingError(f"{path.name}: [{section}] must be a table")
+        for name in table:
+            if name not in allowed:
+                raise MappingError(f"{path.name}: [{section}.{name}] is not a role "
+                                   f"(roles: {', '.join(allowed)})")
+            roles[name] = _role(f"{path.name}: [{section}.{name}]", name, table[name],
+                                section == "setpoints")
+    missing = [r for r, required in FEEDBACK_ROLES.items() if required and r not in roles]
+    if missing:
+        raise MappingError(f"{path.name}: missing [feedback.{'], [feedback.'.join(missing)}] "
+                           "(the ECU needs speed and at least two phase currents)")
+    dbc = doc.get("dbc")
+    if dbc is not None and not isinstance(dbc, str):
+        raise MappingError(f"{path.name}: dbc must be a file name")
+    period = doc.get("control_period")
+    if period is not None:
+        period = _number(path.name, doc, "control_period", 0.0)
+        if period <= 0.0:
+            raise MappingError(f"{path.name}: control_period must be > 0")
+    return Mapping(path, (path.parent / dbc) if dbc else None, period, roles)
+
+
+class Translator:
+    """Turns foreign frames into EncoderFeedback, PhaseCurrents and BenchSetpoint frames.
+
+    Parameters
+    ----------
+    mapping : Mapping
+    foreign_db : cantools.database.can.Database
+        The foreign DBC, loaded by the caller.
+    contract : dbc.WireContract
+        The project's contract; its transmitters pack the translated frames.
+    defaults : dict of str to float
+        Set-points used until the foreign traffic gives them (``speed_ref``,
+        ``flux_ref``, ``enable``, ``controller_mode``, ``fdi_enable``).
+
+    Raises
+    ------
+    MappingError
+        A message or signal the mapping names is not in the foreign DBC.
+
+    Attributes
+    ----------
+    translated, unmapped, undecodable : int
+        Foreign frames translated, ignored (no mapped signal), not decodable.
+    """
+
+    def __init__(self, mapping: Mapping, foreign_db: Any, contract: Any,
+                 defaults: dict[str, float]) -> None:
+        names = sorted(m.name for m in foreign_db.messages)
+        # foreign id key -> (cantools message, [(role, signal name, scale, offset)])
+        self._by_id: dict[int, tuple[Any, list[tuple[str, str, float, float]]]] = {}
+        for role in mapping.roles.values():
+            if role.value is not None:
+                continue
+            where = f"{mapping.path.name}: {role.role}"
+            try:
+                message = foreign_db.get_message_by_name(role.message)
+            except KeyError:
+                raise MappingError(f"{where}: message {role.message!r} is not in the DBC "
+                                   f"(messages: {', '.join(names)})") from None
+            signals = [s.name for s in message.signals]
+            if role.signal not in signals:
+                raise MappingError(f"{where}: message {role.message} has no signal "
+                                   f"{role.signal!r} (signals: {', '.join(signals)})")
+            key = message.frame_id | (0x8000_0000 if message.is_extended_frame else 0)
+            self._by_id.setdefault(key, (message, []))[1].append(
+                (role.role, role.signal, role.scale, role.offset))
+        self._tx_enc = contract.transmitter("EncoderFeedback")
+        self._tx_cur = contract.transmitter("PhaseCurrents")
+        self._tx_set = contract.transmitter("BenchSetpoint")
+        self._has_ic = "ic" in mapping.roles
+        self.values: dict[str, float] = {"speed": 0.0, "position": 0.0, "ia": 0.0, "ib": 0.0,
+                                         "ic": 0.0}
+        self.values.update({k: float(v) for k, v in defaults.items()})
+        constants = {r.role: r.value for r in mapping.roles.values() if r.value is not None}
+        self.values.update(constants)
+        # Constant set-points are sent once, before the first translated frame.
+        self._send_constants = bool(constants)
+        self.translated = self.unmapped = self.undecodable = 0
+
+    def translate(self, msg: can.Message) -> list[can.Message]:
+        """The project frames for one foreign frame (empty if nothing is mapped or it is junk)."""
+        entry = self._by_id.get(msg.arbitration_id | (0x8000_0000 if msg.is_extended_id else 0))
+        if entry is None or msg.is_error_frame or msg.is_remote_frame:
+            self.unmapped += 1
+            return []
+        message, rows = entry
+        try:
+            decoded = message.decode(bytes(msg.data), decode_choices=False)
+        except Exception:  # cantools raises several types for a short or junk payload
+            self.undecodable += 1
+            return []
+        v = self.values
+        roles = set()
+        for role, signal, scale, offset in rows:
+            raw = decoded.get(signal)
+            if raw is None:
+                continue
+            v[role] = float(raw) * scale + offset
+            roles.add(role)
+        ts = msg.timestamp
+        out = []
+        if self._send_constants or roles & set(SETPOINT_ROLES):
+            self._send_constants = False
+            out.append(self._setpoint(ts))
+        if "speed" in roles or "position" in roles:
+            turns = v["position"] / (2.0 * math.pi)
+            counts = round(turns * COUNTS_PER_REV) % _POSITION_WRAP
+            out.append(self._tx_enc.pack({"Speed": v["speed"], "Position": counts, "Edges": 0},
+                                         timestamp=ts))
+        if "ia" in roles or "ib" in roles or "ic" in roles:
+            ic = v["ic"] if self._has_ic else -(v["ia"] + v["ib"])
+            out.append(self._tx_cur.pack({"Ia": v["ia"], "Ib": v["ib"], "Ic": ic}, timestamp=ts))
+        self.translated += 1
+        return out
+
+    def _setpoint(self, ts: float) -> can.Message:
+        v = self.values
+        return self._tx_set.pack({
+            "SpeedRef": v["speed_ref"], "FluxRef": v["flux_ref"],
+            "Enable": 1.0 if v["enable"] >= 0.5 else 0.0, "ResetSafeState": 0.0,
+            "ControllerMode": v.get("controller_mode", 0.0),
+            "FdiEnable": 1.0 if v.get("fdi_enable", 1.0) >= 0.5 else 0.0}, timestamp=ts)
