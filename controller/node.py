@@ -24,6 +24,7 @@ import sys
 import time
 from pathlib import Path
 
+#: ``SimSync`` identifier (dbc/drive.dbc; checked against the contract in main).
 SIMSYNC_ID = 0x7F0
 
 
@@ -141,6 +142,9 @@ def main(args) -> int:
         print(f"drive-ecu: --period must be > 0, got {args.period}", file=sys.stderr)
         return 2
     contract = load_contract()
+    if contract.frame_id("SimSync") != SIMSYNC_ID:
+        print("drive-ecu: dbc SimSync identifier differs from the node's", file=sys.stderr)
+        return 2
     core = EcuCore(preset, contract, args.period)
     try:
         bus = open_bus(args.bus)
