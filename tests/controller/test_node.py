@@ -29,7 +29,7 @@ def _args(**kw):
     return p.parse_args(argv)
 
 
-def _emulator(channel: str, answers: list, errors: list) -> None:
+def _emulator(channel: str, answers: list, errors: list, ready: threading.Event) -> None:
     """A minimal lockstep emulator: feedback, SimSync(k), wait for DriveFrame."""
     wc = load_contract()
     enc = wc.transmitter("EncoderFeedback")
@@ -37,9 +37,14 @@ def _emulator(channel: str, answers: list, errors: list) -> None:
     frame_id = wc.frame_id("DriveFrame")
     try:
         with can.Bus(interface="virtual", channel=channel) as bus:
+            ready.set()   # listening: the node's hello cannot be lost now
             hello = bus.recv(timeout=20.0)
             if hello is None or wc.name_of(hello.arbitration_id) != "EcuStatus":
                 errors.append(f"no hello EcuStatus: {hello}")
+                # Release the node: it stops after N periods.
+                for k in range(N):
+                    bus.send(can.Message(arbitration_id=node.SIMSYNC_ID, is_extended_id=False,
+                                         data=k.to_bytes(4, "little")))
                 return
             for k in range(N):
                 t = -0.01 + k * 1e-3
@@ -66,8 +71,10 @@ def test_lockstep_over_virtual_bus_writes_trace(tmp_path):
     channel = f"ecu-test-{uuid.uuid4().hex}"
     answers: list = []
     errors: list = []
-    th = threading.Thread(target=_emulator, args=(channel, answers, errors), daemon=True)
+    ready = threading.Event()
+    th = threading.Thread(target=_emulator, args=(channel, answers, errors, ready), daemon=True)
     th.start()
+    assert ready.wait(timeout=20.0)
     trace = tmp_path / "ecu.parquet"
     rc = node.main(_args(bus=f"virtual:{channel}", preset="default", mode="lockstep",
                          t0=-0.01, trace=trace, max_periods=N))
@@ -98,12 +105,16 @@ def test_sigterm_stops_cleanly_with_trace(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-m", "controller", "run", "--bus", "virtual:sig", "--mode", "realtime",
          "--trace", str(trace)], cwd=root, stderr=subprocess.PIPE, text=True)
+    # A hung child must not hang the test run: kill it after a generous bound.
+    guard = threading.Timer(60.0, proc.kill)
+    guard.start()
     try:
         line = proc.stderr.readline()
         assert "running" in line, line
         proc.send_signal(signal.SIGTERM)
         rc = proc.wait(timeout=30)
     finally:
+        guard.cancel()
         if proc.poll() is None:
             proc.kill()
     assert rc == 0
