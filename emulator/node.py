@@ -79,12 +79,16 @@ class PlantNode:
         The wire contract.
     max_delta_counter : int
         Largest alive-counter jump accepted on the command frames.
+    plant : DrivePlant, optional
+        The plant to run (default ``scenario.plant()``); tests pass one built
+        with other integration settings.
     """
 
-    def __init__(self, scenario: Scenario, contract: WireContract, max_delta_counter: int = 2) -> None:
+    def __init__(self, scenario: Scenario, contract: WireContract, max_delta_counter: int = 2,
+                 plant: DrivePlant | None = None) -> None:
         self.scenario = scenario
         self.contract = contract
-        self.plant: DrivePlant = scenario.plant()
+        self.plant: DrivePlant = plant if plant is not None else scenario.plant()
         self.injector = FaultInjector.from_scenario(scenario, contract)
         self.rx = contract.receiver(max_delta_counter=max_delta_counter)
         self._setpoint_tx = contract.transmitter("BenchSetpoint")

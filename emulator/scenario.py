@@ -472,10 +472,12 @@ class Scenario:
 
         return np.random.default_rng([self.seed, zlib.crc32(stream.encode()), 0])
 
-    def plant(self) -> Any:
+    def plant(self, **integration: Any) -> Any:
         """A ``DrivePlant`` at ``t0 = -premagnetisation`` with this scenario's physics.
 
         The current sensors draw from ``self.rng("current_sensor")``.
+        *integration* goes to ``DrivePlant`` (``method``, ``substeps``): the
+        accuracy checks run the same scenario with other settings.
         """
         plant = importlib.import_module("emulator.plant")
         return plant.DrivePlant(
@@ -488,6 +490,7 @@ class Scenario:
             t0=-self.premagnetisation,
             control_period=self.control_period,
             mechanics_changes=self.mechanics_changes(),
+            **integration,
         )
 
     def events(self) -> list[Event]:
