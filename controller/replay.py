@@ -33,10 +33,12 @@ Stepping rule
     frames stamped together stay together, as a set-point sent with the
     feedback), or (b) the next frame repeats a feedback message already in
     the period, or (c) the next frame is stamped one control period or more
-    after the period's first frame. The step's ``t`` is the period's last
-    timestamp minus the epoch. A silence of n >= 2 periods before the next
-    frame adds n - 1 empty steps (at most :data:`MAX_EMPTY_STEPS`), so the
-    feedback watchdog sees a dropout as the live ECU's timer would.
+    after the period's start (its first feedback frame, else its first
+    frame). The step's ``t`` is the period's last
+    timestamp minus the epoch. When the next frame comes n >= 2 control
+    periods (rounded) after the start of the period just closed, n - 1 empty
+    steps follow it (at most :data:`MAX_EMPTY_STEPS`), so the feedback
+    watchdog sees a silence as the live ECU's timer would.
     The log ends with a step of whatever is pending.
 
 Time base (``--epoch auto``)
@@ -46,7 +48,7 @@ Time base (``--epoch auto``)
     run. Any other log gets its first timestamp as epoch (t = 0 at the first
     frame). ``--epoch SECONDS`` overrides it (e.g. an ``.asc`` or ``.blf``
     copy of a bench log, whose readers give timestamps relative to the
-    first frame: ``--epoch -0.3`` for a 0.3 s pre-magnetisation).
+    first frame: ``--epoch 0.3`` for a 0.3 s pre-magnetisation, t = ts - 0.3).
     ``replay.log`` is written on the input's time base (``t + epoch``).
 
 Comparison and exit status
@@ -473,7 +475,7 @@ def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, trans
     step = core.step
     pending: list = []
     have_enc = have_cur = False
-    first_ts = last_ts = 0.0
+    ref_ts = last_ts = 0.0  # start of the period being collected; its latest frame
     eps = 1e-6 * Ts  # timestamps are rounded to the log's resolution
 
     def close(next_ts: float | None) -> None:
@@ -484,7 +486,9 @@ def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, trans
         pending = []
         have_enc = have_cur = False
         if next_ts is not None:
-            missing = int((next_ts - last_ts) / Ts + 1e-6) - 1
+            # periods between the starts of the two periods, rounded: jitter
+            # in a realtime log moves frames by a fraction of a period
+            missing = round((next_ts - ref_ts) / Ts) - 1
             for j in range(1, min(missing, MAX_EMPTY_STEPS) + 1):
                 _emit(run, step(t + j * Ts, []), epoch, cmd_ids)
                 run.periods += 1
@@ -506,10 +510,14 @@ def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, trans
             is_cur = msg.arbitration_id == cur_id and not msg.is_extended_id
             if pending and ((have_enc and have_cur and ts > last_ts + eps)
                             or (is_enc and have_enc) or (is_cur and have_cur)
-                            or ts >= first_ts + Ts - eps):
+                            or ts >= ref_ts + Ts - eps):
                 close(ts)
             if not pending:
-                first_ts = ts
+                ref_ts = ts
+            elif (is_enc or is_cur) and not (have_enc or have_cur):
+                # a period starts with its feedback; a frame before it (a
+                # set-point sent late in the previous period) does not move it
+                ref_ts = ts
             pending.append(msg)
             last_ts = ts
             have_enc = have_enc or is_enc
@@ -852,7 +860,7 @@ def main(args) -> int:
         if args.json:
             _dump({"status": "bad-input", "exit_status": 2, "error": str(exc)}, Path(args.json))
         return 2
-    text = json.dumps(result, indent=2, allow_nan=False, default=_jsonable)
+    text = json.dumps(_finite(result), indent=2, allow_nan=False, default=str)
     targets = ([Path(args.out) / "replay.json"] if args.out else []) + \
               ([Path(args.json)] if args.json else [])
     try:
@@ -867,10 +875,15 @@ def main(args) -> int:
     return result["exit_status"]
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return str(value)
+def _finite(value: Any) -> Any:
+    """*value* with NaN and infinities as None: strict JSON has neither."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
 
 
 def _dump(obj: dict, path: Path) -> None:

@@ -35,10 +35,13 @@ The foreign drive has no E2E protection of ours, so the translated frames are
 packed by the project's own transmitters (valid CRC, continuous alive
 counter): the ECU's E2E checks see a healthy producer and the replay tests
 the control logic on the foreign values. A foreign frame that carries speed
-(or position) yields one EncoderFeedback; one that carries ``ia`` yields one
-PhaseCurrents (so a combined message yields both, speed first); one that
-carries a set-point yields a BenchSetpoint with the latest value of every
-set-point. Values a message does not carry are the latest ones seen.
+yields one EncoderFeedback; one that carries ``ia`` yields one PhaseCurrents
+(so a combined message yields both, speed first); one that carries a
+set-point yields a BenchSetpoint with the latest value of every set-point
+(sent before the feedback of the same frame). Position, ``ib`` or ``ic`` in
+other messages only update their latest value, so that each period still
+has one frame of each feedback message. Values a message does not carry are
+the latest ones seen.
 """
 
 from __future__ import annotations
@@ -271,12 +274,16 @@ class Translator:
         if self._send_constants or roles & set(SETPOINT_ROLES):
             self._send_constants = False
             out.append(self._setpoint(ts))
-        if "speed" in roles or "position" in roles:
+        # Only the frame carrying speed (resp. ia) yields the project frame:
+        # a position or second current in another message must not produce
+        # a second feedback frame per period (that would close the period
+        # early, controller/replay.py stepping rule b); its latest value is used.
+        if "speed" in roles:
             turns = v["position"] / (2.0 * math.pi)
             counts = round(turns * COUNTS_PER_REV) % _POSITION_WRAP
             out.append(self._tx_enc.pack({"Speed": v["speed"], "Position": counts, "Edges": 0},
                                          timestamp=ts))
-        if "ia" in roles or "ib" in roles or "ic" in roles:
+        if "ia" in roles:
             ic = v["ic"] if self._has_ic else -(v["ia"] + v["ib"])
             out.append(self._tx_cur.pack({"Ia": v["ia"], "Ib": v["ib"], "Ic": ic}, timestamp=ts))
         self.translated += 1
