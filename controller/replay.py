@@ -574,6 +574,8 @@ def compare(run: ReplayRun, frames, contract, tol: Tolerances, epoch: float) -> 
         bad = 0
         undecodable = 0
         for (ts, index, a), (_, b) in zip(r_list, p_list):
+            if a.data == b.data:
+                continue  # equal payloads: every deviation is 0 (the common case)
             try:
                 va = decode(a)
             except DecodeError as exc:
