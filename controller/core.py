@@ -7,9 +7,10 @@ control law, holds the last good feedback for at most
 ``safety.feedback_timeout_periods`` periods, runs the field-oriented control,
 both speed controllers, the FDI and the switching law, and returns:
 
-* DriveCommand + DriveFrame every period (the same alive counter value),
-* EcuStatus + EcuFdi every 10th period (periods 0, 10, 20, ...),
-* EcuDiagnostics every 100th period (0, 100, ...),
+* EcuStatus every 10th period (periods 0, 10, 20, ...) and in any period
+  where the active controller, the alarm, the state or the fault code changed,
+* EcuFdi every 10th period, EcuDiagnostics every 100th period (0, 100, ...),
+* DriveCommand + DriveFrame every period (the same alive counter value), last,
 
 plus :class:`EcuSignals` for traces. The live node, lockstep runs and
 replays all drive this same object; it has no clock and no I/O of its own.
@@ -232,6 +233,7 @@ class EcuCore:
         self.torque_ref = 0.0
         self.reason = SwitchReason.NONE
         self.k = 0
+        self._last_decision: tuple | None = None
 
     # ------------------------------------------------------------------ frames
 
@@ -370,22 +372,24 @@ class EcuCore:
         k = self.k
         self.k = k + 1
         theta_tx = 0.0 if theta >= _THETA_WRAP else theta
-        frames_out = [
-            self._tx_cmd.pack({"Enable": 1.0 if enable else 0.0, "IsdRef": i_sd_ref,
-                               "IsqRef": i_sq_ref, "Theta": theta_tx}, timestamp=t),
-            self._tx_frame.pack({"OmegaFrame": omega_frame, "TorqueRef": torque,
-                                 "FluxRef": flux_ref}, timestamp=t),
-        ]
         rej = self.rejects
         e2e = rej.e2e_errors
         fault = int(sup.fault)
         level = fdi_out.level
-        if k % STATUS_EVERY == 0:
+        # EcuStatus is cyclic (every STATUS_EVERY periods) and also sent in the
+        # period a decision changes, so that the bus shows alarm, switch and
+        # safe-state times to the control period, not to the status cycle.
+        decision = (active, alarm, int(state), fault)
+        status_due = k % STATUS_EVERY == 0 or decision != self._last_decision
+        self._last_decision = decision
+        frames_out: list[can.Message] = []
+        if status_due:
             frames_out.append(self._tx_status.pack({
                 "ActiveController": active, "Alarm": 1.0 if alarm else 0.0,
                 "State": int(state), "SwitchReason": int(self.reason), "FaultCode": fault,
                 "ResidualLevel": _sat(level, 0.0, 65.535),
                 "E2EErrors": e2e if e2e < 65535 else 65535}, timestamp=t))
+        if k % STATUS_EVERY == 0:
             frames_out.append(self._tx_fdi.pack({
                 "Residual": _sat(fdi_out.residual, -32.768, 32.767),
                 "ResidualLevel": _sat(level, 0.0, 65.535),
@@ -397,6 +401,14 @@ class EcuCore:
                 "WrongLength": min(rej.wrong_length, 255),
                 "UnknownId": min(rej.unknown_id, 255),
                 "OutOfRange": min(rej.out_of_range + rej.decode_error, 255)}, timestamp=t))
+
+        # the command pair goes last: on the wire DriveFrame closes the period
+        frames_out += [
+            self._tx_cmd.pack({"Enable": 1.0 if enable else 0.0, "IsdRef": i_sd_ref,
+                               "IsqRef": i_sq_ref, "Theta": theta_tx}, timestamp=t),
+            self._tx_frame.pack({"OmegaFrame": omega_frame, "TorqueRef": torque,
+                                 "FluxRef": flux_ref}, timestamp=t),
+        ]
 
         sig = EcuSignals(
             t, speed_ref, self.speed_meas, torque, self.speed.k1.torque, self.speed.k2.torque,

@@ -51,13 +51,7 @@ class _Stop:
         self.flag = True
 
 
-def _ordered(frames, cmd_ids):
-    return [f for f in frames if f.arbitration_id not in cmd_ids] + \
-           [f for f in frames if f.arbitration_id in cmd_ids]
-
-
-def run_lockstep(core, bus, t0: float, Ts: float, stop, rows: list, max_periods: int | None,
-                 cmd_ids: set[int]) -> None:
+def run_lockstep(core, bus, t0: float, Ts: float, stop, rows: list, max_periods: int | None) -> None:
     """Step on every SimSync; ``rows`` receives ``(period, signals)``."""
     pending = []
     n = 0
@@ -73,7 +67,7 @@ def run_lockstep(core, bus, t0: float, Ts: float, stop, rows: list, max_periods:
         k = int.from_bytes(bytes(msg.data[:4]), "little")
         result = core.step(t0 + k * Ts, pending)
         pending = []
-        for f in _ordered(result.frames, cmd_ids):
+        for f in result.frames:
             bus.send(f)
         rows.append((k, result.signals))
         n += 1
@@ -81,8 +75,7 @@ def run_lockstep(core, bus, t0: float, Ts: float, stop, rows: list, max_periods:
             return
 
 
-def run_realtime(core, bus, t0: float, Ts: float, stop, rows: list, max_periods: int | None,
-                 cmd_ids: set[int]) -> int:
+def run_realtime(core, bus, t0: float, Ts: float, stop, rows: list, max_periods: int | None) -> int:
     """Step on the wall clock every ``Ts``; returns the number of overruns."""
     pending = []
     k = 0
@@ -98,7 +91,7 @@ def run_realtime(core, bus, t0: float, Ts: float, stop, rows: list, max_periods:
                 continue
         result = core.step(t0 + k * Ts, pending)
         pending = []
-        for f in _ordered(result.frames, cmd_ids):
+        for f in result.frames:
             bus.send(f)
         rows.append((k, result.signals))
         k += 1
@@ -153,7 +146,6 @@ def main(args) -> int:
         return 2
     stop = _Stop()
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    cmd_ids = {contract.frame_id("DriveCommand"), contract.frame_id("DriveFrame")}
     rows: list = []
     overruns = 0
     print(f"drive-ecu: running preset {preset.name} on {args.bus}, {args.mode}, "
@@ -161,10 +153,10 @@ def main(args) -> int:
     try:
         bus.send(core.hello(args.t0))
         if args.mode == "lockstep":
-            run_lockstep(core, bus, args.t0, args.period, stop, rows, args.max_periods, cmd_ids)
+            run_lockstep(core, bus, args.t0, args.period, stop, rows, args.max_periods)
         else:
             overruns = run_realtime(core, bus, args.t0, args.period, stop, rows,
-                                    args.max_periods, cmd_ids)
+                                    args.max_periods)
     finally:
         bus.shutdown()
         for sig, handler in previous.items():

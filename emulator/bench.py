@@ -103,15 +103,14 @@ class InProcessEcu:
     """The ECU core behind its own bus end, serviced by the bench between periods.
 
     It does what ``drive-ecu run --mode lockstep`` does in its own process:
-    collect frames, step on SimSync, send the answer (status frames before the
-    command pair, so that DriveFrame closes the period on the wire).
+    collect frames, step on SimSync, send the answer (the core puts the
+    command pair last, so that DriveFrame closes the period on the wire).
     """
 
     def __init__(self, core: Any, bus: can.BusABC, contract: Any) -> None:
         self.core = core
         self.bus = bus
         self._sync_id = contract.frame_id("SimSync")
-        self._cmd_ids = {contract.frame_id("DriveCommand"), contract.frame_id("DriveFrame")}
         self._pending: list[can.Message] = []
         self.signals: list[tuple] = []
 
@@ -123,10 +122,7 @@ class InProcessEcu:
                 continue
             result = self.core.step(msg.timestamp, self._pending)
             self._pending = []
-            frames = result.frames
-            ordered = [f for f in frames if f.arbitration_id not in self._cmd_ids]
-            ordered += [f for f in frames if f.arbitration_id in self._cmd_ids]
-            for f in ordered:
+            for f in result.frames:
                 self.bus.send(f)
             self.signals.append(result.signals)
 

@@ -75,12 +75,14 @@ def test_frame_cadence_and_shared_counter(rig):
     results = _run(core, feeder, 0, 201)
     for k, res in enumerate(results):
         names = _names(wc, res)
-        assert names[:2] == ["DriveCommand", "DriveFrame"]
-        assert ("EcuStatus" in names) == (k % 10 == 0)
+        # the command pair closes the period on the wire
+        assert names[-2:] == ["DriveCommand", "DriveFrame"]
+        if k % 10 == 0:
+            assert "EcuStatus" in names
         assert ("EcuFdi" in names) == (k % 10 == 0)
         assert ("EcuDiagnostics" in names) == (k % 100 == 0)
-        cmd = wc.decode(res.frames[0])
-        frm = wc.decode(res.frames[1])
+        cmd = wc.decode(res.frames[-2])
+        frm = wc.decode(res.frames[-1])
         assert cmd["Counter"] == frm["Counter"] == k % 15
         assert cmd["Theta"] == pytest.approx(res.signals.theta, abs=1e-4)
         assert frm["OmegaFrame"] == pytest.approx(res.signals.omega_frame, abs=0.011)
@@ -251,3 +253,24 @@ def test_core_switches_to_k2_exactly_hold_time_after_the_alarm(rig):
             assert s.bump == pytest.approx(s.torque_k2 - s.torque_k1)
     assert alarm_k is not None and k_noise <= alarm_k < k_noise + 50
     assert switch_k - alarm_k == n_hold
+
+
+def test_status_is_sent_in_the_period_a_decision_changes(rig):
+    """Off-cycle EcuStatus: the bus shows a state change to the control period."""
+    wc, core, feeder = rig
+    results = _run(core, feeder, 0, 201)
+    previous = None
+    changes = 0
+    for k, res in enumerate(results):
+        s = res.signals
+        decision = (s.active_controller, s.alarm, s.state, s.fault_code)
+        names = _names(wc, res)
+        if previous is not None and decision != previous:
+            changes += 1
+            assert "EcuStatus" in names, f"no EcuStatus in period {k} where {previous} -> {decision}"
+            status = wc.decode(res.frames[names.index("EcuStatus")])
+            assert status["State"] == s.state
+        elif k % 10:
+            assert "EcuStatus" not in names
+        previous = decision
+    assert changes >= 1  # the run goes through MAGNETISING -> RUN at least
