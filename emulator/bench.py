@@ -81,8 +81,19 @@ class LockstepVirtualBus(VirtualBus):
     ``VirtualBus.send`` deep-copies the message for each listener (about
     20 us a frame, the largest single cost of an in-process lockstep run).
     Neither node mutates a frame after sending it, so a constructor copy with
-    the receiver-side fields set does the same job.
+    the receiver-side fields set does the same job. The receive queue is a
+    ``queue.SimpleQueue`` (C, no condition variables) instead of a
+    ``queue.Queue``: the same put/get/Empty contract at a third of the cost,
+    without the bounded size the bench never uses.
     """
+
+    def __init__(self, channel: str, **kwargs: Any) -> None:
+        super().__init__(channel=channel, **kwargs)
+        import queue
+
+        fast = queue.SimpleQueue()
+        self.channel[self.channel.index(self.queue)] = fast
+        self.queue = fast
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._check_if_open()
