@@ -46,10 +46,12 @@ Time base (``--epoch auto``)
     (:data:`BENCH_LOG_EPOCH`); a SimSync log whose first frame lies in
     [900 s, 1001 s) gets that epoch, so the core sees the very t of the live
     run. Any other log gets its first timestamp as epoch (t = 0 at the first
-    frame). ``--epoch SECONDS`` overrides it (e.g. an ``.asc`` or ``.blf``
-    copy of a bench log, whose readers give timestamps relative to the
-    first frame: ``--epoch 0.3`` for a 0.3 s pre-magnetisation, t = ts - 0.3).
-    ``replay.log`` is written on the input's time base (``t + epoch``).
+    frame). ``--epoch SECONDS`` overrides it (e.g. a ``.blf`` copy of a
+    bench log: python-can's BLF reader gives a 1970 start time as 0, so its
+    timestamps start at 0 and ``--epoch 0.3`` restores a 0.3 s
+    pre-magnetisation, t = ts - 0.3). ``.asc`` files are read with their
+    absolute start time. ``replay.log`` is written on the input's time base
+    (``t + epoch``).
 
 Comparison and exit status
     Per ECU message: recorded and replayed frame counts (must match), the
@@ -63,9 +65,11 @@ Comparison and exit status
     message, signal and both values. Exit status: 0 within tolerance (or
     nothing recorded to compare), 1 out of tolerance, 2 on a bad input
     (no file, unknown format, nothing readable, bad mapping/preset/option,
-    or a damaged log: skipped lines or a read error; a damaged log is still
-    replayed and reported). Unknown identifiers and timestamps going
-    backwards are reported with counts but do not change the status.
+    or a damaged log: skipped lines, a read error, or a SimSync log that
+    ends inside the ECU's answer to its last SimSync, whose last period is
+    then left out of the comparison; a damaged log is still replayed and
+    reported). Unknown identifiers and timestamps going backwards are
+    reported with counts but do not change the status.
 """
 
 from __future__ import annotations
@@ -197,7 +201,7 @@ def read_log(path: str | Path) -> LogRead:
         if suffix == ".log":
             _read_candump(path, gz, out)
         else:
-            _read_other(path, out)
+            _read_other(path, suffix, gz, out)
     except (OSError, EOFError) as exc:
         # gzip and the binary readers report truncation and junk this way
         if not out.frames:
@@ -236,14 +240,34 @@ def _read_candump(path: Path, gz: bool, out: LogRead) -> None:
                     out.bad_lines.append(f"line {lines.number}: {lines.text.strip()[:80]!r}")
 
 
-def _read_other(path: Path, out: LogRead) -> None:
-    import can
+def _read_other(path: Path, suffix: str, gz: bool, out: LogRead) -> None:
+    import gzip
 
+    import can
+    from can.io.generic import TextIOMessageReader
+    from can.io.player import MESSAGE_READERS
+
+    reader_type = MESSAGE_READERS[suffix]
+    # ASC files carry the absolute start time: keep it, so that a bench log
+    # saved as .asc keeps its time base (python-can's default is relative).
+    kwargs = {"relative_timestamp": False} if suffix == ".asc" else {}
+    stream = None
     try:
-        reader = can.LogReader(str(path))
+        if issubclass(reader_type, TextIOMessageReader):
+            # Our own text stream, so that a stray non-UTF-8 byte is replaced
+            # and left to the reader's parser instead of ending the reading.
+            stream = (gzip.open(path, "rt", errors="replace") if gz
+                      else open(path, "r", errors="replace"))
+            reader = reader_type(stream, **kwargs)
+        else:
+            reader = can.LogReader(str(path))  # binary readers; LogReader handles .gz
     except (OSError, EOFError):
+        if stream is not None:
+            stream.close()
         raise
     except Exception as exc:  # each reader has its own parse error type
+        if stream is not None:
+            stream.close()
         raise ReplayInputError(f"{path.name}: cannot open as {out.format}: {exc}") from None
     try:
         for msg in reader:
@@ -381,6 +405,13 @@ class ReplayRun:
         Frames with an identifier neither the ECU nor the mapping knows.
     wall : float
         CPU-bound wall time of the stepping (s).
+    tail_cut : bool
+        The log ends inside the recorded ECU's answer to the last SimSync.
+    compared_outputs, compared_recorded : int or None
+        Number of leading ``outputs`` and ``recorded`` frames to compare
+        (None: all); the last period's are left out when ``tail_cut``.
+    first_t, last_t : float
+        t of the first and last replayed frame (s).
     """
 
     outputs: list = field(default_factory=list)
@@ -391,6 +422,9 @@ class ReplayRun:
     stepping: str = ""
     unknown_ids: int = 0
     wall: float = 0.0
+    tail_cut: bool = False
+    compared_outputs: int | None = None
+    compared_recorded: int | None = None
     first_t: float = math.nan
     last_t: float = math.nan
 
@@ -442,22 +476,36 @@ def step_log(core, contract, frames, epoch: float, control_period: float,
     if has_sync:
         run.stepping = "simsync"
         pending: list = []
+        closing_id = contract.frame_id("DriveFrame")
+        answered = True  # the recorded ECU closed its last period with DriveFrame
+        last_start = last_recorded = 0
         for i, msg in enumerate(frames):
             aid = msg.arbitration_id
             if not msg.is_extended_id:
                 if aid == sync_id:
                     t = round(msg.timestamp - epoch, 6)
+                    last_start = len(run.outputs)
+                    last_recorded = len(run.recorded)
                     _emit(run, step(t, pending), epoch, cmd_ids)
                     run.periods += 1
                     pending = []
+                    answered = False
                     continue
                 if aid in ecu_ids:
                     run.recorded.append((i, msg))
+                    answered = answered or aid == closing_id
                     continue
             if aid not in known or msg.is_extended_id:
                 run.unknown_ids += 1
             pending.append(msg)
         run.not_stepped = len(pending)
+        if run.recorded and not answered:
+            # The log ends inside the ECU's answer to its last SimSync: it was
+            # cut (the ECU always closes a period with DriveFrame). That
+            # period's replayed frames have nothing complete to be compared with.
+            run.tail_cut = True
+            run.compared_outputs = last_start
+            run.compared_recorded = last_recorded
     else:
         run.stepping = "period"
         _step_by_period(run, core, frames, epoch, control_period, translate,
@@ -546,9 +594,9 @@ def compare(run: ReplayRun, frames, contract, tol: Tolerances, epoch: float) -> 
     names = contract.sent_by("ECU")
     rec: dict[str, list] = {n: [] for n in names}
     rep: dict[str, list] = {n: [] for n in names}
-    for i, msg in run.recorded:
+    for i, msg in run.recorded[:run.compared_recorded]:
         rec[contract.name_of(msg.arbitration_id)].append((msg.timestamp, i, msg))
-    for ts, msg in run.outputs:
+    for ts, msg in run.outputs[:run.compared_outputs]:
         rep[contract.name_of(msg.arbitration_id)].append((ts, msg))
     messages: dict[str, Any] = {}
     first = None
@@ -711,6 +759,9 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
         problems.append(f"{inp['backwards']} timestamp(s) going backwards (kept in recorded order)")
     if run["unknown_ids"]:
         problems.append(f"{run['unknown_ids']} frame(s) with identifiers the ECU does not know")
+    if run["tail_cut"]:
+        problems.append("the log ends inside the ECU's answer to the last SimSync (cut short?); "
+                        "that period is not compared")
     if run["not_stepped"]:
         problems.append(f"{run['not_stepped']} frame(s) after the last SimSync not stepped")
     if result.get("mapping"):
@@ -816,7 +867,7 @@ def run_replay(args) -> dict[str, Any]:
                         "unmapped": translator.unmapped, "undecodable": translator.undecodable}
     sim = run.periods * Ts
     wall = time.perf_counter() - wall0
-    if log.damaged:
+    if log.damaged or run.tail_cut:
         status, code = "bad-input", 2
     elif comparison["ok"]:
         status, code = "pass", 0
@@ -830,6 +881,7 @@ def run_replay(args) -> dict[str, Any]:
                   "read_error": log.read_error, "backwards": log.backwards},
         "mapping": mapping_info,
         "run": {"stepping": run.stepping, "periods": run.periods, "empty_steps": run.empty_steps,
+                "tail_cut": run.tail_cut,
                 "not_stepped": run.not_stepped, "unknown_ids": run.unknown_ids,
                 "epoch": epoch, "epoch_source": epoch_source,
                 "control_period": Ts, "control_period_source": ts_source,

@@ -138,9 +138,9 @@ def test_every_ecu_frame_of_the_golden_log_is_reproduced(tmp_path):
     assert recorded == replayed
 
 
-@pytest.mark.parametrize("suffix, epoch", [(".trc", None), (".asc", "0.3")])
+@pytest.mark.parametrize("suffix, epoch", [(".trc", None), (".asc.gz", None), (".blf", "0.3")])
 def test_other_formats_of_the_same_traffic(tmp_path, short_log, suffix, epoch):
-    """python-can readers for other formats; .asc gives times from the first frame (epoch 0.3)."""
+    """python-can readers for other formats; .blf gives times from 0 at the first frame (epoch 0.3)."""
     path = tmp_path / f"copy{suffix}"
     with can.LogReader(str(short_log)) as reader, can.Logger(str(path)) as writer:
         for msg in reader:
@@ -420,6 +420,21 @@ def test_garbage_lines_are_skipped_counted_and_the_rest_replayed(tmp_path, short
     assert res["run"]["periods"] == 400  # ...but all of it was replayed
     assert res["comparison"]["ok"]
     assert "3 unreadable line(s) skipped" in capsys.readouterr().out
+
+
+def test_log_cut_inside_the_ecus_answer(tmp_path, short_log, capsys):
+    """Cut at a line boundary just before the last DriveFrame: no parser error, still a cut log."""
+    lines = candump_lines(short_log)
+    assert " 091#" in lines[-1]
+    path = tmp_path / "cut.log"
+    path.write_text("".join(lines[:-1]))
+    out = tmp_path / "out"
+    assert run([str(path), "--out", str(out)]) == 2
+    res = result_of(out)
+    assert res["run"]["tail_cut"] and res["comparison"]["ok"]
+    assert res["comparison"]["messages"]["DriveCommand"]["recorded"] == 399
+    assert res["comparison"]["messages"]["DriveFrame"]["replayed"] == 399
+    assert "ends inside the ECU's answer" in capsys.readouterr().out
 
 
 def test_truncated_candump_and_gzip(tmp_path, short_log):
