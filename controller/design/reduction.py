@@ -19,7 +19,9 @@ stable poles; its stable part is the optimal Hankel-norm approximation of
 order k (Hankel error exactly :math:`\\sigma_{k+1}`).  Unstable poles of G
 are kept unchanged (only the stable part is reduced).  The feed-through is
 then chosen to match the DC gain of G (a speed controller's low-frequency
-gain sets the steady-state error).
+gain sets the steady-state error); for a strictly proper G the constant is
+dropped and the output scaled to the DC gain instead, so that the roll-off
+demanded by a rising control weight survives the reduction.
 """
 
 from __future__ import annotations
@@ -58,8 +60,14 @@ class ReductionResult:
     method: str
 
 
-def stable_antistable(A, B, C):
-    """Split (A, B, C) into stable and antistable parts (real Schur + Sylvester).
+def stable_antistable(A, B, C, alpha: float = 0.0):
+    """Split (A, B, C) into the part with Re(p) < -alpha and the rest (real Schur + Sylvester).
+
+    Parameters
+    ----------
+    A, B, C : ndarray
+    alpha : float
+        Poles with real part >= -alpha go to the second part.
 
     Returns
     -------
@@ -68,7 +76,10 @@ def stable_antistable(A, B, C):
     """
     from scipy.linalg import schur, solve_sylvester
 
-    T, Q, ns = schur(A, output="real", sort="lhp")
+    if A.shape[0] == 0:
+        e = np.zeros((0, 0))
+        return e, B, C, e, B, C
+    T, Q, ns = schur(A, output="real", sort=lambda re, im: re < -alpha)
     Bt, Ct = Q.T @ B, C @ Q
     T11, T12, T22 = T[:ns, :ns], T[:ns, ns:], T[ns:, ns:]
     if ns == A.shape[0] or ns == 0:
@@ -81,14 +92,18 @@ def stable_antistable(A, B, C):
 
 
 def _balance(A, B, C):
-    from scipy.linalg import cholesky, solve_continuous_lyapunov, svd
+    from scipy.linalg import eigh, solve_continuous_lyapunov, svd
 
     Wc = solve_continuous_lyapunov(A, -B @ B.T)
     Wo = solve_continuous_lyapunov(A.T, -C.T @ C)
-    n = A.shape[0]
-    eps = 1e-14 * max(np.trace(Wc), np.trace(Wo), 1e-300)
-    R = cholesky(Wc + eps * np.eye(n), lower=True)
-    L = cholesky(Wo + eps * np.eye(n), lower=True)
+
+    def factor(W):
+        # symmetric square-root factor, robust to round-off indefiniteness
+        lam, V = eigh(0.5 * (W + W.T))
+        floor = 1e-300 + 1e-15 * max(lam.max(), 0.0)
+        return V * np.sqrt(np.maximum(lam, floor))
+
+    R, L = factor(Wc), factor(Wo)
     U, s, Vh = svd(L.T @ R)
     S = np.diag(s ** -0.5)
     T = R @ Vh.T @ S
@@ -114,10 +129,16 @@ def _linf_grid(G, Gr, omega):
     return float(np.max(np.abs(a - b)))
 
 
-def _match_dc(sys, ref):
+def _match_dc(sys, ref, strictly_proper: bool = False):
+    """Match the DC gain of ``ref``: by the feed-through, or (strictly proper) by scaling C."""
     import control
 
     A, B, C, D = (np.asarray(x, float) for x in (sys.A, sys.B, sys.C, sys.D))
+    if strictly_proper:
+        sys = control.ss(A, B, C, np.zeros_like(D))
+        g_ref = float(np.real(np.asarray(ref(0.0)).reshape(-1)[0]))
+        g = float(np.real(np.asarray(sys(0.0)).reshape(-1)[0]))
+        return control.ss(A, B, C * (g_ref / g), np.zeros_like(D)) if g != 0 else sys
     try:
         g_ref = float(np.real(np.asarray(ref(0.0)).reshape(-1)[0]))
         g = float(np.real(np.asarray(sys(0.0)).reshape(-1)[0]))
@@ -128,7 +149,8 @@ def _match_dc(sys, ref):
     return control.ss(A, B, C, D + (g_ref - g))
 
 
-def hankel_norm_approximation(sys, order: int, omega=None, match_dc: bool = True) -> ReductionResult:
+def hankel_norm_approximation(sys, order: int, omega=None, match_dc: bool = True,
+                              keep_slow: float = 0.0) -> ReductionResult:
     """Optimal Hankel-norm approximation of a SISO/MIMO system (Glover).
 
     Parameters
@@ -141,6 +163,10 @@ def hankel_norm_approximation(sys, order: int, omega=None, match_dc: bool = True
         Grid for the reported L∞ error (default 1e-4 .. 1e6 rad/s).
     match_dc : bool
         Replace the optimal constant by the one matching the DC gain.
+    keep_slow : float
+        Poles with real part >= -keep_slow are kept exactly (with the
+        unstable ones), e.g. a near-integrator whose huge Hankel singular
+        value would otherwise spend the reduction's accuracy at DC.
 
     Returns
     -------
@@ -150,7 +176,7 @@ def hankel_norm_approximation(sys, order: int, omega=None, match_dc: bool = True
 
     s = control.ss(sys)
     A, B, C, D = (np.asarray(x, float) for x in (s.A, s.B, s.C, s.D))
-    As, Bs, Cs, Au, Bu, Cu = stable_antistable(A, B, C)
+    As, Bs, Cs, Au, Bu, Cu = stable_antistable(A, B, C, alpha=keep_slow)
     nu = Au.shape[0]
     k = order - nu
     if k < 0:
@@ -187,7 +213,9 @@ def hankel_norm_approximation(sys, order: int, omega=None, match_dc: bool = True
     Cr = np.hstack([Csh, Cu])
     red = control.ss(Ar, Br, Cr, Dh)
     if match_dc:
-        red = _match_dc(red, s)
+        # a strictly proper original (the H-infinity controller against a
+        # rising Wu) stays strictly proper: the optimal constant is dropped
+        red = _match_dc(red, s, strictly_proper=bool(np.allclose(D, 0.0)))
     omega = np.geomspace(1e-4, 1e6, 600) if omega is None else np.asarray(omega, float)
     del r
     return ReductionResult(red, sv, _linf_grid(s, red, omega), float(np.sum(sv[k + len(idx2):]) + sig),
