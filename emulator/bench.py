@@ -290,7 +290,9 @@ def main(args: argparse.Namespace) -> int:
     node = PlantNode(scenario, contract)
     state = RunState()
     truth_rows = state.truth
-    wall0 = time.perf_counter()
+    # wall clock of the run loop only: set again when the loop starts, so that
+    # building the ECU and starting a child process are not in the real-time factor
+    clock = [time.perf_counter()]
     sim0 = scenario.time_of(0)
     ecu_proc: subprocess.Popen | None = None
     ecu: InProcessEcu | None = None
@@ -301,7 +303,7 @@ def main(args: argparse.Namespace) -> int:
         truth_rows.append(truth_row(rec))
         if rec.k % SETTLE_RERUN_EVERY == SETTLE_RERUN_EVERY - 1:
             if not args.quiet:
-                _progress(rec.t, scenario.duration, time.perf_counter() - wall0, rec.t - sim0, err)
+                _progress(rec.t, scenario.duration, time.perf_counter() - clock[0], rec.t - sim0, err)
             if rerun.enabled:
                 _rerun_block(rerun, truth_rows[-SETTLE_RERUN_EVERY:],
                              ecu.signals[-SETTLE_RERUN_EVERY:] if ecu else None)
@@ -325,6 +327,7 @@ def main(args: argparse.Namespace) -> int:
             emu_bus = LockstepVirtualBus(channel=channel, preserve_timestamps=True)
             ecu_bus = LockstepVirtualBus(channel=channel, preserve_timestamps=True)
             ecu = InProcessEcu(EcuCore(preset, contract, scenario.control_period), ecu_bus, contract)
+            clock[0] = time.perf_counter()
             run_lockstep(node, emu_bus, ecu_service=ecu.service, on_period=on_period,
                          on_frame=frame_log, timeout=args.timeout, should_stop=should_stop)
         else:
@@ -337,6 +340,7 @@ def main(args: argparse.Namespace) -> int:
                    "--trace", str(ecu_trace_path)]
             print(f"bench: starting ECU: {' '.join(cmd[1:])}", file=err)
             ecu_proc = subprocess.Popen(cmd)
+            clock[0] = time.perf_counter()
             if lockstep:
                 run_lockstep(node, emu_bus, on_period=on_period, on_frame=frame_log,
                              timeout=args.timeout, should_stop=should_stop)
@@ -357,7 +361,7 @@ def main(args: argparse.Namespace) -> int:
         for b in (emu_bus, ecu_bus):
             if b is not None:
                 b.shutdown()
-    wall = time.perf_counter() - wall0
+    wall = time.perf_counter() - clock[0]
     state.status = "completed" if state.error is None and node.done else "incomplete"
 
     # --- outputs: whatever the run got to ---------------------------------
