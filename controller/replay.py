@@ -388,11 +388,16 @@ class ReplayRun:
 
     Attributes
     ----------
-    outputs : list of (float, can.Message)
-        Replayed ECU frames with their log timestamp (``t + epoch``), in
-        the order the ECU sends them (status frames before the command pair).
-    recorded : list of (int, can.Message)
-        Recorded ECU frames with their index in the log.
+    outputs : list of (float, can.Message, int)
+        Replayed ECU frames with their log timestamp (``t + epoch``) and
+        pairing key, in the order the ECU sends them (status frames before
+        the command pair).
+    recorded : list of (int, can.Message, int)
+        Recorded ECU frames with their index in the log and pairing key.
+        Stepping on SimSync the key is the period (step index; -1 before the
+        first SimSync), so that a frame lost from the recording costs one
+        pair, not a shift of every later pair; stepping per period it is 0
+        (frames are paired in order).
     periods : int
         Core steps.
     empty_steps : int
@@ -429,17 +434,17 @@ class ReplayRun:
     last_t: float = math.nan
 
 
-def _emit(run: ReplayRun, result, epoch: float, cmd_ids: frozenset[int]) -> None:
+def _emit(run: ReplayRun, result, epoch: float, cmd_ids: frozenset[int], key: int) -> None:
     frames = result.frames
     out = run.outputs
     # The ECU node sends its status frames before the command pair, so that
     # DriveFrame closes the period on the wire (controller/node.py).
     for f in frames:
         if f.arbitration_id not in cmd_ids:
-            out.append((f.timestamp + epoch, f))
+            out.append((f.timestamp + epoch, f, key))
     for f in frames:
         if f.arbitration_id in cmd_ids:
-            out.append((f.timestamp + epoch, f))
+            out.append((f.timestamp + epoch, f, key))
 
 
 def step_log(core, contract, frames, epoch: float, control_period: float,
@@ -486,13 +491,13 @@ def step_log(core, contract, frames, epoch: float, control_period: float,
                     t = round(msg.timestamp - epoch, 6)
                     last_start = len(run.outputs)
                     last_recorded = len(run.recorded)
-                    _emit(run, step(t, pending), epoch, cmd_ids)
+                    _emit(run, step(t, pending), epoch, cmd_ids, run.periods)
                     run.periods += 1
                     pending = []
                     answered = False
                     continue
                 if aid in ecu_ids:
-                    run.recorded.append((i, msg))
+                    run.recorded.append((i, msg, run.periods - 1))
                     answered = answered or aid == closing_id
                     continue
             if aid not in known or msg.is_extended_id:
@@ -529,7 +534,7 @@ def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, trans
     def close(next_ts: float | None) -> None:
         nonlocal pending, have_enc, have_cur
         t = last_ts - epoch
-        _emit(run, step(t, pending), epoch, cmd_ids)
+        _emit(run, step(t, pending), epoch, cmd_ids, 0)
         run.periods += 1
         pending = []
         have_enc = have_cur = False
@@ -538,14 +543,14 @@ def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, trans
             # in a realtime log moves frames by a fraction of a period
             missing = round((next_ts - ref_ts) / Ts) - 1
             for j in range(1, min(missing, MAX_EMPTY_STEPS) + 1):
-                _emit(run, step(t + j * Ts, []), epoch, cmd_ids)
+                _emit(run, step(t + j * Ts, []), epoch, cmd_ids, 0)
                 run.periods += 1
                 run.empty_steps += 1
 
     for i, foreign in enumerate(frames):
         if translate is None:
             if foreign.arbitration_id in ecu_ids and not foreign.is_extended_id:
-                run.recorded.append((i, foreign))
+                run.recorded.append((i, foreign, 0))
                 continue
             if foreign.arbitration_id not in known or foreign.is_extended_id:
                 run.unknown_ids += 1
@@ -585,7 +590,9 @@ def compare(run: ReplayRun, frames, contract, tol: Tolerances, epoch: float) -> 
     dict
         ``compared`` (bool), ``ok`` (bool), ``messages`` (per message:
         ``recorded``, ``replayed``, ``out_of_tolerance``, ``max_deviation``
-        by signal, ``tolerance``), ``first_divergence`` (None or ``t``,
+        by signal, ``unmatched_recorded``, ``unmatched_replayed``,
+        ``undecodable_recorded``, ``ok``), ``tolerance`` (in force, per
+        message), ``first_divergence`` (None or ``t``,
         ``log_time``, ``message``, ``signal``, ``recorded``, ``replayed``,
         ``detail``).
     """
@@ -594,10 +601,10 @@ def compare(run: ReplayRun, frames, contract, tol: Tolerances, epoch: float) -> 
     names = contract.sent_by("ECU")
     rec: dict[str, list] = {n: [] for n in names}
     rep: dict[str, list] = {n: [] for n in names}
-    for i, msg in run.recorded[:run.compared_recorded]:
-        rec[contract.name_of(msg.arbitration_id)].append((msg.timestamp, i, msg))
-    for ts, msg in run.outputs[:run.compared_outputs]:
-        rep[contract.name_of(msg.arbitration_id)].append((ts, msg))
+    for i, msg, key in run.recorded[:run.compared_recorded]:
+        rec[contract.name_of(msg.arbitration_id)].append((key, msg.timestamp, i, msg))
+    for ts, msg, key in run.outputs[:run.compared_outputs]:
+        rep[contract.name_of(msg.arbitration_id)].append((key, ts, msg))
     messages: dict[str, Any] = {}
     first = None
     decode = contract.decode
@@ -621,7 +628,8 @@ def compare(run: ReplayRun, frames, contract, tol: Tolerances, epoch: float) -> 
         maxdev = dict.fromkeys(signals, 0.0)
         bad = 0
         undecodable = 0
-        for (ts, index, a), (_, b) in zip(r_list, p_list):
+        pairs, missing, extra = _pairs(r_list, p_list)
+        for (_, ts, index, a), (_, _, b) in pairs:
             if a.data == b.data:
                 continue  # equal payloads: every deviation is 0 (the common case)
             try:
@@ -649,27 +657,48 @@ def compare(run: ReplayRun, frames, contract, tol: Tolerances, epoch: float) -> 
                 candidate(ts, index, name, worst, va[worst], vb[worst],
                           "payload differs" if bitwise else "outside tolerance")
         n_r, n_p = len(r_list), len(p_list)
-        if n_r != n_p:
-            n = min(n_r, n_p)
-            if n_r > n_p:
-                ts, index, _ = r_list[n]
-                detail = f"recorded {n_r} frames, replayed {n_p}: recorded frame {n + 1} has no replayed counterpart"
-            else:
-                ts, _ = p_list[n]
-                index = math.inf
-                detail = f"recorded {n_r} frames, replayed {n_p}: replayed frame {n + 1} has no recorded counterpart"
-            candidate(ts, index, name, None, None, None, detail)
+        if missing:
+            _, ts, index, _ = missing[0]
+            candidate(ts, index, name, None, None, None,
+                      f"recorded {n_r} frames, replayed {n_p}: {len(missing)} recorded frame(s) "
+                      "without a replayed counterpart, the first here")
+        if extra:
+            _, ts, _ = extra[0]
+            candidate(ts, math.inf, name, None, None, None,
+                      f"recorded {n_r} frames, replayed {n_p}: {len(extra)} replayed frame(s) "
+                      "without a recorded counterpart, the first here")
         messages[name] = {
             "recorded": n_r, "replayed": n_p, "out_of_tolerance": bad,
+            "unmatched_recorded": len(missing), "unmatched_replayed": len(extra),
             "undecodable_recorded": undecodable,
             "max_deviation": {s: v for s, v in maxdev.items()},
-            "ok": n_r == n_p and bad == 0,
+            "ok": not missing and not extra and bad == 0,
         }
     if first is not None:
         first.pop("_index")
     ok = not compared or all(m.get("ok", True) for m in messages.values())
     return {"compared": compared, "ok": ok, "tolerance": tol.describe(names),
             "messages": messages, "first_divergence": first}
+
+
+def _pairs(recorded: list, replayed: list) -> tuple[list, list, list]:
+    """Pair frames of one message by key (their first item), in order within a key.
+
+    Returns the pairs, the recorded frames left over and the replayed ones.
+    """
+    by_key: dict[int, tuple[list, list]] = {}
+    for r in recorded:
+        by_key.setdefault(r[0], ([], []))[0].append(r)
+    for p in replayed:
+        by_key.setdefault(p[0], ([], []))[1].append(p)
+    pairs, missing, extra = [], [], []
+    for key in sorted(by_key):
+        rs, ps = by_key[key]
+        n = min(len(rs), len(ps))
+        pairs.extend(zip(rs[:n], ps[:n]))
+        missing.extend(rs[n:])
+        extra.extend(ps[n:])
+    return pairs, missing, extra
 
 
 # --------------------------------------------------------------------------- CLI
@@ -732,7 +761,7 @@ def _write_log(path: Path, outputs, channel) -> None:
     import can
 
     with can.Logger(str(path)) as writer:
-        for ts, f in outputs:
+        for ts, f, _ in outputs:
             writer.on_message_received(can.Message(
                 timestamp=ts, arbitration_id=f.arbitration_id, is_extended_id=f.is_extended_id,
                 dlc=f.dlc, data=f.data, channel=channel, is_rx=False))
@@ -774,10 +803,17 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
     if cmp_["compared"]:
         parts = []
         for name, m in cmp_["messages"].items():
-            how = "bit-exact" if cmp_["tolerance"][name] == "bit-exact" else "in tol"
-            flag = "" if m["ok"] else f" {m['out_of_tolerance']} off"
-            parts.append(f"{name} {m['replayed']}/{m['recorded']}{flag}" +
-                         (f" {how}" if m["ok"] else ""))
+            if m["ok"]:
+                how = "bit-exact" if cmp_["tolerance"][name] == "bit-exact" else "within tolerance"
+                parts.append(f"{name} {m['recorded']} {how}")
+                continue
+            text = f"{name} {m['recorded']} recorded/{m['replayed']} replayed"
+            if m["out_of_tolerance"]:
+                text += f", {m['out_of_tolerance']} differ"
+            unmatched = m["unmatched_recorded"] + m["unmatched_replayed"]
+            if unmatched:
+                text += f", {unmatched} unpaired"
+            parts.append(text)
         lines.append("replay: " + "; ".join(parts))
         fd = cmp_["first_divergence"]
         if fd is not None:
@@ -790,7 +826,8 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
     rtf = run["real_time_factor"]
     lines.append(f"replay: {result['status'].upper()} (exit {result['exit_status']}); "
                  f"{run['simulated_time']:.3f} s of traffic replayed in {run['wall_time']:.2f} s"
-                 + (f", {rtf:.0f}x real time" if rtf else ""))
+                 + (f" ({rtf:.0f}x real time)" if rtf else "")
+                 + f" after {run['startup_time']:.2f} s start-up")
     return lines
 
 
@@ -839,6 +876,8 @@ def run_replay(args) -> dict[str, Any]:
                 "fdi_enable": float(d.fdi_enable)})
         except MappingError as exc:
             raise ReplayInputError(str(exc)) from None
+    replay0 = time.perf_counter()  # start-up (imports, preset, contract) is timed apart
+    startup = replay0 - wall0
     log = read_log(args.log)
     frames = log.frames
     sync_id = contract.frame_id("SimSync")
@@ -866,7 +905,7 @@ def run_replay(args) -> dict[str, Any]:
         mapping_info = {"file": Path(args.mapping).name, "translated": translator.translated,
                         "unmapped": translator.unmapped, "undecodable": translator.undecodable}
     sim = run.periods * Ts
-    wall = time.perf_counter() - wall0
+    wall = time.perf_counter() - replay0
     if log.damaged or run.tail_cut:
         status, code = "bad-input", 2
     elif comparison["ok"]:
@@ -887,7 +926,8 @@ def run_replay(args) -> dict[str, Any]:
                 "control_period": Ts, "control_period_source": ts_source,
                 "first_t": None if math.isnan(run.first_t) else run.first_t,
                 "last_t": None if math.isnan(run.last_t) else run.last_t,
-                "simulated_time": sim, "wall_time": wall, "step_wall_time": run.wall,
+                "simulated_time": sim, "startup_time": startup,
+                "wall_time": wall, "step_wall_time": run.wall,
                 "real_time_factor": sim / wall if wall > 0 else None,
                 "ecu_state": core.state.name, "ecu_fault": core.fault_code.name,
                 "ecu_rejects": {k: getattr(r, k) for k in (

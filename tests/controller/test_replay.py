@@ -211,6 +211,25 @@ def test_perturbed_speed_frame_gives_exit_1_at_that_frame(tmp_path, bench_log, c
     assert fd["recorded"] != fd["replayed"]
 
 
+def test_a_frame_lost_from_the_recording_costs_one_pair(tmp_path, short_log):
+    """Pairing by period: the frames after a lost one still pair with their own period's."""
+    lines = candump_lines(short_log)
+    lost = [i for i, ln in enumerate(lines) if " 090#" in ln][200]
+    t_lost = float(lines[lost].split()[0][1:-1])
+    del lines[lost]
+    path = tmp_path / "lost.log"
+    path.write_text("".join(lines))
+    out = tmp_path / "out"
+    assert run([str(path), "--out", str(out)]) == 1
+    res = result_of(out)
+    m = res["comparison"]["messages"]["DriveCommand"]
+    assert (m["recorded"], m["replayed"], m["unmatched_replayed"], m["out_of_tolerance"]) == \
+        (399, 400, 1, 0)
+    assert res["comparison"]["messages"]["DriveFrame"]["ok"]
+    fd = res["comparison"]["first_divergence"]
+    assert fd["message"] == "DriveCommand" and fd["log_time"] == pytest.approx(t_lost)
+
+
 def test_perturbation_below_one_lsb_is_not_a_divergence(tmp_path, bench_log, contract):
     """The same edit by 0.001 rad/s packs to the same raw value: the test above can pass too."""
     path = tmp_path / "same.log"
