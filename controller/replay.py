@@ -97,6 +97,9 @@ MAX_EMPTY_STEPS = 1000
 #: bad lines quoted in the report
 _QUOTED_LINES = 5
 _FEEDBACK = ("EncoderFeedback", "PhaseCurrents")
+#: the messages the ECU receives (controller.core.RECEIVED; kept here so that
+#: the module imports without the core, a test keeps them equal)
+ECU_INPUTS = ("EncoderFeedback", "PhaseCurrents", "BenchSetpoint")
 
 
 class ReplayInputError(ValueError):
@@ -407,7 +410,10 @@ class ReplayRun:
     stepping : str
         ``"simsync"`` or ``"period"``.
     unknown_ids : int
-        Frames with an identifier neither the ECU nor the mapping knows.
+        Frames with an identifier the project DBC does not know.
+    inputs : int
+        Frames of the messages the ECU receives that reached the core
+        (translated frames with a mapping).
     wall : float
         CPU-bound wall time of the stepping (s).
     tail_cut : bool
@@ -426,6 +432,7 @@ class ReplayRun:
     not_stepped: int = 0
     stepping: str = ""
     unknown_ids: int = 0
+    inputs: int = 0
     wall: float = 0.0
     tail_cut: bool = False
     compared_outputs: int | None = None
@@ -474,6 +481,7 @@ def step_log(core, contract, frames, epoch: float, control_period: float,
     ecu_ids = frozenset(contract.frame_id(n) for n in contract.sent_by("ECU"))
     cmd_ids = frozenset(contract.frame_id(n) for n in ("DriveCommand", "DriveFrame"))
     known = frozenset(contract.frame_id(n) for n in contract.message_names)
+    input_ids = frozenset(contract.frame_id(n) for n in ECU_INPUTS)
     has_sync = translate is None and any(
         m.arbitration_id == sync_id and not m.is_extended_id for m in frames)
     step = core.step
@@ -502,6 +510,8 @@ def step_log(core, contract, frames, epoch: float, control_period: float,
                     continue
             if aid not in known or msg.is_extended_id:
                 run.unknown_ids += 1
+            elif aid in input_ids:
+                run.inputs += 1
             pending.append(msg)
         run.not_stepped = len(pending)
         if run.recorded and not answered:
@@ -514,7 +524,7 @@ def step_log(core, contract, frames, epoch: float, control_period: float,
     else:
         run.stepping = "period"
         _step_by_period(run, core, frames, epoch, control_period, translate,
-                        ecu_ids, cmd_ids, known, contract)
+                        ecu_ids, cmd_ids, known, input_ids, contract)
     run.wall = time.perf_counter() - t0
     if run.outputs:
         run.first_t = run.outputs[0][0] - epoch
@@ -523,7 +533,7 @@ def step_log(core, contract, frames, epoch: float, control_period: float,
 
 
 def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, translate,
-                    ecu_ids, cmd_ids, known, contract) -> None:
+                    ecu_ids, cmd_ids, known, input_ids, contract) -> None:
     enc_id, cur_id = (contract.frame_id(n) for n in _FEEDBACK)
     step = core.step
     pending: list = []
@@ -554,9 +564,12 @@ def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, trans
                 continue
             if foreign.arbitration_id not in known or foreign.is_extended_id:
                 run.unknown_ids += 1
+            elif foreign.arbitration_id in input_ids:
+                run.inputs += 1
             batch = (foreign,)
         else:
             batch = translate(foreign)
+            run.inputs += len(batch)
         for msg in batch:
             ts = msg.timestamp
             is_enc = msg.arbitration_id == enc_id and not msg.is_extended_id
@@ -900,6 +913,15 @@ def run_replay(args) -> dict[str, Any]:
         raise ReplayInputError(f"cannot build the ECU core: {exc}") from None
     run = step_log(core, contract, frames, epoch, Ts,
                    translator.translate if translator is not None else None)
+    if translator is not None and translator.translated == 0:
+        wanted = sorted({r.message for r in mapping.roles.values() if r.message})
+        raise ReplayInputError(f"{Path(args.log).name}: none of its {len(frames)} frames is a "
+                               f"message the mapping names ({', '.join(wanted)})")
+    if translator is None and run.inputs == 0 and not run.recorded:
+        raise ReplayInputError(
+            f"{Path(args.log).name}: none of its {len(frames)} frames is one the ECU receives or "
+            f"sends ({', '.join(f'{n} 0x{contract.frame_id(n):X}' for n in ECU_INPUTS)}, ...); "
+            "traffic of another drive needs --map and its DBC")
     comparison = compare(run, frames, contract, tol, epoch)
     if translator is not None:
         mapping_info = {"file": Path(args.mapping).name, "translated": translator.translated,
@@ -937,9 +959,13 @@ def run_replay(args) -> dict[str, Any]:
     }
     if args.out:
         out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
         channel = frames[0].channel if frames[0].channel is not None else "replay"
-        _write_log(out / "replay.log", run.outputs, channel)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            _write_log(out / "replay.log", run.outputs, channel)
+        except OSError as exc:
+            raise ReplayInputError(f"cannot write {out / 'replay.log'}: "
+                                   f"{exc.strerror or exc}") from None
         result["outputs"] = {"log": "replay.log", "json": "replay.json"}
     return result
 

@@ -100,6 +100,9 @@ def test_epoch_and_sync_id_are_the_emulators(contract):
 
     assert replay.BENCH_LOG_EPOCH == LOG_EPOCH
     assert contract.frame_id("SimSync") == 0x7F0
+    from controller.core import RECEIVED
+
+    assert replay.ECU_INPUTS == RECEIVED
 
 
 # --------------------------------------------------------------------------- golden
@@ -393,6 +396,24 @@ def test_mapping_file_errors(tmp_path):
     bad.write_text("not toml [")
     with pytest.raises(MappingError, match="TOML"):
         load_mapping(bad)
+
+
+def test_foreign_log_without_map_or_with_nothing_mapped(tmp_path, capsys):
+    log = tmp_path / "other.log"
+    write_foreign_log(log, duration=0.02)
+    assert run([str(log)]) == 2
+    assert "needs --map" in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"
+    # a mapping valid for the DBC, but the log carries none of its messages
+    text = OTHER_MAP.read_text().replace('dbc = "other_drive.dbc"', f'dbc = "{OTHER_DBC.as_posix()}"')
+    bad.write_text(text)
+    only_echo = tmp_path / "echo.log"
+    with can.LogReader(str(log)) as reader, can.Logger(str(only_echo)) as writer:
+        for msg in reader:
+            if msg.arbitration_id == 0x600:
+                writer.on_message_received(msg)
+    assert run([str(only_echo), "--map", str(bad)]) == 2
+    assert "none of its 20 frames is a message the mapping names" in capsys.readouterr().err
 
 
 def test_dbc_without_map_is_refused(short_log, capsys):
