@@ -809,7 +809,8 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
     if result.get("mapping"):
         m = result["mapping"]
         problems.append(f"mapping {m['file']}: {m['translated']} foreign frames translated, "
-                        f"{m['unmapped']} unmapped, {m['undecodable']} undecodable")
+                        f"{m['unmapped']} unmapped, {m['undecodable']} undecodable, "
+                        f"{m['clamped']} value(s) clamped to the project DBC's range")
     for p in problems:
         lines.append(f"replay: warning: {p}" if "mapping" not in p else f"replay: {p}")
     cmp_ = result["comparison"]
@@ -925,7 +926,8 @@ def run_replay(args) -> dict[str, Any]:
     comparison = compare(run, frames, contract, tol, epoch)
     if translator is not None:
         mapping_info = {"file": Path(args.mapping).name, "translated": translator.translated,
-                        "unmapped": translator.unmapped, "undecodable": translator.undecodable}
+                        "unmapped": translator.unmapped, "undecodable": translator.undecodable,
+                        "clamped": translator.clamped}
     sim = run.periods * Ts
     wall = time.perf_counter() - replay0
     if log.damaged or run.tail_cut:

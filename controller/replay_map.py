@@ -215,6 +215,11 @@ class Translator:
         Foreign frames translated, ignored (no mapped signal), not decodable.
     """
 
+    @property
+    def clamped(self) -> int:
+        """Translated values outside the project DBC's range, clamped to it when packed."""
+        return self._tx_enc.clamped + self._tx_cur.clamped + self._tx_set.clamped
+
     def __init__(self, mapping: Mapping, foreign_db: Any, contract: Any,
                  defaults: dict[str, float]) -> None:
         names = sorted(m.name for m in foreign_db.messages)

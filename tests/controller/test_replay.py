@@ -343,6 +343,8 @@ def test_foreign_drive_log_through_a_mapping(tmp_path, contract):
     res = result_of(out)
     assert res["run"]["stepping"] == "period"
     assert res["mapping"]["unmapped"] == n  # the torque echo
+    assert res["mapping"]["translated"] == 2 * n + n // 10  # feedback, angle, set-points
+    assert res["mapping"]["undecodable"] == 0 and res["mapping"]["clamped"] == 0
     assert res["comparison"]["compared"] is False
     # every translated frame passed the ECU's E2E and range checks
     assert all(v == 0 for v in res["run"]["ecu_rejects"].values())
@@ -359,6 +361,38 @@ def test_foreign_drive_log_through_a_mapping(tmp_path, contract):
     # phase is kept short)
     assert (isq[(t > 0.01) & (t < 0.1)] > 0).all()
     assert (isq[t > 0.11] < 0).all()
+
+
+def test_translator_converts_units_and_protects_the_frames(contract, tmp_path):
+    from controller.replay_map import Translator
+
+    db = cantools.database.load_file(str(OTHER_DBC))
+    text = OTHER_MAP.read_text()
+    no_ic = text.split("[feedback.ic]")[0] + "[feedback.position]" + text.split("[feedback.position]")[1]
+    path = tmp_path / "no_ic.toml"
+    path.write_text(no_ic)
+    defaults = {"speed_ref": 0.0, "flux_ref": 1.0, "enable": 1.0}
+    fb = db.get_message_by_name("InverterFeedback")
+    plc = db.get_message_by_name("PlcCommand")
+    data = fb.encode({"MotorSpeed": -1000.0, "CurrentU": 123, "CurrentV": -456, "CurrentW": 0})
+    for mapping, ic in ((load_mapping(OTHER_MAP), 0.0), (load_mapping(path), 3.33)):
+        tr = Translator(mapping, db, contract, defaults)
+        rx = contract.receiver()
+        out = tr.translate(can.Message(timestamp=5.0, arbitration_id=fb.frame_id,
+                                       is_extended_id=True, data=data))
+        out += tr.translate(can.Message(timestamp=5.0, arbitration_id=plc.frame_id,
+                                        is_extended_id=False, data=plc.encode(
+                                            {"SpeedSetpoint": 1450, "FluxSetpoint": 900,
+                                             "RunRequest": 0})))
+        checked = {r.name: r for r in map(rx.check, out)}
+        assert all(r.usable for r in checked.values())
+        assert checked["EncoderFeedback"].values["Speed"] == pytest.approx(-104.72, abs=0.006)
+        cur = checked["PhaseCurrents"].values
+        assert (cur["Ia"], cur["Ib"], cur["Ic"]) == pytest.approx((1.23, -4.56, ic), abs=6e-4)
+        sp = checked["BenchSetpoint"].values
+        assert (sp["SpeedRef"], sp["FluxRef"], sp["Enable"]) == pytest.approx((151.84, 0.9, 0.0),
+                                                                              abs=0.006)
+        assert all(m.timestamp == 5.0 for m in out)
 
 
 def test_mapping_naming_a_missing_signal_is_refused(tmp_path, capsys):
