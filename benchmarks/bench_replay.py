@@ -28,14 +28,14 @@ from pathlib import Path
 
 
 def _bench_log(folder: Path) -> Path:
-    from emulator import bench
+    """A fresh short-noise bench log, made in a child process so that the bench's
+    imports and threads do not count in this process's CPU time."""
+    import subprocess
 
-    parser = argparse.ArgumentParser()
-    bench.add_arguments(parser)
-    args = parser.parse_args(["--scenario", "short-noise", "--out", str(folder), "--rerun", "off",
-                              "--quiet"])
-    if bench.main(args) != 0:
-        raise SystemExit("bench_replay: the bench run failed")
+    cmd = [sys.executable, "-m", "emulator", "bench", "--scenario", "short-noise",
+           "--out", str(folder), "--rerun", "off", "--quiet"]
+    if subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL).returncode != 0:
+        raise SystemExit("bench_replay: the bench run failed: " + " ".join(cmd[1:]))
     return folder / "bus.log"
 
 
@@ -117,9 +117,8 @@ def main() -> int:
     sim = periods * Ts
     print(f"bench_replay: {log_path.name}, {periods} periods ({sim:.2f} s of 1 kHz traffic), "
           f"best of {args.repeat}")
-    if args.log is not None:  # after a bench run the imports are already done
-        print(f"  start-up (imports, preset, contract)  {startup[0]:6.3f} s wall  "
-              f"{startup[1]:6.3f} s CPU")
+    print(f"  start-up (imports, preset, contract)  {startup[0]:6.3f} s wall  "
+          f"{startup[1]:6.3f} s CPU")
     print(f"  {'phase':14s} {'wall s':>8s} {'CPU s':>8s} {'x real time (wall)':>19s} "
           f"{'(CPU)':>8s} {'us/period (CPU)':>16s}")
     for name in ("read", "step", "compare", "replay total", "core alone"):
