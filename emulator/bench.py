@@ -358,6 +358,8 @@ def main(args: argparse.Namespace) -> int:
         frame_log.close()
         if ecu_proc is not None:
             _stop_child(ecu_proc, err)
+            if ecu_proc.returncode != 0 and state.error is None:
+                state.error = f"the ECU process exited with status {ecu_proc.returncode}"
         for b in (emu_bus, ecu_bus):
             if b is not None:
                 b.shutdown()
@@ -388,6 +390,7 @@ def main(args: argparse.Namespace) -> int:
         "real_time_factor": sim / wall if wall > 0 else None,
         "frames_logged": frame_log.count,
         "e2e_errors": _rejects(core),
+        "ecu_process_status": None if ecu_proc is None else ecu_proc.returncode,
         "emulator_commands": {"received": node.stats.received, "rejected": node.stats.rejected,
                               "held": node.stats.held, "late": node.stats.late,
                               "overruns": node.stats.overruns},

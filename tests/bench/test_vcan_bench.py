@@ -1,0 +1,91 @@
+"""The bench as two processes over real SocketCAN (vcan0), in lockstep.
+
+``make test-vcan`` runs this inside a QEMU guest with vcan0 when the host
+kernel has none (tools/run-with-vcan.sh). The bench runs the plant node in its
+own process and starts the ECU as a ``drive-ecu run`` child; the test checks
+that both exit 0, that the candump log holds every message type with valid
+E2E and counters, and that the alarm and the switch to K2 show in EcuStatus.
+Python in the guest is several times slower and a frame round trip takes
+milliseconds: nothing here is timed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import pytest
+
+pytestmark = pytest.mark.vcan
+
+CHANNEL = os.environ.get("VCAN_CHANNEL", "vcan0")
+
+
+@pytest.fixture(scope="module")
+def vcan_run(tmp_path_factory):
+    if not Path(f"/sys/class/net/{CHANNEL}").exists():
+        pytest.skip(f"{CHANNEL} does not exist here (run through make test-vcan)")
+    out = tmp_path_factory.mktemp("vcan-bench")
+    proc = subprocess.run(
+        [sys.executable, "-m", "emulator", "bench", "--scenario", "short-noise",
+         "--bus", f"socketcan:{CHANNEL}", "--out", str(out), "--rerun", "off",
+         "--timeout", "30", "--quiet"],
+        capture_output=True, text=True, timeout=1800,
+    )
+    print(proc.stdout)
+    print(proc.stderr, file=sys.stderr)
+    return proc, out
+
+
+def test_both_processes_exit_zero(vcan_run):
+    proc, out = vcan_run
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    report = json.loads((out / "report.json").read_text())
+    assert report["run"]["status"] == "completed"
+    assert "ECU process exited with status 0" in proc.stderr
+
+
+def test_log_has_every_message_with_valid_e2e(vcan_run):
+    from dbc import load_contract
+
+    _, out = vcan_run
+    wc = load_contract()
+    rx = wc.receiver(max_delta_counter=1)
+    seen: dict[str, int] = {}
+    bad = []
+    with can.LogReader(str(out / "bus.log")) as reader:
+        for msg in reader:
+            res = rx.check(msg)
+            seen[res.name] = seen.get(res.name, 0) + 1
+            if res.status.name != "OK":
+                bad.append((msg.timestamp, res.name, res.status.name))
+    expected = set(wc.message_names)
+    assert expected <= set(seen), f"missing: {expected - set(seen)}"
+    # the first frame of each message initialises the check state (OK); after
+    # that every counter must follow: no repeat, no jump, no CRC error
+    assert bad == [], bad[:10]
+
+
+def test_alarm_and_switch_in_ecu_status(vcan_run):
+    from dbc import load_contract
+
+    _, out = vcan_run
+    wc = load_contract()
+    status_id = wc.frame_id("EcuStatus")
+    alarm = switch = None
+    with can.LogReader(str(out / "bus.log")) as reader:
+        for msg in reader:
+            if msg.arbitration_id != status_id:
+                continue
+            v = wc.decode(msg)
+            if alarm is None and v["Alarm"] == 1:
+                alarm = msg.timestamp
+            if switch is None and v["ActiveController"] == 2:
+                switch = msg.timestamp
+    assert alarm is not None, "no alarm in EcuStatus"
+    assert switch is not None, "no switch to K2 in EcuStatus"
+    assert switch > alarm
