@@ -141,7 +141,8 @@ def test_every_ecu_frame_of_the_golden_log_is_reproduced(tmp_path):
     assert recorded == replayed
 
 
-@pytest.mark.parametrize("suffix, epoch", [(".trc", None), (".asc.gz", None), (".blf", "0.3")])
+@pytest.mark.parametrize("suffix, epoch", [(".trc", None), (".asc.gz", None), (".csv", None),
+                                           (".blf", "0.3")])
 def test_other_formats_of_the_same_traffic(tmp_path, short_log, suffix, epoch):
     """python-can readers for other formats; .blf gives times from 0 at the first frame (epoch 0.3)."""
     path = tmp_path / f"copy{suffix}"
