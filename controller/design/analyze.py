@@ -9,8 +9,12 @@ against the inverse weights (paper Fig. 6-7) and the mu bounds.
 
 Usage::
 
-    drive-ecu analyze --preset designed [--json] [--plots DIR]
+    drive-ecu analyze --preset designed --weights design [--json] [--plots DIR]
     drive-ecu analyze --paper          # eq. 22 and eq. 23 directly
+
+With a preset, K1 is analysed with the plant of Fig. 3 and K2 with that of
+Fig. 5 (sensor-fault input); ``--paper`` analyses both equations with the
+plant of Fig. 3.
 """
 
 from __future__ import annotations
@@ -184,6 +188,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--plots", default=None, metavar="DIR", help="write PNG plots into DIR")
     parser.add_argument("--points", type=int, default=200, help="frequency grid points (default 200)")
     parser.add_argument("--no-lower", action="store_true", help="skip the (slower) lower bounds")
+    parser.add_argument("--weights", choices=("paper", "design"), default="paper",
+                        help="performance weights: the paper's eq. 21 (default) or those of "
+                             "drive-ecu design (controller/design/synthesis.py)")
 
 
 def _fmt(x, spec=".3g"):
@@ -213,9 +220,17 @@ def main(args) -> int:
         items = [("K1", _lti_from_spec(preset.K1)), ("K2", _lti_from_spec(preset.K2))]
         roles = [False, True]
     omega = default_grid(args.points)
+    if args.weights == "design":
+        from .synthesis import K1_SPEC, K2_SPEC
+
+        wts = [K1_SPEC.weights, K2_SPEC.weights]
+    else:
+        from .models import PerformanceWeights
+
+        wts = [PerformanceWeights(), PerformanceWeights()]
     results = []
-    for (name, K), with_fault in zip(items, roles):
-        res = analyze_controller(K, name=name, unc=unc, with_fault=with_fault, omega=omega,
+    for (name, K), with_fault, W in zip(items, roles, wts):
+        res = analyze_controller(K, name=name, unc=unc, weights=W, with_fault=with_fault, omega=omega,
                                  lower=not args.no_lower)
         results.append(res)
         if args.plots:
@@ -223,12 +238,13 @@ def main(args) -> int:
 
             out = Path(args.plots)
             out.mkdir(parents=True, exist_ok=True)
-            plot_analysis(K, res, out / f"analyze-{name}.png", unc=unc)
+            plot_analysis(K, res, out / f"analyze-{name}.png", unc=unc, weights=W)
     if args.json:
-        print(json.dumps({"uncertainty": unc.__dict__, "controllers": [r.as_dict() for r in results]},
-                         indent=2))
+        print(json.dumps({"uncertainty": unc.__dict__, "weights": args.weights,
+                          "controllers": [r.as_dict() for r in results]}, indent=2))
         return 0
-    print(f"uncertainty: J={unc.J} fv={unc.fv} e_k={unc.e_k} e_a={unc.e_a} tau_m={unc.tau_m}")
+    print(f"uncertainty: J={unc.J} fv={unc.fv} e_k={unc.e_k} e_a={unc.e_a} tau_m={unc.tau_m}; "
+          f"weights: {args.weights}")
     for r in results:
         m = r.margins
         print(f"{r.name}: GM {_fmt(m.gain_margin_db)} dB  PM {m.phase_margin_deg:.1f} deg  "

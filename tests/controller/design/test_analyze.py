@@ -1,0 +1,46 @@
+"""drive-ecu analyze: JSON output and plots."""
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from controller.design import analyze
+
+
+def _run(argv, capsys):
+    parser = argparse.ArgumentParser()
+    analyze.add_arguments(parser)
+    rc = analyze.main(parser.parse_args(argv))
+    return rc, capsys.readouterr().out
+
+
+def test_paper_json_has_margins_and_both_bounds(capsys, tmp_path):
+    rc, out = _run(["--paper", "--json", "--points", "24", "--plots", str(tmp_path)], capsys)
+    assert rc == 0
+    data = json.loads(out)
+    names = [c["name"] for c in data["controllers"]]
+    assert names == ["eq22", "eq23"]
+    eq23 = data["controllers"][1]
+    assert eq23["margins"]["gain_margin_db"] == pytest.approx(30.84, abs=0.05)
+    for kind in ("RS", "NP", "RP"):
+        mu = eq23["mu"][kind]
+        assert 0 <= mu["peak_lower"] <= mu["peak_upper"] * (1 + 1e-6)
+        assert mu["omega_peak"] > 0
+    assert (tmp_path / "analyze-eq22.png").stat().st_size > 1000
+
+
+def test_preset_text_output(capsys):
+    rc, out = _run(["--preset", "designed", "--weights", "design", "--points", "16", "--no-lower"], capsys)
+    assert rc == 0
+    assert "K1: GM" in out and "K2: GM" in out and "mu RP" in out
+
+
+def test_worst_case_perturbation_is_unit_size_at_the_peak():
+    from controller.design.models import PAPER_K2_EQ23, tf_from_coeffs
+
+    a = analyze.analyze_controller(tf_from_coeffs(*PAPER_K2_EQ23), omega=np.geomspace(1e-2, 1e3, 30))
+    wc = a.worst_case
+    assert abs(wc["delta_k"]) <= 1 + 1e-9 and abs(wc["delta_a"]) <= 1 + 1e-9
+    assert np.hypot(*wc["Delta_p"]) <= 1 + 1e-9
