@@ -352,6 +352,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--timeout", type=float, default=2.0,
                         help="lockstep: seconds to wait for the ECU's command of a period")
+    parser.add_argument("--startup-timeout", type=float, default=60.0,
+                        help="lockstep: seconds to wait for the ECU's first frame")
     parser.add_argument("--trace", help="write the truth trace to this parquet file")
 
 
@@ -361,7 +363,7 @@ def main(args) -> int:
     from dbc import BusSpecError, load_contract
     from dbc.busspec import open_bus
     from emulator.scenario import ScenarioError, load_scenario
-    from emulator.trace import Trace
+    from emulator.trace import join_columns, write_parquet
 
     contract = load_contract()
     try:
@@ -375,17 +377,25 @@ def main(args) -> int:
         print(f"drive-emulator: {exc}", file=sys.stderr)
         return 2
     node = PlantNode(scenario, contract)
-    trace = Trace(TRUTH_COLUMNS, node.n_periods)
+    rows: list[dict] = []
 
     def record(rec: PeriodRecord) -> None:
-        trace.append(truth_row(rec))
+        rows.append(truth_row(rec))
 
+    import signal
+
+    stop = {"flag": False}
+    previous = signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
     status = 0
     try:
         if args.mode == "lockstep":
-            run_lockstep(node, bus, on_period=record, timeout=args.timeout)
+            run_lockstep(node, bus, on_period=record, timeout=args.timeout,
+                         startup_timeout=args.startup_timeout, should_stop=lambda: stop["flag"])
         else:
-            run_realtime(node, bus, on_period=record)
+            run_realtime(node, bus, on_period=record, should_stop=lambda: stop["flag"])
+        if stop["flag"]:
+            print(f"drive-emulator: stopped by SIGTERM at t = {node.t:.3f} s", file=sys.stderr)
+            status = 143
     except LockstepTimeout as exc:
         print(f"drive-emulator: {exc}; trace kept up to t = {node.t:.3f} s", file=sys.stderr)
         status = 1
@@ -393,9 +403,11 @@ def main(args) -> int:
         print("drive-emulator: interrupted", file=sys.stderr)
         status = 130
     finally:
+        signal.signal(signal.SIGTERM, previous)
         bus.shutdown()
         if args.trace:
-            trace.write_parquet(args.trace)
+            # written whatever stopped the run: nothing already simulated is lost
+            write_parquet(join_columns(rows, []), args.trace)
     print(f"drive-emulator: {node.k} periods, commands held {node.stats.held}, "
           f"rejected {node.stats.rejected or 0}, late {node.stats.late}, overruns {node.stats.overruns}")
     return status

@@ -1,0 +1,107 @@
+"""The plant node: lockstep protocol, timeouts that stop cleanly, command checks."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from controller.core import EcuCore
+from controller.preset import load_preset
+from dbc import FrameStatus, load_contract
+from emulator.bench import InProcessEcu, LockstepVirtualBus
+from emulator.node import LockstepTimeout, PlantNode, run_lockstep
+from emulator.scenario import load_scenario
+from emulator.trace import read_trace
+
+
+@pytest.fixture()
+def rig(request):
+    contract = load_contract()
+    scenario = load_scenario("short-noise", contract)
+    channel = f"node-test-{request.node.name}"
+    emu = LockstepVirtualBus(channel=channel, preserve_timestamps=True)
+    ecu_bus = LockstepVirtualBus(channel=channel, preserve_timestamps=True)
+    ecu = InProcessEcu(EcuCore(load_preset("default"), contract, scenario.control_period),
+                       ecu_bus, contract)
+    yield contract, scenario, emu, ecu
+    emu.shutdown()
+    ecu_bus.shutdown()
+
+
+def test_ecu_that_stops_answering_ends_the_run_with_a_clear_error(rig):
+    contract, scenario, emu, ecu = rig
+    node = PlantNode(scenario, contract)
+    served = {"n": 0}
+
+    def service():
+        if served["n"] < 50:
+            ecu.service()
+        served["n"] += 1
+
+    records = []
+    with pytest.raises(LockstepTimeout, match=r"did not answer period 50 .* within 0.05 s"):
+        run_lockstep(node, emu, ecu_service=service, on_period=records.append, timeout=0.05)
+    # everything simulated before the timeout was delivered
+    assert [r.k for r in records] == list(range(50))
+
+
+def test_no_ecu_at_all_exits_1_and_keeps_the_trace(tmp_path):
+    trace = tmp_path / "truth.parquet"
+    proc = subprocess.run(
+        [sys.executable, "-m", "emulator", "run", "--bus", "virtual:nobody-listens",
+         "--scenario", "short-noise", "--startup-timeout", "0.2", "--trace", str(trace)],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 1
+    assert "no frame from the ECU within 0.2 s" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert trace.exists()
+    assert len(read_trace(trace)["t"]) == 0
+
+
+def test_bad_scenario_and_bad_bus_are_refused_with_one_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('duration = "long"\n')
+    proc = subprocess.run([sys.executable, "-m", "emulator", "run", "--bus", "virtual:x",
+                           "--scenario", str(bad)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "bad.toml" in proc.stderr and "duration" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "emulator", "run", "--bus", "nosuchbus:x",
+                           "--scenario", "short-noise"], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2
+    assert "nosuchbus" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_a_corrupted_command_is_rejected_and_the_last_good_one_held(rig):
+    contract, scenario, emu, ecu = rig
+    node = PlantNode(scenario, contract)
+    run_periods = 400
+    corrupt_at = 350
+
+    def service():
+        before = len(ecu.signals)
+        ecu.service()
+        if before == corrupt_at:
+            # flip one payload bit of the DriveCommand the ECU just sent, as a
+            # corrupted frame on the wire would arrive: drain and resend the rest
+            frames = []
+            while (m := emu.recv(0.0)) is not None:
+                frames.append(m)
+            for m in frames:
+                if m.arbitration_id == contract.frame_id("DriveCommand"):
+                    data = bytearray(m.data)
+                    data[3] ^= 0x10
+                    m.data = data
+                ecu.bus.send(m)
+
+    class Stop:
+        def __call__(self):
+            return node.k >= run_periods
+
+    run_lockstep(node, emu, ecu_service=service, should_stop=Stop())
+    assert node.stats.rejected == {FrameStatus.WRONG_CRC.name: 1}
+    assert node.stats.held == 1
