@@ -87,7 +87,7 @@ def main() -> int:
         keep("step", w, c)
         periods = run.periods
         tol = replay.Tolerances()
-        cmp_, w, c = _timed(lambda: replay.compare(run, log.frames, contract, tol, epoch))
+        cmp_, w, c = _timed(lambda: replay.compare(run, contract, tol, epoch))
         keep("compare", w, c)
         if not cmp_["ok"]:
             print("bench_replay: warning: the replay does not match the log "

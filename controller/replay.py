@@ -23,7 +23,10 @@ Stepping rule
     SimSync with the frames since the previous one, at
     ``t = round(timestamp - epoch, 6)``, as ``drive-ecu run`` and the bench's
     in-process ECU do. Frames after the last SimSync are not stepped (the
-    live ECU never stepped them either).
+    live ECU never stepped them either). A recorded EcuStatus before the
+    first SimSync is the start-up frame of an ECU node in its own process
+    (``drive-ecu run`` sends one before period 0): it is answered with
+    ``EcuCore.hello``, so that the alive counters stay in step.
 
     *No SimSync* (another drive, a realtime run): one step per control
     period. The period being collected is closed, just before the next
@@ -39,7 +42,14 @@ Stepping rule
     periods (rounded) after the start of the period just closed, n - 1 empty
     steps follow it (at most :data:`MAX_EMPTY_STEPS`), so the feedback
     watchdog sees a silence as the live ECU's timer would.
-    The log ends with a step of whatever is pending.
+    The log ends with a step of whatever is pending. A recorded EcuStatus
+    before the first period's first frame is answered with ``hello`` too.
+
+Streaming
+    The log is never held in memory: the first 2000 frames decide the time
+    base, the control period and the stepping, and then every frame goes
+    through the core, the comparison (frames are paired as they come) and
+    ``replay.log`` once.
 
 Time base (``--epoch auto``)
     The bench stamps lockstep logs with scenario time + 1000 s
@@ -74,10 +84,13 @@ Comparison and exit status
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import sys
 import time
+from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -94,6 +107,8 @@ BITWISE_DEFAULT = ("DriveCommand", "DriveFrame")
 DEFAULT_TOLERANCE = 1e-3
 #: longest silence (in periods) filled with empty steps when stepping without SimSync
 MAX_EMPTY_STEPS = 1000
+#: frames read ahead to decide the time base, the control period and the stepping
+_HEAD_FRAMES = 2000
 #: bad lines quoted in the report
 _QUOTED_LINES = 5
 _FEEDBACK = ("EncoderFeedback", "PhaseCurrents")
@@ -111,14 +126,14 @@ class ReplayInputError(ValueError):
 
 @dataclass
 class LogRead:
-    """Frames of a log and what was wrong with it.
+    """What reading a log found (filled in as the frames are read).
 
     Attributes
     ----------
-    frames : list of can.Message
-        In recorded order.
     format : str
         Reader used (``candump``, ``asc``, ...).
+    count : int
+        Frames read so far.
     skipped_lines : int
         Lines the candump parser refused (skipped).
     bad_lines : list of str
@@ -127,14 +142,18 @@ class LogRead:
         Why reading stopped early (truncated binary/compressed file, ...).
     backwards : int
         Frames stamped earlier than the frame before them (kept in order).
+    frames : list of can.Message
+        Every frame, in recorded order; filled by :func:`read_log` only
+        (:func:`open_log` streams them).
     """
 
-    frames: list = field(default_factory=list)
     format: str = ""
+    count: int = 0
     skipped_lines: int = 0
     bad_lines: list[str] = field(default_factory=list)
     read_error: str | None = None
     backwards: int = 0
+    frames: list = field(default_factory=list)
 
     @property
     def damaged(self) -> bool:
@@ -146,8 +165,8 @@ class _Lines:
     """A text stream as the candump reader iterates it, remembering the current line.
 
     ``CanutilsLogReader`` iterates ``self.file`` and closes it at the end;
-    the stream is closed by :func:`read_log` instead, so a new reader can
-    carry on after a line the previous one refused.
+    the stream is closed by its owner instead, so a new reader can carry on
+    after a line the previous one refused.
     """
 
     def __init__(self, stream) -> None:
@@ -181,15 +200,24 @@ def _known_suffixes() -> list[str]:
     return sorted(MESSAGE_READERS)
 
 
-def read_log(path: str | Path) -> LogRead:
-    """Read every frame python-can's reader for *path* gives, skipping what it refuses.
+def open_log(path: str | Path) -> tuple[LogRead, Iterator]:
+    """Open *path* with python-can's reader for its format; frames are read as iterated.
+
+    The log is never held in memory: the returned iterator yields the
+    frames in recorded order and fills the :class:`LogRead` as it goes
+    (skipped lines, a read error, timestamps going backwards).
 
     Raises
     ------
     ReplayInputError
-        Missing file, unknown format, or a file the reader cannot open.
+        Missing file, unknown format, or a file the reader cannot open;
+        while iterating: nothing at all could be read.
     """
+    import gzip
+
     import can
+    from can.io.generic import TextIOMessageReader
+    from can.io.player import MESSAGE_READERS
 
     path = Path(path)
     if not path.is_file():
@@ -199,61 +227,8 @@ def read_log(path: str | Path) -> LogRead:
         raise ReplayInputError(
             f"{path.name}: unknown log format {''.join(path.suffixes) or '(no suffix)'} "
             f"(python-can reads {', '.join(_known_suffixes())}, optionally .gz)")
-    out = LogRead(format=suffix.lstrip(".") if suffix != ".log" else "candump")
-    try:
-        if suffix == ".log":
-            _read_candump(path, gz, out)
-        else:
-            _read_other(path, suffix, gz, out)
-    except (OSError, EOFError) as exc:
-        # gzip and the binary readers report truncation and junk this way
-        if not out.frames:
-            raise ReplayInputError(f"{path.name}: cannot read: {exc}") from None
-        out.read_error = f"{type(exc).__name__}: {exc} (after {len(out.frames)} frames)"
-    if not out.frames:
-        raise ReplayInputError(f"{path.name}: no CAN frame could be read"
-                               + (f" ({out.skipped_lines} lines refused)" if out.skipped_lines else ""))
-    last = -math.inf
-    for msg in out.frames:
-        if msg.timestamp < last:
-            out.backwards += 1
-        last = msg.timestamp
-    return out
-
-
-def _read_candump(path: Path, gz: bool, out: LogRead) -> None:
-    import gzip
-
-    import can
-
-    opener = gzip.open if gz else open
-    with opener(path, "rt", errors="replace") as stream:
-        lines = _Lines(stream)
-        frames = out.frames
-        while True:
-            try:
-                for msg in can.CanutilsLogReader(lines):
-                    frames.append(msg)
-                return
-            except (OSError, EOFError):
-                raise
-            except Exception:  # the reader's parser raises ValueError/IndexError on junk
-                out.skipped_lines += 1
-                if len(out.bad_lines) < _QUOTED_LINES:
-                    out.bad_lines.append(f"line {lines.number}: {lines.text.strip()[:80]!r}")
-
-
-def _read_other(path: Path, suffix: str, gz: bool, out: LogRead) -> None:
-    import gzip
-
-    import can
-    from can.io.generic import TextIOMessageReader
-    from can.io.player import MESSAGE_READERS
-
+    stats = LogRead(format=suffix.lstrip(".") if suffix != ".log" else "candump")
     reader_type = MESSAGE_READERS[suffix]
-    # ASC files carry the absolute start time: keep it, so that a bench log
-    # saved as .asc keeps its time base (python-can's default is relative).
-    kwargs = {"relative_timestamp": False} if suffix == ".asc" else {}
     stream = None
     try:
         if issubclass(reader_type, TextIOMessageReader):
@@ -261,24 +236,75 @@ def _read_other(path: Path, suffix: str, gz: bool, out: LogRead) -> None:
             # and left to the reader's parser instead of ending the reading.
             stream = (gzip.open(path, "rt", errors="replace") if gz
                       else open(path, "r", errors="replace"))
-            reader = reader_type(stream, **kwargs)
+        if suffix == ".log":
+            frames = _candump_frames(stream, stats)
         else:
-            reader = can.LogReader(str(path))  # binary readers; LogReader handles .gz
-    except (OSError, EOFError):
+            # ASC files carry the absolute start time: keep it, so that a
+            # bench log saved as .asc keeps its time base (python-can's
+            # default is relative to the first frame).
+            kwargs = {"relative_timestamp": False} if suffix == ".asc" else {}
+            reader = (reader_type(stream, **kwargs) if stream is not None
+                      else can.LogReader(str(path)))  # binary; LogReader handles .gz
+            frames = _reader_frames(reader, stats)
+    except Exception as exc:  # OSError, or each reader's own parse error type
         if stream is not None:
             stream.close()
-        raise
-    except Exception as exc:  # each reader has its own parse error type
-        if stream is not None:
-            stream.close()
-        raise ReplayInputError(f"{path.name}: cannot open as {out.format}: {exc}") from None
+        raise ReplayInputError(f"{path.name}: cannot open as {stats.format}: {exc}") from None
+    return stats, _counted(frames, stats, path.name)
+
+
+def read_log(path: str | Path) -> LogRead:
+    """:func:`open_log` with every frame read into ``LogRead.frames``."""
+    stats, frames = open_log(path)
+    stats.frames = list(frames)
+    return stats
+
+
+def _counted(frames, stats: LogRead, name: str):
+    last = -math.inf
     try:
-        for msg in reader:
-            out.frames.append(msg)
+        for msg in frames:
+            stats.count += 1
+            ts = msg.timestamp
+            if ts < last:
+                stats.backwards += 1
+            last = ts
+            yield msg
+    except (OSError, EOFError) as exc:
+        # gzip and the binary readers report truncation and junk this way
+        if not stats.count:
+            raise ReplayInputError(f"{name}: cannot read: {exc}") from None
+        stats.read_error = f"{type(exc).__name__}: {exc} (after {stats.count} frames)"
+    if not stats.count:
+        raise ReplayInputError(f"{name}: no CAN frame could be read"
+                               + (f" ({stats.skipped_lines} lines refused)"
+                                  if stats.skipped_lines else ""))
+
+
+def _candump_frames(stream, stats: LogRead):
+    import can
+
+    with stream:
+        lines = _Lines(stream)
+        while True:
+            try:
+                yield from can.CanutilsLogReader(lines)
+                return
+            except (OSError, EOFError):
+                raise
+            except Exception:  # the reader's parser raises ValueError/IndexError on junk
+                stats.skipped_lines += 1
+                if len(stats.bad_lines) < _QUOTED_LINES:
+                    stats.bad_lines.append(f"line {lines.number}: {lines.text.strip()[:80]!r}")
+
+
+def _reader_frames(reader, stats: LogRead):
+    try:
+        yield from reader
     except (OSError, EOFError):
         raise
-    except Exception as exc:
-        out.read_error = f"{type(exc).__name__}: {exc} (after {len(out.frames)} frames)"
+    except Exception as exc:  # the reader cannot go on: keep what it gave
+        stats.read_error = f"{type(exc).__name__}: {exc} (after {stats.count} frames)"
     finally:
         try:
             reader.stop()
@@ -392,19 +418,22 @@ class ReplayRun:
     Attributes
     ----------
     outputs : list of (float, can.Message, int)
-        Replayed ECU frames with their log timestamp (``t + epoch``) and
-        pairing key, in the order the ECU sends them (status frames before
-        the command pair).
+        With the default sink only: replayed ECU frames with their log
+        timestamp (``t + epoch``) and pairing key, in the order the ECU
+        sends them (status frames before the command pair).
     recorded : list of (int, can.Message, int)
-        Recorded ECU frames with their index in the log and pairing key.
-        Stepping on SimSync the key is the period (step index; -1 before the
-        first SimSync), so that a frame lost from the recording costs one
-        pair, not a shift of every later pair; stepping per period it is 0
-        (frames are paired in order).
+        With the default sink only: recorded ECU frames with their index in
+        the log and pairing key.
+    n_recorded, n_replayed : int
+        Recorded and replayed ECU frames.
     periods : int
         Core steps.
     empty_steps : int
         Steps added for silences (stepping without SimSync).
+    hello : bool
+        The log starts with the ECU node's start-up EcuStatus, answered with
+        ``EcuCore.hello`` (controller/node.py sends one before its first
+        period; a bench run with the ECU in its own process records it).
     not_stepped : int
         Frames after the last SimSync.
     stepping : str
@@ -415,55 +444,61 @@ class ReplayRun:
         Frames of the messages the ECU receives that reached the core
         (translated frames with a mapping).
     wall : float
-        CPU-bound wall time of the stepping (s).
+        Wall time of the stepping loop, reading and comparing included when
+        they are streamed through it (s).
     tail_cut : bool
-        The log ends inside the recorded ECU's answer to the last SimSync.
-    compared_outputs, compared_recorded : int or None
-        Number of leading ``outputs`` and ``recorded`` frames to compare
-        (None: all); the last period's are left out when ``tail_cut``.
+        The log ends inside the recorded ECU's answer to the last SimSync;
+        that period's unpaired frames are not compared.
+    tail_key : int or None
+        Pairing key of that period.
     first_t, last_t : float
-        t of the first and last replayed frame (s).
+        t of the first and last step (s).
     """
 
     outputs: list = field(default_factory=list)
     recorded: list = field(default_factory=list)
+    n_recorded: int = 0
+    n_replayed: int = 0
     periods: int = 0
     empty_steps: int = 0
+    hello: bool = False
     not_stepped: int = 0
     stepping: str = ""
     unknown_ids: int = 0
     inputs: int = 0
     wall: float = 0.0
     tail_cut: bool = False
-    compared_outputs: int | None = None
-    compared_recorded: int | None = None
+    tail_key: int | None = None
     first_t: float = math.nan
     last_t: float = math.nan
 
 
-def _emit(run: ReplayRun, result, epoch: float, cmd_ids: frozenset[int], key: int) -> None:
-    frames = result.frames
-    out = run.outputs
-    # The ECU node sends its status frames before the command pair, so that
-    # DriveFrame closes the period on the wire (controller/node.py).
-    for f in frames:
-        if f.arbitration_id not in cmd_ids:
-            out.append((f.timestamp + epoch, f, key))
-    for f in frames:
-        if f.arbitration_id in cmd_ids:
-            out.append((f.timestamp + epoch, f, key))
+class _Collect:
+    """Default sink of :func:`step_log`: keeps everything in the run."""
+
+    def __init__(self, run: ReplayRun) -> None:
+        self.run = run
+
+    def recorded(self, index: int, msg, key: int) -> None:
+        self.run.recorded.append((index, msg, key))
+
+    def replayed(self, ts: float, msg, key: int) -> None:
+        self.run.outputs.append((ts, msg, key))
+
+    def complete(self, key: float) -> None:
+        """Every frame of the periods up to *key* has been given."""
 
 
 def step_log(core, contract, frames, epoch: float, control_period: float,
-             translate=None) -> ReplayRun:
+             translate=None, *, has_sync: bool | None = None, sink=None) -> ReplayRun:
     """Feed *frames* to *core* by the module's stepping rule.
 
     Parameters
     ----------
     core : controller.core.EcuCore
     contract : dbc.WireContract
-    frames : list of can.Message
-        The log, in recorded order.
+    frames : iterable of can.Message
+        The log, in recorded order (streamed once).
     epoch : float
         Log timestamp of t = 0 (s).
     control_period : float
@@ -471,71 +506,130 @@ def step_log(core, contract, frames, epoch: float, control_period: float,
     translate : callable or None
         Foreign frame -> list of project frames (``Translator.translate``);
         None for a log of the project's own traffic.
+    has_sync : bool or None
+        Step on SimSync; None: look for SimSync in *frames* (a sequence).
+    sink : object or None
+        Receives ``recorded(index, msg, key)``, ``replayed(ts, msg, key)``
+        and ``complete(key)`` as the replay goes (e.g. a :class:`Comparator`
+        and a log writer); None keeps them in ``ReplayRun.outputs`` and
+        ``ReplayRun.recorded``.
 
     Returns
     -------
     ReplayRun
     """
     run = ReplayRun()
+    if sink is None:
+        sink = _Collect(run)
     sync_id = contract.frame_id("SimSync")
-    ecu_ids = frozenset(contract.frame_id(n) for n in contract.sent_by("ECU"))
-    cmd_ids = frozenset(contract.frame_id(n) for n in ("DriveCommand", "DriveFrame"))
-    known = frozenset(contract.frame_id(n) for n in contract.message_names)
-    input_ids = frozenset(contract.frame_id(n) for n in ECU_INPUTS)
-    has_sync = translate is None and any(
-        m.arbitration_id == sync_id and not m.is_extended_id for m in frames)
-    step = core.step
+    if has_sync is None:
+        has_sync = translate is None and any(
+            m.arbitration_id == sync_id and not m.is_extended_id for m in frames)
+    ids = _Ids(contract)
     t0 = time.perf_counter()
     if has_sync:
-        run.stepping = "simsync"
-        pending: list = []
-        closing_id = contract.frame_id("DriveFrame")
-        answered = True  # the recorded ECU closed its last period with DriveFrame
-        last_start = last_recorded = 0
-        for i, msg in enumerate(frames):
-            aid = msg.arbitration_id
-            if not msg.is_extended_id:
-                if aid == sync_id:
-                    t = round(msg.timestamp - epoch, 6)
-                    last_start = len(run.outputs)
-                    last_recorded = len(run.recorded)
-                    _emit(run, step(t, pending), epoch, cmd_ids, run.periods)
-                    run.periods += 1
-                    pending = []
-                    answered = False
-                    continue
-                if aid in ecu_ids:
-                    run.recorded.append((i, msg, run.periods - 1))
-                    answered = answered or aid == closing_id
-                    continue
-            if aid not in known or msg.is_extended_id:
-                run.unknown_ids += 1
-            elif aid in input_ids:
-                run.inputs += 1
-            pending.append(msg)
-        run.not_stepped = len(pending)
-        if run.recorded and not answered:
-            # The log ends inside the ECU's answer to its last SimSync: it was
-            # cut (the ECU always closes a period with DriveFrame). That
-            # period's replayed frames have nothing complete to be compared with.
-            run.tail_cut = True
-            run.compared_outputs = last_start
-            run.compared_recorded = last_recorded
+        _step_on_sync(run, core, frames, epoch, ids, sink)
     else:
-        run.stepping = "period"
-        _step_by_period(run, core, frames, epoch, control_period, translate,
-                        ecu_ids, cmd_ids, known, input_ids, contract)
+        _step_by_period(run, core, frames, epoch, control_period, translate, ids, sink)
+    sink.complete(math.inf)
     run.wall = time.perf_counter() - t0
-    if run.outputs:
-        run.first_t = run.outputs[0][0] - epoch
-        run.last_t = run.outputs[-1][0] - epoch
     return run
 
 
-def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, translate,
-                    ecu_ids, cmd_ids, known, input_ids, contract) -> None:
-    enc_id, cur_id = (contract.frame_id(n) for n in _FEEDBACK)
+class _Ids:
+    """Frame identifiers the stepping loops test against, looked up once."""
+
+    def __init__(self, contract) -> None:
+        fid = contract.frame_id
+        self.sync = fid("SimSync")
+        self.ecu = frozenset(fid(n) for n in contract.sent_by("ECU"))
+        self.cmd = frozenset(fid(n) for n in ("DriveCommand", "DriveFrame"))
+        self.known = frozenset(fid(n) for n in contract.message_names)
+        self.inputs = frozenset(fid(n) for n in ECU_INPUTS)
+        self.enc, self.cur = (fid(n) for n in _FEEDBACK)
+        self.status = fid("EcuStatus")
+        self.closing = fid("DriveFrame")
+
+
+def _emit(run: ReplayRun, sink, result, epoch: float, cmd_ids: frozenset[int], key: int,
+          t: float) -> None:
+    frames = result.frames
+    replayed = sink.replayed
+    # The ECU node sends its status frames before the command pair, so that
+    # DriveFrame closes the period on the wire (controller/node.py).
+    for f in frames:
+        if f.arbitration_id not in cmd_ids:
+            replayed(f.timestamp + epoch, f, key)
+    for f in frames:
+        if f.arbitration_id in cmd_ids:
+            replayed(f.timestamp + epoch, f, key)
+    run.n_replayed += len(frames)
+    if run.periods == 0:
+        run.first_t = t
+    run.last_t = t
+    run.periods += 1
+
+
+def _hello(run: ReplayRun, core, sink, msg, epoch: float, key: int) -> None:
+    """Answer the recorded start-up EcuStatus as the node did (same alive counter use)."""
+    t = round(msg.timestamp - epoch, 6)
+    frame = core.hello(t)
+    sink.replayed(frame.timestamp + epoch, frame, key)
+    run.n_replayed += 1
+    run.hello = True
+
+
+def _step_on_sync(run: ReplayRun, core, frames, epoch: float, ids: _Ids, sink) -> None:
+    run.stepping = "simsync"
     step = core.step
+    pending: list = []
+    answered = True  # the recorded ECU closed its last period with DriveFrame
+    sync_id, ecu_ids, known, input_ids = ids.sync, ids.ecu, ids.known, ids.inputs
+    recorded = sink.recorded
+    for i, msg in enumerate(frames):
+        aid = msg.arbitration_id
+        if not msg.is_extended_id:
+            if aid == sync_id:
+                k = run.periods
+                if k:
+                    sink.complete(k - 1)  # the recorded answer to period k-1 is all in
+                t = round(msg.timestamp - epoch, 6)
+                _emit(run, sink, step(t, pending), epoch, ids.cmd, k, t)
+                pending = []
+                answered = False
+                continue
+            if aid in ecu_ids:
+                # start-up EcuStatus: before the first SimSync (the bench records
+                # it before period 0 when the ECU runs in its own process)
+                if run.periods == 0 and aid == ids.status and not run.hello \
+                        and not run.n_recorded:
+                    _hello(run, core, sink, msg, epoch, -1)
+                recorded(i, msg, run.periods - 1)
+                run.n_recorded += 1
+                answered = answered or aid == ids.closing
+                continue
+        if aid not in known or msg.is_extended_id:
+            run.unknown_ids += 1
+        elif aid in input_ids:
+            run.inputs += 1
+        pending.append(msg)
+    run.not_stepped = len(pending)
+    if run.n_recorded and not answered:
+        # The log ends inside the ECU's answer to its last SimSync: it was
+        # cut (the ECU always closes a period with DriveFrame). That period's
+        # replayed frames have nothing complete to be compared with.
+        run.tail_cut = True
+        run.tail_key = run.periods - 1
+        drop = getattr(sink, "drop", None)
+        if drop is not None:
+            drop(run.tail_key)
+
+
+def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, translate,
+                    ids: _Ids, sink) -> None:
+    run.stepping = "period"
+    step = core.step
+    enc_id, cur_id, cmd_ids = ids.enc, ids.cur, ids.cmd
     pending: list = []
     have_enc = have_cur = False
     ref_ts = last_ts = 0.0  # start of the period being collected; its latest frame
@@ -544,8 +638,7 @@ def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, trans
     def close(next_ts: float | None) -> None:
         nonlocal pending, have_enc, have_cur
         t = last_ts - epoch
-        _emit(run, step(t, pending), epoch, cmd_ids, 0)
-        run.periods += 1
+        _emit(run, sink, step(t, pending), epoch, cmd_ids, 0, t)
         pending = []
         have_enc = have_cur = False
         if next_ts is not None:
@@ -553,18 +646,23 @@ def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, trans
             # in a realtime log moves frames by a fraction of a period
             missing = round((next_ts - ref_ts) / Ts) - 1
             for j in range(1, min(missing, MAX_EMPTY_STEPS) + 1):
-                _emit(run, step(t + j * Ts, []), epoch, cmd_ids, 0)
-                run.periods += 1
+                _emit(run, sink, step(t + j * Ts, []), epoch, cmd_ids, 0, t + j * Ts)
                 run.empty_steps += 1
 
     for i, foreign in enumerate(frames):
         if translate is None:
-            if foreign.arbitration_id in ecu_ids and not foreign.is_extended_id:
-                run.recorded.append((i, foreign, 0))
+            aid = foreign.arbitration_id
+            if aid in ids.ecu and not foreign.is_extended_id:
+                # start-up EcuStatus: before the first period's first frame
+                if run.periods == 0 and not pending and aid == ids.status and not run.hello \
+                        and not run.n_recorded:
+                    _hello(run, core, sink, foreign, epoch, 0)
+                sink.recorded(i, foreign, 0)
+                run.n_recorded += 1
                 continue
-            if foreign.arbitration_id not in known or foreign.is_extended_id:
+            if aid not in ids.known or foreign.is_extended_id:
                 run.unknown_ids += 1
-            elif foreign.arbitration_id in input_ids:
+            elif aid in ids.inputs:
                 run.inputs += 1
             batch = (foreign,)
         else:
@@ -595,123 +693,225 @@ def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, trans
 # --------------------------------------------------------------------------- comparison
 
 
-def compare(run: ReplayRun, frames, contract, tol: Tolerances, epoch: float) -> dict[str, Any]:
-    """Recorded against replayed ECU frames, message by message.
+class _MessageStats:
+    """Comparison figures of one message."""
 
-    Returns
-    -------
-    dict
-        ``compared`` (bool), ``ok`` (bool), ``messages`` (per message:
-        ``recorded``, ``replayed``, ``out_of_tolerance``, ``max_deviation``
-        by signal, ``unmatched_recorded``, ``unmatched_replayed``,
-        ``undecodable_recorded``, ``ok``), ``tolerance`` (in force, per
-        message), ``first_divergence`` (None or ``t``,
-        ``log_time``, ``message``, ``signal``, ``recorded``, ``replayed``,
-        ``detail``).
+    def __init__(self, signals: tuple[str, ...]) -> None:
+        self.signals = signals
+        self.recorded = 0
+        self.replayed = 0
+        self.bad = 0
+        self.missing = 0  # recorded frames without a replayed counterpart
+        self.extra = 0  # replayed frames without a recorded counterpart
+        self.undecodable = 0
+        self.maxdev = dict.fromkeys(signals, 0.0)
+
+
+class Comparator:
+    """Recorded against replayed ECU frames, paired as they come.
+
+    Frames of one message are paired by key (the period on SimSync logs,
+    so that a frame lost from the recording costs one pair, not a shift of
+    every later pair; one key for all in per-period stepping, i.e. in
+    order). A frame is declared unpaired when the other side has moved past
+    its key, or its period is complete (:meth:`complete`), or at the end.
+
+    Parameters
+    ----------
+    contract : dbc.WireContract
+    tol : Tolerances
+    epoch : float
+        Log timestamp of t = 0, for the reported divergence time.
     """
-    from dbc import DecodeError
 
-    names = contract.sent_by("ECU")
-    rec: dict[str, list] = {n: [] for n in names}
-    rep: dict[str, list] = {n: [] for n in names}
-    for i, msg, key in run.recorded[:run.compared_recorded]:
-        rec[contract.name_of(msg.arbitration_id)].append((key, msg.timestamp, i, msg))
-    for ts, msg, key in run.outputs[:run.compared_outputs]:
-        rep[contract.name_of(msg.arbitration_id)].append((key, ts, msg))
-    messages: dict[str, Any] = {}
-    first = None
-    decode = contract.decode
+    def __init__(self, contract, tol: Tolerances, epoch: float) -> None:
+        from dbc import DecodeError
 
-    def candidate(ts: float, index: float, message: str, signal: str | None,
-                  a: float | None, b: float | None, detail: str) -> None:
-        nonlocal first
-        if first is None or (ts, index) < (first["log_time"], first["_index"]):
-            first = {"t": round(ts - epoch, 9), "log_time": ts, "message": message,
-                     "signal": signal, "recorded": a, "replayed": b, "detail": detail,
-                     "_index": index}
+        self._decode_error = DecodeError
+        self._names = contract.sent_by("ECU")
+        self._name_of = contract.name_of
+        self._decode = contract.decode
+        self._tol = tol
+        self._epoch = epoch
+        self._queues = {n: (deque(), deque()) for n in self._names}
+        self._stats = {n: _MessageStats(contract.signal_names(n)) for n in self._names}
+        self._first: dict[str, Any] | None = None
+        self._first_key = (math.inf, math.inf)
 
-    compared = bool(run.recorded)
-    for name in names:
-        r_list, p_list = rec[name], rep[name]
-        if not compared:
-            messages[name] = {"recorded": 0, "replayed": len(p_list)}
-            continue
+    def recorded(self, index: int, msg, key: int) -> None:
+        """A recorded ECU frame (its index in the log and pairing key)."""
+        name = self._name_of(msg.arbitration_id)
+        self._stats[name].recorded += 1
+        rq, pq = self._queues[name]
+        rq.append((key, msg.timestamp, index, msg))
+        if pq:
+            self._pair(name, rq, pq)
+
+    def replayed(self, ts: float, msg, key: int) -> None:
+        """A replayed ECU frame (its log timestamp and pairing key)."""
+        name = self._name_of(msg.arbitration_id)
+        self._stats[name].replayed += 1
+        rq, pq = self._queues[name]
+        pq.append((key, ts, msg))
+        if rq:
+            self._pair(name, rq, pq)
+
+    def complete(self, key: float) -> None:
+        """Every frame with a key up to *key* has been given: the unpaired ones are final."""
+        for name, (rq, pq) in self._queues.items():
+            self._pair(name, rq, pq)
+            st = self._stats[name]
+            while rq and rq[0][0] <= key:
+                _, ts, index, _ = rq.popleft()
+                st.missing += 1
+                self._unpaired(name, ts, index, "recorded", "replayed")
+            while pq and pq[0][0] <= key:
+                _, ts, _ = pq.popleft()
+                st.extra += 1
+                self._unpaired(name, ts, math.inf, "replayed", "recorded")
+
+    def drop(self, key: int) -> None:
+        """Forget the unpaired frames with *key* (a period cut short by the end of the log)."""
+        for rq, pq in self._queues.values():
+            for q in (rq, pq):
+                kept = [e for e in q if e[0] != key]
+                q.clear()
+                q.extend(kept)
+
+    def _pair(self, name: str, rq: deque, pq: deque) -> None:
+        st = self._stats[name]
+        while rq and pq:
+            kr, kp = rq[0][0], pq[0][0]
+            if kr == kp:
+                self._check(name, st, rq.popleft(), pq.popleft())
+            elif kr < kp:
+                _, ts, index, _ = rq.popleft()
+                st.missing += 1
+                self._unpaired(name, ts, index, "recorded", "replayed")
+            else:
+                _, ts, _ = pq.popleft()
+                st.extra += 1
+                self._unpaired(name, ts, math.inf, "replayed", "recorded")
+
+    def _check(self, name: str, st: _MessageStats, rec, rep) -> None:
+        _, ts, index, a = rec
+        b = rep[2]
+        if a.data == b.data:
+            return  # equal payloads: every deviation is 0 (the common case)
+        try:
+            va = self._decode(a)
+        except self._decode_error as exc:
+            st.undecodable += 1
+            st.bad += 1
+            self._candidate(ts, index, name, None, None, None, f"recorded frame undecodable: {exc}")
+            return
+        vb = self._decode(b)
+        tol = self._tol
         bitwise = name in tol.bitwise
-        signals = [s for s in contract.signal_names(name)]
-        maxdev = dict.fromkeys(signals, 0.0)
-        bad = 0
-        undecodable = 0
-        pairs, missing, extra = _pairs(r_list, p_list)
-        for (_, ts, index, a), (_, _, b) in pairs:
-            if a.data == b.data:
-                continue  # equal payloads: every deviation is 0 (the common case)
-            try:
-                va = decode(a)
-            except DecodeError as exc:
-                undecodable += 1
-                bad += 1
-                candidate(ts, index, name, None, None, None, f"recorded frame undecodable: {exc}")
+        worst = None
+        maxdev = st.maxdev
+        for s in st.signals:
+            d = abs(va[s] - vb[s])
+            if d > maxdev[s]:
+                maxdev[s] = d
+            if bitwise or s == "CRC":
                 continue
-            vb = decode(b)
-            worst = None
-            for s in signals:
-                d = abs(va[s] - vb[s])
-                if d > maxdev[s]:
-                    maxdev[s] = d
-                if bitwise or s == "CRC":
-                    continue
-                if d > tol.of(name, s) + 1e-9 and worst is None:
-                    worst = s
-            if bitwise and bytes(a.data) != bytes(b.data):
-                diff = [s for s in signals if va[s] != vb[s] and s != "CRC"]
-                worst = diff[0] if diff else "CRC"
-            if worst is not None:
-                bad += 1
-                candidate(ts, index, name, worst, va[worst], vb[worst],
-                          "payload differs" if bitwise else "outside tolerance")
-        n_r, n_p = len(r_list), len(p_list)
-        if missing:
-            _, ts, index, _ = missing[0]
-            candidate(ts, index, name, None, None, None,
-                      f"recorded {n_r} frames, replayed {n_p}: {len(missing)} recorded frame(s) "
-                      "without a replayed counterpart, the first here")
-        if extra:
-            _, ts, _ = extra[0]
-            candidate(ts, math.inf, name, None, None, None,
-                      f"recorded {n_r} frames, replayed {n_p}: {len(extra)} replayed frame(s) "
-                      "without a recorded counterpart, the first here")
-        messages[name] = {
-            "recorded": n_r, "replayed": n_p, "out_of_tolerance": bad,
-            "unmatched_recorded": len(missing), "unmatched_replayed": len(extra),
-            "undecodable_recorded": undecodable,
-            "max_deviation": {s: v for s, v in maxdev.items()},
-            "ok": not missing and not extra and bad == 0,
-        }
-    if first is not None:
-        first.pop("_index")
-    ok = not compared or all(m.get("ok", True) for m in messages.values())
-    return {"compared": compared, "ok": ok, "tolerance": tol.describe(names),
-            "messages": messages, "first_divergence": first}
+            if worst is None and d > tol.of(name, s) + 1e-9:
+                worst = s
+        if bitwise:
+            diff = [s for s in st.signals if va[s] != vb[s] and s != "CRC"]
+            worst = diff[0] if diff else "CRC"
+        if worst is not None:
+            st.bad += 1
+            self._candidate(ts, index, name, worst, va[worst], vb[worst],
+                            "payload differs" if bitwise else "outside tolerance")
+
+    def _unpaired(self, name: str, ts: float, index: float, side: str, other: str) -> None:
+        self._candidate(ts, index, name, None, None, None,
+                        f"a {side} frame without a {other} counterpart")
+
+    def _candidate(self, ts: float, index: float, message: str, signal: str | None,
+                   a: float | None, b: float | None, detail: str) -> None:
+        # earliest in log time; on a tie the recorded frame's place in the log
+        if (ts, index) < self._first_key:
+            self._first_key = (ts, index)
+            self._first = {"t": round(ts - self._epoch, 9), "log_time": ts, "message": message,
+                           "signal": signal, "recorded": a, "replayed": b, "detail": detail}
+
+    def result(self) -> dict[str, Any]:
+        """The comparison as reported.
+
+        Returns
+        -------
+        dict
+            ``compared`` (bool), ``ok`` (bool), ``messages`` (per message:
+            ``recorded``, ``replayed``, ``out_of_tolerance``,
+            ``unmatched_recorded``, ``unmatched_replayed``,
+            ``undecodable_recorded``, ``max_deviation`` by signal, ``ok``),
+            ``tolerance`` (in force, per message), ``first_divergence``
+            (None or ``t``, ``log_time``, ``message``, ``signal``,
+            ``recorded``, ``replayed``, ``detail``).
+        """
+        self.complete(math.inf)
+        compared = any(st.recorded for st in self._stats.values())
+        messages: dict[str, Any] = {}
+        for name, st in self._stats.items():
+            if not compared:
+                messages[name] = {"recorded": 0, "replayed": st.replayed}
+                continue
+            messages[name] = {
+                "recorded": st.recorded, "replayed": st.replayed, "out_of_tolerance": st.bad,
+                "unmatched_recorded": st.missing, "unmatched_replayed": st.extra,
+                "undecodable_recorded": st.undecodable, "max_deviation": dict(st.maxdev),
+                "ok": not st.missing and not st.extra and not st.bad,
+            }
+        ok = not compared or all(m["ok"] for m in messages.values())
+        return {"compared": compared, "ok": ok, "tolerance": self._tol.describe(self._names),
+                "messages": messages, "first_divergence": self._first if compared else None}
 
 
-def _pairs(recorded: list, replayed: list) -> tuple[list, list, list]:
-    """Pair frames of one message by key (their first item), in order within a key.
+def compare(run: ReplayRun, contract, tol: Tolerances, epoch: float) -> dict[str, Any]:
+    """:class:`Comparator` over a run made with the default sink (see :meth:`Comparator.result`)."""
+    cmp_ = Comparator(contract, tol, epoch)
+    for index, msg, key in run.recorded:
+        cmp_.recorded(index, msg, key)
+    for ts, msg, key in run.outputs:
+        cmp_.replayed(ts, msg, key)
+    if run.tail_cut:
+        cmp_.drop(run.tail_key)
+    return cmp_.result()
 
-    Returns the pairs, the recorded frames left over and the replayed ones.
-    """
-    by_key: dict[int, tuple[list, list]] = {}
-    for r in recorded:
-        by_key.setdefault(r[0], ([], []))[0].append(r)
-    for p in replayed:
-        by_key.setdefault(p[0], ([], []))[1].append(p)
-    pairs, missing, extra = [], [], []
-    for key in sorted(by_key):
-        rs, ps = by_key[key]
-        n = min(len(rs), len(ps))
-        pairs.extend(zip(rs[:n], ps[:n]))
-        missing.extend(rs[n:])
-        extra.extend(ps[n:])
-    return pairs, missing, extra
+
+class _Tee:
+    """Sink of a CLI replay: the comparison and the replay.log writer."""
+
+    def __init__(self, comparator: Comparator | None, writer, channel) -> None:
+        import can
+
+        self._message = can.Message
+        self.comparator = comparator
+        self.writer = writer
+        self.channel = channel
+
+    def recorded(self, index: int, msg, key: int) -> None:
+        if self.comparator is not None:
+            self.comparator.recorded(index, msg, key)
+
+    def replayed(self, ts: float, f, key: int) -> None:
+        if self.comparator is not None:
+            self.comparator.replayed(ts, f, key)
+        if self.writer is not None:
+            self.writer.on_message_received(self._message(
+                timestamp=ts, arbitration_id=f.arbitration_id, is_extended_id=f.is_extended_id,
+                dlc=f.dlc, data=f.data, channel=self.channel, is_rx=False))
+
+    def complete(self, key: float) -> None:
+        if self.comparator is not None:
+            self.comparator.complete(key)
+
+    def drop(self, key: int) -> None:
+        if self.comparator is not None:
+            self.comparator.drop(key)
 
 
 # --------------------------------------------------------------------------- CLI
@@ -768,16 +968,6 @@ def _epoch(arg: str, frames, has_sync: bool) -> tuple[float, str]:
     if has_sync and _BENCH_WINDOW[0] <= ts0 < _BENCH_WINDOW[1]:
         return BENCH_LOG_EPOCH, "bench lockstep log"
     return ts0, "first frame"
-
-
-def _write_log(path: Path, outputs, channel) -> None:
-    import can
-
-    with can.Logger(str(path)) as writer:
-        for ts, f, _ in outputs:
-            writer.on_message_received(can.Message(
-                timestamp=ts, arbitration_id=f.arbitration_id, is_extended_id=f.is_extended_id,
-                dlc=f.dlc, data=f.data, channel=channel, is_rx=False))
 
 
 def _fmt(v: float | None) -> str:
@@ -892,17 +1082,19 @@ def run_replay(args) -> dict[str, Any]:
             raise ReplayInputError(str(exc)) from None
     replay0 = time.perf_counter()  # start-up (imports, preset, contract) is timed apart
     startup = replay0 - wall0
-    log = read_log(args.log)
-    frames = log.frames
+    log, stream = open_log(args.log)
+    # The time base, the control period and the stepping are decided from
+    # the head of the log; the rest is streamed through the core.
+    head = list(itertools.islice(stream, _HEAD_FRAMES))
     sync_id = contract.frame_id("SimSync")
     has_sync = translator is None and any(
-        m.arbitration_id == sync_id and not m.is_extended_id for m in frames)
-    epoch, epoch_source = _epoch(args.epoch, frames, has_sync)
+        m.arbitration_id == sync_id and not m.is_extended_id for m in head)
+    epoch, epoch_source = _epoch(args.epoch, head, has_sync)
     if args.period is not None:
         if not args.period > 0.0:
             raise ReplayInputError(f"--period must be > 0, got {args.period}")
         Ts, ts_source = args.period, "given"
-    elif has_sync and (inferred := _infer_period(frames, sync_id)):
+    elif has_sync and (inferred := _infer_period(head, sync_id)):
         Ts, ts_source = inferred, "SimSync"
     elif mapping is not None and mapping.control_period:
         Ts, ts_source = mapping.control_period, "mapping"
@@ -912,18 +1104,38 @@ def run_replay(args) -> dict[str, Any]:
         core = EcuCore(preset, contract, Ts)
     except (ValueError, DbcError) as exc:
         raise ReplayInputError(f"cannot build the ECU core: {exc}") from None
-    run = step_log(core, contract, frames, epoch, Ts,
-                   translator.translate if translator is not None else None)
+    comparator = Comparator(contract, tol, epoch) if translator is None else None
+    writer = None
+    if args.out:
+        import can
+
+        out = Path(args.out)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            writer = can.Logger(str(out / "replay.log"))
+        except (OSError, ValueError) as exc:
+            raise ReplayInputError(f"cannot write {out / 'replay.log'}: "
+                                   f"{getattr(exc, 'strerror', None) or exc}") from None
+    channel = head[0].channel if head[0].channel is not None else "replay"
+    try:
+        run = step_log(core, contract, itertools.chain(head, stream), epoch, Ts,
+                       translator.translate if translator is not None else None,
+                       has_sync=has_sync, sink=_Tee(comparator, writer, channel))
+    finally:
+        if writer is not None:
+            writer.stop()
     if translator is not None and translator.translated == 0:
         wanted = sorted({r.message for r in mapping.roles.values() if r.message})
-        raise ReplayInputError(f"{Path(args.log).name}: none of its {len(frames)} frames is a "
+        raise ReplayInputError(f"{Path(args.log).name}: none of its {log.count} frames is a "
                                f"message the mapping names ({', '.join(wanted)})")
-    if translator is None and run.inputs == 0 and not run.recorded:
+    if translator is None and run.inputs == 0 and not run.n_recorded:
         raise ReplayInputError(
-            f"{Path(args.log).name}: none of its {len(frames)} frames is one the ECU receives or "
+            f"{Path(args.log).name}: none of its {log.count} frames is one the ECU receives or "
             f"sends ({', '.join(f'{n} 0x{contract.frame_id(n):X}' for n in ECU_INPUTS)}, ...); "
             "traffic of another drive needs --map and its DBC")
-    comparison = compare(run, frames, contract, tol, epoch)
+    comparison = comparator.result() if comparator is not None else {
+        "compared": False, "ok": True, "tolerance": tol.describe(contract.sent_by("ECU")),
+        "messages": {}, "first_divergence": None}
     if translator is not None:
         mapping_info = {"file": Path(args.mapping).name, "translated": translator.translated,
                         "unmapped": translator.unmapped, "undecodable": translator.undecodable,
@@ -939,19 +1151,17 @@ def run_replay(args) -> dict[str, Any]:
     r = core.rejects
     result = {
         "status": status, "exit_status": code, "preset": preset.name,
-        "input": {"file": Path(args.log).name, "format": log.format, "frames": len(frames),
+        "input": {"file": Path(args.log).name, "format": log.format, "frames": log.count,
                   "skipped_lines": log.skipped_lines, "bad_lines": log.bad_lines,
                   "read_error": log.read_error, "backwards": log.backwards},
         "mapping": mapping_info,
         "run": {"stepping": run.stepping, "periods": run.periods, "empty_steps": run.empty_steps,
-                "tail_cut": run.tail_cut,
+                "hello": run.hello, "tail_cut": run.tail_cut,
                 "not_stepped": run.not_stepped, "unknown_ids": run.unknown_ids,
                 "epoch": epoch, "epoch_source": epoch_source,
                 "control_period": Ts, "control_period_source": ts_source,
-                "first_t": None if math.isnan(run.first_t) else run.first_t,
-                "last_t": None if math.isnan(run.last_t) else run.last_t,
-                "simulated_time": sim, "startup_time": startup,
-                "wall_time": wall, "step_wall_time": run.wall,
+                "first_t": round(run.first_t, 9), "last_t": round(run.last_t, 9),
+                "simulated_time": sim, "startup_time": startup, "wall_time": wall,
                 "real_time_factor": sim / wall if wall > 0 else None,
                 "ecu_state": core.state.name, "ecu_fault": core.fault_code.name,
                 "ecu_rejects": {k: getattr(r, k) for k in (
@@ -960,14 +1170,6 @@ def run_replay(args) -> dict[str, Any]:
         "comparison": comparison,
     }
     if args.out:
-        out = Path(args.out)
-        channel = frames[0].channel if frames[0].channel is not None else "replay"
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-            _write_log(out / "replay.log", run.outputs, channel)
-        except OSError as exc:
-            raise ReplayInputError(f"cannot write {out / 'replay.log'}: "
-                                   f"{exc.strerror or exc}") from None
         result["outputs"] = {"log": "replay.log", "json": "replay.json"}
     return result
 

@@ -241,6 +241,52 @@ def test_perturbation_below_one_lsb_is_not_a_divergence(tmp_path, bench_log, con
     assert run([str(path)]) == 0
 
 
+def test_start_up_ecustatus_of_an_ecu_process_is_answered_with_hello(tmp_path, short_log,
+                                                                     contract):
+    """An ECU in its own process (drive-ecu run) sends one EcuStatus before period 0.
+
+    The log is made here the way controller/node.py answers: hello, then one
+    step per SimSync with the frames since the previous one.
+    """
+    from controller.core import EcuCore
+    from controller.preset import load_preset
+
+    core = EcuCore(load_preset("default"), contract, TS)
+    cmd_ids = {contract.frame_id("DriveCommand"), contract.frame_id("DriveFrame")}
+    sync = contract.frame_id("SimSync")
+
+    def as_rx(f, ts):
+        return can.Message(timestamp=ts, arbitration_id=f.arbitration_id, is_extended_id=False,
+                           dlc=f.dlc, data=f.data, is_rx=True, channel="vcan0")
+
+    with can.LogReader(str(short_log)) as reader:
+        plant = [m for m in reader if not m.is_rx]
+    hello = as_rx(core.hello(-0.3), plant[0].timestamp)
+    body, pending = [], []
+    for m in plant:
+        body.append(m)
+        if m.arbitration_id != sync:
+            pending.append(m)
+            continue
+        frames = core.step(round(m.timestamp - 1000.0, 6), pending).frames
+        pending = []
+        body += [as_rx(f, m.timestamp) for f in frames if f.arbitration_id not in cmd_ids]
+        body += [as_rx(f, m.timestamp) for f in frames if f.arbitration_id in cmd_ids]
+    for name, frames in (("with-hello", [hello] + body), ("hello-lost", body)):
+        with can.Logger(str(tmp_path / f"{name}.log")) as writer:
+            for m in frames:
+                writer.on_message_received(m)
+    out = tmp_path / "out"
+    assert run([str(tmp_path / "with-hello.log"), "--out", str(out)]) == 0
+    res = result_of(out)
+    assert res["run"]["hello"] and res["comparison"]["messages"]["EcuStatus"]["recorded"] == 41
+    # without the start-up frame the same traffic has the EcuStatus counters one behind
+    out = tmp_path / "out2"
+    assert run([str(tmp_path / "hello-lost.log"), "--out", str(out)]) == 1
+    fd = result_of(out)["comparison"]["first_divergence"]
+    assert (fd["message"], fd["signal"]) == ("EcuStatus", "Counter")
+
+
 # --------------------------------------------------------------------------- stepping rule
 
 
@@ -507,8 +553,10 @@ def test_log_cut_inside_the_ecus_answer(tmp_path, short_log, capsys):
     assert run([str(path), "--out", str(out)]) == 2
     res = result_of(out)
     assert res["run"]["tail_cut"] and res["comparison"]["ok"]
-    assert res["comparison"]["messages"]["DriveCommand"]["recorded"] == 399
-    assert res["comparison"]["messages"]["DriveFrame"]["replayed"] == 399
+    # the last period's DriveCommand is in the log and compared; its DriveFrame is not
+    assert res["comparison"]["messages"]["DriveCommand"]["recorded"] == 400
+    assert res["comparison"]["messages"]["DriveFrame"]["recorded"] == 399
+    assert res["comparison"]["messages"]["DriveFrame"]["replayed"] == 400
     assert "ends inside the ECU's answer" in capsys.readouterr().out
 
 
