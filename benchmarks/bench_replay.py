@@ -12,6 +12,9 @@ CPU second):
 * compare: recorded against replayed ECU frames;
 * replay total: read + step + compare (what ``drive-ecu replay`` costs
   after its start-up: preset, contract and imports are timed apart);
+* drive-ecu replay: the command's streamed read, step and compare, without
+  and with ``--out`` (``replay.log``), start-up excluded (its CPU figure
+  subtracts the start-up's wall time, so it is approximate);
 * core alone: ``EcuCore.step`` over the same pre-split periods, the floor
   the replay cannot go below (the core's cost is the core's, not the replay's).
 
@@ -112,6 +115,17 @@ def main() -> int:
         _, w, c = _timed(core_only)
         keep("core alone", w, c)
 
+        # the command as a user runs it: streamed read, step, compare (and replay.log)
+        for label, extra in (("drive-ecu replay", []),
+                             ("  with --out", ["--out", str(Path(tmp.name) / "replay")])):
+            parser = argparse.ArgumentParser()
+            replay.add_arguments(parser)
+            cli_args = parser.parse_args([str(log_path), "--preset", args.preset] + extra)
+            c0 = time.process_time()
+            result = replay.run_replay(cli_args)
+            c = time.process_time() - c0 - result["run"]["startup_time"]
+            keep(label, result["run"]["wall_time"], c)
+
     total = tuple(sum(best[k][i] for k in ("read", "step", "compare")) for i in (0, 1))
     best["replay total"] = total
     sim = periods * Ts
@@ -121,7 +135,8 @@ def main() -> int:
           f"{startup[1]:6.3f} s CPU")
     print(f"  {'phase':14s} {'wall s':>8s} {'CPU s':>8s} {'x real time (wall)':>19s} "
           f"{'(CPU)':>8s} {'us/period (CPU)':>16s}")
-    for name in ("read", "step", "compare", "replay total", "core alone"):
+    for name in ("read", "step", "compare", "replay total", "drive-ecu replay", "  with --out",
+                 "core alone"):
         w, c = best[name]
         print(f"  {name:14s} {w:8.3f} {c:8.3f} {sim / w:19.1f} {sim / c:8.1f} "
               f"{c / periods * 1e6:16.1f}")

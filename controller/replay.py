@@ -759,6 +759,8 @@ class Comparator:
     def complete(self, key: float) -> None:
         """Every frame with a key up to *key* has been given: the unpaired ones are final."""
         for name, (rq, pq) in self._queues.items():
+            if not rq and not pq:
+                continue  # the usual state: everything paired as it came
             self._pair(name, rq, pq)
             st = self._stats[name]
             while rq and rq[0][0] <= key:
