@@ -37,8 +37,8 @@ Stepping rule
     feedback), or (b) the next frame repeats a feedback message already in
     the period, or (c) the next frame is stamped one control period or more
     after the period's start (its first feedback frame, else its first
-    frame). The step's ``t`` is the period's last
-    timestamp minus the epoch. When the next frame comes n >= 2 control
+    frame). The step's ``t`` is the period's last timestamp minus the
+    epoch. When the next frame comes n >= 2 control
     periods (rounded) after the start of the period just closed, n - 1 empty
     steps follow it (at most :data:`MAX_EMPTY_STEPS`), so the feedback
     watchdog sees a silence as the live ECU's timer would.
@@ -64,7 +64,8 @@ Time base (``--epoch auto``)
     (``t + epoch``).
 
 Comparison and exit status
-    Per ECU message: recorded and replayed frame counts (must match), the
+    Per ECU message: recorded and replayed frame counts, which must pair
+    (one to one per period on SimSync logs, in order otherwise), the
     maximum deviation of every signal (physical units), and the frames out
     of tolerance. DriveCommand and DriveFrame are compared bit for bit (the
     whole payload, CRC and alive counter included); the other messages per
@@ -76,8 +77,9 @@ Comparison and exit status
     nothing recorded to compare), 1 out of tolerance, 2 on a bad input
     (no file, unknown format, nothing readable, bad mapping/preset/option,
     or a damaged log: skipped lines, a read error, or a SimSync log that
-    ends inside the ECU's answer to its last SimSync, whose last period is
-    then left out of the comparison; a damaged log is still replayed and
+    ends inside the ECU's answer to its last SimSync, whose unpaired frames
+    of that period are then left out of the comparison; a damaged log is
+    still replayed and
     reported). Unknown identifiers and timestamps going backwards are
     reported with counts but do not change the status.
 """
@@ -995,16 +997,15 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
         problems.append(f"{run['unknown_ids']} frame(s) with identifiers the ECU does not know")
     if run["tail_cut"]:
         problems.append("the log ends inside the ECU's answer to the last SimSync (cut short?); "
-                        "that period is not compared")
+                        "that period's unpaired frames are not compared")
     if run["not_stepped"]:
         problems.append(f"{run['not_stepped']} frame(s) after the last SimSync not stepped")
+    lines += [f"replay: warning: {p}" for p in problems]
     if result.get("mapping"):
         m = result["mapping"]
-        problems.append(f"mapping {m['file']}: {m['translated']} foreign frames translated, "
-                        f"{m['unmapped']} unmapped, {m['undecodable']} undecodable, "
-                        f"{m['clamped']} value(s) clamped to the project DBC's range")
-    for p in problems:
-        lines.append(f"replay: warning: {p}" if "mapping" not in p else f"replay: {p}")
+        lines.append(f"replay: mapping {m['file']}: {m['translated']} foreign frames translated, "
+                     f"{m['unmapped']} unmapped, {m['undecodable']} undecodable, "
+                     f"{m['clamped']} value(s) clamped to the project DBC's range")
     cmp_ = result["comparison"]
     if cmp_["compared"]:
         parts = []
