@@ -422,7 +422,7 @@ class ReplayRun:
     outputs : list of (float, can.Message, int)
         With the default sink only: replayed ECU frames with their log
         timestamp (``t + epoch``) and pairing key, in the order the ECU
-        sends them (status frames before the command pair).
+        sends them (the core's order).
     recorded : list of (int, can.Message, int)
         With the default sink only: recorded ECU frames with their index in
         the log and pairing key.
@@ -545,7 +545,6 @@ class _Ids:
         fid = contract.frame_id
         self.sync = fid("SimSync")
         self.ecu = frozenset(fid(n) for n in contract.sent_by("ECU"))
-        self.cmd = frozenset(fid(n) for n in ("DriveCommand", "DriveFrame"))
         self.known = frozenset(fid(n) for n in contract.message_names)
         self.inputs = frozenset(fid(n) for n in ECU_INPUTS)
         self.enc, self.cur = (fid(n) for n in _FEEDBACK)
@@ -553,18 +552,13 @@ class _Ids:
         self.closing = fid("DriveFrame")
 
 
-def _emit(run: ReplayRun, sink, result, epoch: float, cmd_ids: frozenset[int], key: int,
-          t: float) -> None:
+def _emit(run: ReplayRun, sink, result, epoch: float, key: int, t: float) -> None:
     frames = result.frames
     replayed = sink.replayed
-    # The ECU node sends its status frames before the command pair, so that
-    # DriveFrame closes the period on the wire (controller/node.py).
+    # In the core's order, as the ECU nodes send them (the core puts the
+    # command pair last, so that DriveFrame closes the period on the wire).
     for f in frames:
-        if f.arbitration_id not in cmd_ids:
-            replayed(f.timestamp + epoch, f, key)
-    for f in frames:
-        if f.arbitration_id in cmd_ids:
-            replayed(f.timestamp + epoch, f, key)
+        replayed(f.timestamp + epoch, f, key)
     run.n_replayed += len(frames)
     if run.periods == 0:
         run.first_t = t
@@ -596,7 +590,7 @@ def _step_on_sync(run: ReplayRun, core, frames, epoch: float, ids: _Ids, sink) -
                 if k:
                     sink.complete(k - 1)  # the recorded answer to period k-1 is all in
                 t = round(msg.timestamp - epoch, 6)
-                _emit(run, sink, step(t, pending), epoch, ids.cmd, k, t)
+                _emit(run, sink, step(t, pending), epoch, k, t)
                 pending = []
                 answered = False
                 continue
@@ -631,7 +625,7 @@ def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, trans
                     ids: _Ids, sink) -> None:
     run.stepping = "period"
     step = core.step
-    enc_id, cur_id, cmd_ids = ids.enc, ids.cur, ids.cmd
+    enc_id, cur_id = ids.enc, ids.cur
     pending: list = []
     have_enc = have_cur = False
     ref_ts = last_ts = 0.0  # start of the period being collected; its latest frame
@@ -640,7 +634,7 @@ def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, trans
     def close(next_ts: float | None) -> None:
         nonlocal pending, have_enc, have_cur
         t = last_ts - epoch
-        _emit(run, sink, step(t, pending), epoch, cmd_ids, 0, t)
+        _emit(run, sink, step(t, pending), epoch, 0, t)
         pending = []
         have_enc = have_cur = False
         if next_ts is not None:
@@ -648,7 +642,7 @@ def _step_by_period(run: ReplayRun, core, frames, epoch: float, Ts: float, trans
             # in a realtime log moves frames by a fraction of a period
             missing = round((next_ts - ref_ts) / Ts) - 1
             for j in range(1, min(missing, MAX_EMPTY_STEPS) + 1):
-                _emit(run, sink, step(t + j * Ts, []), epoch, cmd_ids, 0, t + j * Ts)
+                _emit(run, sink, step(t + j * Ts, []), epoch, 0, t + j * Ts)
                 run.empty_steps += 1
 
     for i, foreign in enumerate(frames):

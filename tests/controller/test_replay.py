@@ -252,7 +252,6 @@ def test_start_up_ecustatus_of_an_ecu_process_is_answered_with_hello(tmp_path, s
     from controller.preset import load_preset
 
     core = EcuCore(load_preset("default"), contract, TS)
-    cmd_ids = {contract.frame_id("DriveCommand"), contract.frame_id("DriveFrame")}
     sync = contract.frame_id("SimSync")
 
     def as_rx(f, ts):
@@ -270,8 +269,7 @@ def test_start_up_ecustatus_of_an_ecu_process_is_answered_with_hello(tmp_path, s
             continue
         frames = core.step(round(m.timestamp - 1000.0, 6), pending).frames
         pending = []
-        body += [as_rx(f, m.timestamp) for f in frames if f.arbitration_id not in cmd_ids]
-        body += [as_rx(f, m.timestamp) for f in frames if f.arbitration_id in cmd_ids]
+        body += [as_rx(f, m.timestamp) for f in frames]  # the node sends them in this order
     for name, frames in (("with-hello", [hello] + body), ("hello-lost", body)):
         with can.Logger(str(tmp_path / f"{name}.log")) as writer:
             for m in frames:
