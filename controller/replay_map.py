@@ -19,7 +19,9 @@ Roles (``?`` = optional)::
 
 Each role is a table ``{ message = "...", signal = "...", scale? = 1.0,
 offset? = 0.0 }``; a set-point may instead be a constant ``{ value = ... }``.
-A set-point that is not given at all keeps the preset's default. Top-level
+A set-point that is not given at all keeps the preset's default; so do the
+BenchSetpoint fields no foreign drive has (ControllerMode, FdiEnable; the
+reset bit stays 0). Top-level
 keys: ``dbc?`` (the foreign DBC, relative to the mapping file; ``--dbc``
 overrides it), ``control_period?`` (s), ``description?``.
 
