@@ -29,8 +29,8 @@ __all__ = ["ControllerAnalysis", "analyze_controller", "add_arguments", "main", 
 
 
 def default_grid(n: int = 200):
-    """Analysis grid: 1e-3 .. 1e4 rad/s, log-spaced, ``n`` points."""
-    return np.geomspace(1e-3, 1e4, n)
+    """Analysis grid: 1e-3 .. 1e5 rad/s, log-spaced, ``n`` points (the design grid's range)."""
+    return np.geomspace(1e-3, 1e5, n)
 
 
 @dataclass(frozen=True)
