@@ -725,29 +725,29 @@ class Comparator:
 
         self._decode_error = DecodeError
         self._names = contract.sent_by("ECU")
-        self._name_of = contract.name_of
         self._decode = contract.decode
         self._tol = tol
         self._epoch = epoch
         self._queues = {n: (deque(), deque()) for n in self._names}
         self._stats = {n: _MessageStats(contract.signal_names(n)) for n in self._names}
+        # per-frame lookups by identifier (the ECU's messages are standard frames)
+        self._by_id = {contract.frame_id(n): (n, self._stats[n], *self._queues[n])
+                       for n in self._names}
         self._first: dict[str, Any] | None = None
         self._first_key = (math.inf, math.inf)
 
     def recorded(self, index: int, msg, key: int) -> None:
         """A recorded ECU frame (its index in the log and pairing key)."""
-        name = self._name_of(msg.arbitration_id)
-        self._stats[name].recorded += 1
-        rq, pq = self._queues[name]
+        name, st, rq, pq = self._by_id[msg.arbitration_id]
+        st.recorded += 1
         rq.append((key, msg.timestamp, index, msg))
         if pq:
             self._pair(name, rq, pq)
 
     def replayed(self, ts: float, msg, key: int) -> None:
         """A replayed ECU frame (its log timestamp and pairing key)."""
-        name = self._name_of(msg.arbitration_id)
-        self._stats[name].replayed += 1
-        rq, pq = self._queues[name]
+        name, st, rq, pq = self._by_id[msg.arbitration_id]
+        st.replayed += 1
         pq.append((key, ts, msg))
         if rq:
             self._pair(name, rq, pq)
