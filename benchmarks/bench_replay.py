@@ -24,10 +24,17 @@ CPU time is the steadier number on a shared machine.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+# One BLAS thread: the preset's discretisation calls LAPACK once, and idle
+# OpenBLAS worker threads spinning afterwards would count in this process's
+# CPU time although the replay itself is single-threaded.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 
 def _bench_log(folder: Path) -> Path:
