@@ -161,9 +161,16 @@ def build_page(plots_dir=None, points: int = 120, progress=None) -> str:
     p.append("- both: the We pole moved from 0.01875 to ωb·1e-4 (a near-integrator) so that the rated-load "
              "steady-state error is far below 1 rpm; neither paper controller has an integrator "
              "(DESIGN finding 2).")
-    p.append("- K1: We = (s/3 + 40)/(s + 0.004), Wu halved (4e5 s + 4.516e6)/(s + 1.875e8): the "
-             "rated-load dip target needs a crossover near 85 rad/s; with the paper's Wu and ωb = 40 the best "
-             "D-K result is RP μ = 1.05 (ωb = 25 with the paper's Wu reaches 0.89 but dips about 430 rpm).")
+    def poly(c):
+        return " ".join(f"{'+' if (i and x >= 0) else ('-' if x < 0 else '')} {abs(x):.5g}"
+                        + (f" s^{len(c) - 1 - i}" if len(c) - 1 - i > 1 else " s" if len(c) - 1 - i == 1 else "")
+                        for i, x in enumerate(c)).strip()
+
+    w1 = K1_SPEC.weights
+    p.append(f"- K1: We = ({poly(w1.We[0])})/({poly(w1.We[1])}), Wu = ({poly(w1.Wu[0])})/({poly(w1.Wu[1])}) "
+             "(0.4 x the paper's): the rated-load dip target (<= 300 rpm) needs a crossover near 90 rad/s, "
+             "which the paper's Wu and ωb forbid at RP μ < 1 (runs during the design: ωb 40 with the paper's "
+             "Wu, RP μ 1.05; ωb 50 with Wu x 0.5, 1.00; ωb 25 with the paper's Wu, 0.89 but a 430 rpm dip).")
     p.append("- K2: We = (0.3326 s + 3.952)/(s + 3.952e-4), paper Wu: the low-bandwidth, low-noise loop. "
              "As in eq. 16/19 its error weight acts on the measured error (the sensor fault enters "
              "z_e through -We S Wfd).\n")
@@ -215,9 +222,8 @@ def build_page(plots_dir=None, points: int = 120, progress=None) -> str:
              f"K1 {c1.mean_error_rpm:.2f}, K2 {c2.mean_error_rpm:.2f} rpm; speed ripple under noise lower with "
              f"K2 ({c2.noise_speed_std_rpm:.1f} rpm) than with K1 ({c1.noise_speed_std_rpm:.1f} rpm): "
              f"{'yes' if c2.noise_speed_std_rpm < c1.noise_speed_std_rpm else 'no'}. A deeper load rejection "
-             "needs a higher crossover; with τm = 2.5 ms, e_k = 0.2 and Wu the D-K runs tried during the "
-             "design (ωb = 55 with Wu x 0.4) reached RP μ ≈ 1.0, not below 1, so the shipped K1 is the "
-             "best found with RP μ < 1.\n")
+             "needs a higher crossover; with τm = 2.5 ms and e_k = 0.2 the D-K runs tried during the design "
+             "(ωb = 50 with Wu x 0.5, ωb = 55 with Wu x 0.4) reached RP μ ≈ 1.0, not below 1.\n")
     p.append("## FDI residual generator (H∞ filter)\n")
     p.append("Posed in controller/design/fdi.py: load torque (weighted to 20 rad/s) and a torque error "
              "standing for the k-uncertainty as disturbances, the additive speed-sensor fault as the signal, "

@@ -16,9 +16,11 @@ Weight changes against eq. 21 (documented, each for a stated reason):
 
 * ``We`` pole 0.01875 -> ωb·1e-4: a near-integrator, so that the
   steady-state error under rated load is well below 1 rpm.
-* K1: ``We = (s/3 + 40)/(s + 0.004)`` (ωb = 40 rad/s instead of 3.95) and
-  ``Wu`` halved: the rated-load dip target needs a crossover near 85 rad/s,
-  which the paper's Wu (|KS| < 1 at 234 rad/s) and ωb forbid at mu < 1.
+* K1: ``We = (s/3 + 45)/(s + 0.0045)`` (ωb = 45 rad/s instead of 3.95) and
+  ``Wu`` times 0.4: the rated-load dip target (<= 300 rpm) needs a crossover
+  near 90 rad/s, which the paper's Wu (|KS| < 1 at 234 rad/s) and ωb forbid
+  at mu < 1 (tried: ωb 40 with the paper's Wu, RP mu 1.05; ωb 50 with Wu x
+  0.5, RP mu 1.00; ωb 25 with the paper's Wu, RP mu 0.89 but a 430 rpm dip).
 * K2: ``We = (0.3326 s + 3.952)/(s + 3.952e-4)``, the paper's Wu: a
   low-bandwidth loop (crossover about 36 rad/s) that passes less sensor
   noise.
@@ -67,8 +69,8 @@ class SpeedDesignSpec:
 def _specs():
     from .models import PerformanceWeights
 
-    k1 = SpeedDesignSpec("K1", PerformanceWeights(We=((1 / 3.0, 40.0), (1.0, 40.0e-4)),
-                                                  Wu=((4e5, 4.516e6), (1.0, 1.875e8))))
+    k1 = SpeedDesignSpec("K1", PerformanceWeights(We=((1 / 3.0, 45.0), (1.0, 45.0e-4)),
+                                                  Wu=((3.2e5, 3.6128e6), (1.0, 1.875e8))))
     k2 = SpeedDesignSpec("K2", PerformanceWeights(We=((0.3326, 3.952), (1.0, 3.952e-4))), with_fault=True)
     return k1, k2
 
