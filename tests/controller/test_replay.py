@@ -176,6 +176,25 @@ def test_without_simsync_the_period_rule_reproduces_the_lockstep_run(tmp_path, b
     assert res["run"]["stepping"] == "period" and res["run"]["periods"] == 3800
 
 
+def test_frame_faults_of_every_kind_are_replayed_bit_for_bit(tmp_path):
+    """Dropouts, bit flips, wrong lengths, a foreign id, counter faults, delays, a timeout."""
+    from emulator import bench
+
+    out = tmp_path / "bench"
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    assert bench.main(parser.parse_args([
+        "--scenario", str(DATA / "frame-faults.toml"), "--out", str(out), "--rerun", "off",
+        "--quiet"])) == 0
+    live = json.loads((out / "report.json").read_text())
+    assert run([str(out / "bus.log"), "--out", str(tmp_path / "replay")]) == 0
+    res = result_of(tmp_path / "replay")
+    assert res["run"]["ecu_rejects"] == live["e2e_errors"]["by_class"]
+    assert sum(res["run"]["ecu_rejects"].values()) > 40  # the faults did reach the ECU
+    assert (res["run"]["ecu_state"], res["run"]["ecu_fault"]) == ("SAFE_STATE", "ENCODER_TIMEOUT")
+    assert res["run"]["unknown_ids"] == 3
+
+
 def _perturbed(src: Path, dst: Path, contract, t_log: float, delta: float) -> float:
     """Copy *src* with the EncoderFeedback speed at log time >= t_log changed by *delta*."""
     enc_id = contract.frame_id("EncoderFeedback")
