@@ -17,7 +17,8 @@
 # busybox-static, cpio); the newest linux-image-6.1.0-N-amd64 is fetched with
 # `apt-get download` and unpacked, never installed. Kernel, modules and the
 # initramfs are cached in ${XDG_CACHE_HOME:-$HOME/.cache}/drive-hil-bench/vcan-guest
-# (override: RUN_WITH_VCAN_CACHE) and rebuilt when missing or outdated.
+# (override: RUN_WITH_VCAN_CACHE) and rebuilt when missing or outdated; the
+# kernel is chosen once (delete the cache folder to pick up a newer one).
 #
 # --check prepares everything (no boot) and tells whether CMD could be run.
 #
@@ -213,6 +214,8 @@ prepare_guest() {
     [ -f "$INIT_TEMPLATE" ] || { say "missing $INIT_TEMPLATE"; exit "$EXIT_GUEST"; }
     exec 9>"$CACHE/.lock"
     flock 9  # one builder at a time; parallel runs share the result
+    # Job folders left behind by killed runs (a normal run removes its own).
+    find "$CACHE/jobs" -mindepth 1 -maxdepth 1 -mmin +1440 -exec rm -rf {} + 2>/dev/null || true
     ensure_tools
     ensure_kernel
     ensure_initrd
