@@ -176,6 +176,25 @@ def test_without_simsync_the_period_rule_reproduces_the_lockstep_run(tmp_path, b
     assert res["run"]["stepping"] == "period" and res["run"]["periods"] == 3800
 
 
+def test_period_rule_with_jittered_periods(tmp_path, bench_log):
+    """A realtime-like copy: no SimSync, each period shifted by up to 0.3 ms."""
+    rng = np.random.default_rng(5)
+    path = tmp_path / "jitter.log"
+    with can.LogReader(str(bench_log)) as reader, can.Logger(str(path)) as writer:
+        shift = 0.0
+        for msg in reader:
+            if msg.arbitration_id == 0x7F0:
+                continue
+            if msg.arbitration_id == 0x100:  # a period starts with its encoder frame
+                shift = round(rng.uniform(0.0, 3e-4), 6)
+            msg.timestamp = round(msg.timestamp + shift, 6)
+            writer.on_message_received(msg)
+    out = tmp_path / "out"
+    assert run([str(path), "--epoch", "1000", "--out", str(out)]) == 0
+    res = result_of(out)
+    assert res["run"]["periods"] == 3800 and res["run"]["empty_steps"] == 0
+
+
 def test_frame_faults_of_every_kind_are_replayed_bit_for_bit(tmp_path):
     """Dropouts, bit flips, wrong lengths, a foreign id, counter faults, delays, a timeout."""
     from emulator import bench
