@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -98,17 +98,27 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
     N = gp.closed_loop(K)
     stable = bool(np.all(np.real(N.poles()) < 0))
     H = frequency_response(N, omega)
+    H0 = frequency_response(N, [0.0])
     sweeps = {}
     for kind in ("RS", "NP", "RP"):
         i, o = gp.channels(kind)
-        sweeps[kind] = mu_sweep(H[:, o][:, :, i], gp.structure(kind), omega, lower=lower)
+        sw = mu_sweep(H[:, o][:, :, i], gp.structure(kind), omega, lower=lower)
+        # ω = 0 as well: there the real-parameter entries are exactly real and
+        # the lower bound finds the k -> 0 vertex that the log grid only approaches
+        sw0 = mu_sweep(H0[:, o][:, :, i], gp.structure(kind), [0.0], lower=lower)
+        if sw0.peak_upper > sw.peak_upper:
+            sw = replace(sw, peak_upper=sw0.peak_upper, omega_peak=0.0)
+        if lower and sw0.peak_lower > sw.peak_lower:
+            sw = replace(sw, peak_lower=sw0.peak_lower, omega_peak_lower=0.0)
+        sweeps[kind] = sw
     rp = sweeps["RP"]
     dp = np.diag(rp.delta_peak[:3, :3]) if rp.delta_peak.size else np.zeros(3)
     kp = int(np.argmax(rp.upper))
     local = float(rp.lower[kp]) if lower else 0.0
+    omega_wc = float(rp.omega[kp])
     scale = local if local > 0 else float("nan")
     worst = {
-        "omega": rp.omega_peak,
+        "omega": omega_wc,
         # normalised: the perturbation times the lower bound (unit size in the structure)
         "delta_k": float(np.real(dp[0]) * scale) if np.isfinite(scale) else None,
         "delta_a": float(np.real(dp[1]) * scale) if np.isfinite(scale) else None,

@@ -44,3 +44,27 @@ def test_worst_case_perturbation_is_unit_size_at_the_peak():
     wc = a.worst_case
     assert abs(wc["delta_k"]) <= 1 + 1e-9 and abs(wc["delta_a"]) <= 1 + 1e-9
     assert np.hypot(*wc["Delta_p"]) <= 1 + 1e-9
+
+
+def test_rs_mu_is_e_k_at_dc_with_both_bounds():
+    """At ω = 0 the k-channel entry is -e_k T(0), real: RS μ = e_k |T(0)| (to the weak δa coupling)."""
+    from controller.design.models import PAPER_K2_EQ23, SpeedPlantUncertainty, nominal_plant, tf_from_coeffs
+
+    K = tf_from_coeffs(*PAPER_K2_EQ23)
+    unc = SpeedPlantUncertainty(e_k=0.15)
+    a = analyze.analyze_controller(K, unc=unc, omega=np.geomspace(1e-2, 1e3, 20))
+    L0 = complex(K(0.0)) * complex(nominal_plant(unc)(0.0))
+    T0 = abs(L0 / (1 + L0))
+    assert a.rs.peak_lower == pytest.approx(0.15 * T0, rel=1e-4)
+    assert a.rs.peak_lower <= a.rs.peak_upper * (1 + 1e-9)
+    assert a.rs.peak_upper == pytest.approx(0.15 * T0, rel=1e-3)
+
+
+def test_kpi_table_columns_union():
+    from controller.design.reproduction import kpi_table
+
+    text = kpi_table({"K1": {"dip (rpm)": 290.3}, "eq. 23": {"dip (rpm)": 866.9, "false alarms": 0}})
+    lines = text.splitlines()
+    assert lines[0] == "| controller | dip (rpm) | false alarms |"
+    assert lines[2] == "| K1 | 290 | – |"
+    assert lines[3] == "| eq. 23 | 867 | 0 |"
