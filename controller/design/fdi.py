@@ -143,6 +143,7 @@ class ResidualDesign:
 
         F = self.F
         lv = self.levels
+        enum, eden = evaluation_filter(self.spec)
         return [
             "[fdi]",
             f'label = "H-infinity residual (load-decoupled, fault high-pass {self.spec.omega_h:g} rad/s, '
@@ -159,7 +160,7 @@ class ResidualDesign:
             f"D = {mat(F.D)}",
             "",
             "[fdi.evaluation]",
-            f"filter = {{ num = {vec(evaluation_filter(self.spec)[0])}, den = {vec(evaluation_filter(self.spec)[1])} }}",
+            f"filter = {{ num = {vec(enum)}, den = {vec(eden)} }}",
             'norm = "rms"',
             f"window = {self.spec.window!r}",
             "",

@@ -38,8 +38,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-import numpy as np
-
 __all__ = [
     "SpeedPlantUncertainty",
     "PerformanceWeights",
