@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
+import importlib
 import sys
-
-from emulator.cli import build_parser
 
 COMMANDS = {
     "run": ("controller.node", "run the ECU node on a bus"),
@@ -12,6 +12,22 @@ COMMANDS = {
     "analyze": ("controller.design.analyze", "margins and mu analysis of a preset"),
     "design": ("controller.design.synthesis", "D-K synthesis of the controllers and the FDI filter"),
 }
+
+
+def build_parser(prog: str, commands: dict[str, tuple[str, str]]) -> argparse.ArgumentParser:
+    """A parser whose sub-commands are the importable modules of *commands*.
+
+    The same few lines as in emulator/cli.py, kept apart on purpose: the two
+    nodes share only the wire contract (dbc/), not code.
+    """
+    parser = argparse.ArgumentParser(prog=prog)
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, (module_name, help_text) in commands.items():
+        module = importlib.import_module(module_name)
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        module.add_arguments(p)
+        p.set_defaults(_main=module.main)
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:

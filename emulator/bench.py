@@ -38,11 +38,12 @@ from can.interfaces.virtual import VirtualBus
 
 from emulator.trace import ECU_COLUMNS, LOG_EPOCH, join_columns, write_parquet
 
-#: columns sent to Rerun (the report's plots)
-RERUN_COLUMNS = (
-    "speed_ref", "speed_true", "speed_meas", "torque_ref", "torque_true", "load_torque",
-    "isd_ref", "isq_ref", "isd", "isq", "flux_true", "flux_est", "residual", "residual_level",
-    "threshold", "alarm", "active_controller",
+#: columns each node sends to Rerun (the report's plots): the plant's truth ...
+RERUN_TRUTH_COLUMNS = ("speed_true", "torque_true", "load_torque", "isd", "isq", "flux_true")
+#: ... and the ECU's view and decisions
+RERUN_ECU_COLUMNS = (
+    "speed_ref", "speed_meas", "torque_ref", "isd_ref", "isq_ref", "flux_est", "residual",
+    "residual_level", "threshold", "alarm", "active_controller",
 )
 
 SETTLE_RERUN_EVERY = 1000  # periods per Rerun batch and progress line (1 s at 1 ms)
@@ -284,6 +285,8 @@ def main(args: argparse.Namespace) -> int:
     from emulator.rerun_log import TraceLogger
 
     rerun = TraceLogger(sink, recording_id, node="emulator", flush_every=SETTLE_RERUN_EVERY)
+    # the in-process ECU logs as its own node into the same recording
+    ecu_rerun = rerun.share("ecu")
     for ev in scenario.events():
         rerun.event(ev.t, ev.text)
 
@@ -305,7 +308,7 @@ def main(args: argparse.Namespace) -> int:
             if not args.quiet:
                 _progress(rec.t, scenario.duration, time.perf_counter() - clock[0], rec.t - sim0, err)
             if rerun.enabled:
-                _rerun_block(rerun, truth_rows[-SETTLE_RERUN_EVERY:],
+                _rerun_block(rerun, ecu_rerun, truth_rows[-SETTLE_RERUN_EVERY:],
                              ecu.signals[-SETTLE_RERUN_EVERY:] if ecu else None)
 
     def should_stop() -> bool:
@@ -375,10 +378,10 @@ def main(args: argparse.Namespace) -> int:
     write_parquet(cols, out / "trace.parquet")
     events = sorted(list(scenario.events()) + _ecu_events(cols), key=lambda e: e.t)
     for ev in _ecu_events(cols):
-        rerun.event(ev.t, ev.text, "WARN")
+        ecu_rerun.event(ev.t, ev.text, "WARN")
     if rerun.enabled and len(truth_rows) % SETTLE_RERUN_EVERY:
         tail = len(truth_rows) % SETTLE_RERUN_EVERY
-        _rerun_block(rerun, truth_rows[-tail:], ecu.signals[-tail:] if ecu else None)
+        _rerun_block(rerun, ecu_rerun, truth_rows[-tail:], ecu.signals[-tail:] if ecu else None)
     rerun.close()
 
     sim = len(truth_rows) * scenario.control_period
@@ -411,10 +414,13 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-def _rerun_block(rerun, truth_rows: list[dict], ecu_rows: list | None) -> None:
+def _rerun_block(plant_log, ecu_log, truth_rows: list[dict], ecu_rows: list | None) -> None:
+    """One batch of periods to Rerun: truth from the plant node, the rest from the ECU."""
     cols = join_columns(truth_rows, ecu_rows if ecu_rows is not None else [])
-    rerun.log_block(cols["t"], {c: cols[c] for c in RERUN_COLUMNS if c in cols},
-                    period=cols["period"].astype(np.int64))
+    period = cols["period"].astype(np.int64)
+    plant_log.log_block(cols["t"], {c: cols[c] for c in RERUN_TRUTH_COLUMNS}, period=period)
+    if ecu_rows:
+        ecu_log.log_block(cols["t"], {c: cols[c] for c in RERUN_ECU_COLUMNS}, period=period)
 
 
 def _stop_child(proc: subprocess.Popen, err) -> None:

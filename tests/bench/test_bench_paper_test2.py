@@ -145,6 +145,10 @@ def test_rerun_recording_has_both_plots_and_events(test2):
     assert np.allclose(speed.values, trace["speed_true"] * 60 / (2 * np.pi))
     texts = " ".join(text for _, _, text in rec.events)
     assert "alarm" in texts.lower() and "K2" in texts
+    # both nodes wrote into the one recording: the scenario events come from
+    # the plant node, the decisions from the ECU
+    assert "[emulator]" in texts and "[ecu]" in texts
+    assert "residual/level" in rec.scalars and "controller/active" in rec.scalars
 
 
 def test_paper_preset_run_completes_and_reports(tmp_path):
