@@ -182,10 +182,9 @@ def build_page(plots_dir=None, points: int = 120, progress=None) -> str:
     p.append("\n## μ peaks: upper / lower @ frequency of the upper peak (rad/s)\n")
     p.append("RS: diag(δk, δa real; Δp complex); NP: the full performance block; RP: both. Upper bound "
              "SLICOT AB13MD, lower bound with its destabilising perturbation (controller/design/mu.py). "
-             f"Grid {points} points, 1e-3..1e5 rad/s. With e_k = 0.2 the RS μ of every loop with T(0) ≈ 1 "
-             "approaches 0.2 as ω -> 0 (the k -> 0 vertex); near DC the entry is almost but not exactly real, "
-             "so there the lower bound stays low and the gap is the upper bound's conservatism, not a "
-             "missed perturbation.\n")
+             f"Grid {points} points, 1e-3..1e5 rad/s, plus ω = 0. With e_k = 0.2 the RS μ of every loop with "
+             "T(0) ≈ 1 is 0.2 at ω = 0 (the k -> 0 vertex, where the real-parameter entries are exactly "
+             "real; on the log grid they are only nearly real and the lower bound is low there).\n")
     p.append(_table(["controller", "weights / plant", "RS", "NP", "RP"], mu_rows))
     p.append("\n## D-K iteration logs\n")
     p.append("K step `control.hinfsyn` on the D-scaled plant, δk and δa complex; D step AB13MD scales, "
