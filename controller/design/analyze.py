@@ -14,7 +14,8 @@ Usage::
 
 With a preset, K1 is analysed with the plant of Fig. 3 and K2 with that of
 Fig. 5 (sensor-fault input); ``--paper`` analyses both equations with the
-plant of Fig. 3.
+plant of Fig. 3.  The mu sweeps cover the log grid and ω = 0.  In the JSON
+output an infinite margin is ``null``.
 """
 
 from __future__ import annotations
