@@ -129,7 +129,7 @@ def test_eq23_rejects_load_eq22_rejects_noise(numbers):
 
 
 def test_presets_follow_the_computed_assignment(numbers):
-    for name in ("default", "paper"):
+    for name in ("paper-swapped", "paper"):
         p = load_preset(name)
         np.testing.assert_allclose(p.K1.sys.dcgain(), ContinuousLti.from_tf(*EQ23).dcgain())
         np.testing.assert_allclose(p.K2.sys.dcgain(), ContinuousLti.from_tf(*EQ22).dcgain())

@@ -59,7 +59,7 @@ def _load_part(preset_name, **kw):
 
 
 def test_observer_residual_is_decoupled_from_the_load():
-    t, r_load, out, p = _load_part("default")
+    t, r_load, out, p = _load_part("paper-swapped")
     # The load step excites a transient that the observer absorbs ...
     assert np.max(np.abs(r_load[(t > 1.0) & (t < 1.1)])) > 1e-2
     # ... and its contribution returns to zero with the load still present.
@@ -71,7 +71,7 @@ def test_observer_residual_is_decoupled_from_the_load():
 
 def test_observer_residual_insensitive_to_J_fv_change():
     t, y, u = _load_step_run(J_true=1.2 * J, fv_true=1.3 * FV)
-    out, p = _residuals("default", y, u)
+    out, p = _residuals("paper-swapped", y, u)
     assert np.max(out[:, 1]) < 0.35 * p.fdi.threshold
 
 
@@ -93,7 +93,7 @@ def test_default_fdi_sees_sensor_noise_not_quantisation():
     q = 2 * math.pi / 8192 / TS
     y_q = np.floor(y_true / q + rng.uniform(0, 1, n)) * q
     y_noisy = y_q + rng.normal(0, 10.0, n) * (np.arange(n) >= 2000)
-    out, p = _residuals("default", y_noisy, u)
+    out, p = _residuals("paper-swapped", y_noisy, u)
     level = out[:, 1]
     k0 = 2000
     assert np.max(level[500:k0]) < p.fdi.threshold / 2
@@ -122,7 +122,7 @@ def test_filter_then_abs_matches_scipy_bilinear():
 
 
 def test_disabled_fdi_suppresses_alarm_but_computes_level():
-    p = load_preset("default")
+    p = load_preset("paper-swapped")
     fdi = Fdi(p.fdi, TS, p.method)
     outs = []
     for k in range(50):
