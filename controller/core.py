@@ -207,7 +207,8 @@ class EcuCore:
         self.speed = SpeedControllerPair(
             DiscreteLti.from_continuous(preset.K1.sys, Ts, preset.method),
             DiscreteLti.from_continuous(preset.K2.sys, Ts, preset.method),
-            anti_windup=preset.anti_windup == "clamp")
+            anti_windup=preset.anti_windup == "clamp",
+            tracking_bandwidth=preset.tracking_bandwidth)
         self.fdi = Fdi(preset.fdi, Ts, preset.method)
         self._fdi_estimated = preset.fdi.torque_input == "estimated"
         # Model-based speed estimate for the orientation in sensor-fault mode.

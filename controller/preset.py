@@ -25,6 +25,11 @@ all required, float::
 
     method?  = "tustin"            # "tustin" | "zoh", discretisation at Ts
     anti_windup? = "clamp"         # "clamp" | "none"
+    tracking_bandwidth? = 0.0      # rad/s, >= 0: bumpless transfer. 0 (the paper):
+                                   # the inactive controller runs open on the speed
+                                   # error; > 0: it also tracks the applied torque
+                                   # (observer-based bumpless transfer), its
+                                   # tracking poles at -bw, -1.5 bw, -2 bw rad/s
 
     [speed_controller.K1]          # required, and [speed_controller.K2]
     num = [..]  den = [..]         # descending powers of s, proper
@@ -266,6 +271,7 @@ class Preset:
     defaults: Defaults = field(default_factory=Defaults)
     method: Discretisation = Discretisation.TUSTIN
     anti_windup: str = "clamp"
+    tracking_bandwidth: float = 0.0
     description: str = ""
     foc: FocSpec = field(default_factory=FocSpec)
 
@@ -474,9 +480,11 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
         Lm=_float(ctx, m, "motor", "Lm", positive=True), p=_int(ctx, m, "motor", "p", None, 1),
         J=_float(ctx, m, "motor", "J", positive=True), fv=_float(ctx, m, "motor", "fv", nonneg=True))
 
-    sc = _table(ctx, data, "speed_controller", {"method", "anti_windup", "K1", "K2"})
+    sc = _table(ctx, data, "speed_controller",
+                {"method", "anti_windup", "tracking_bandwidth", "K1", "K2"})
     method = Discretisation(_str(ctx, sc, "speed_controller", "method", "tustin", ("tustin", "zoh")))
     anti_windup = _str(ctx, sc, "speed_controller", "anti_windup", "clamp", ("clamp", "none"))
+    tracking = _float(ctx, sc, "speed_controller", "tracking_bandwidth", 0.0, nonneg=True)
     k1 = _controller(ctx, data, "K1")
     k2 = _controller(ctx, data, "K2")
 
@@ -551,7 +559,8 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
 
     return Preset(name=name, source=source, motor=motor, K1=k1, K2=k2, flux=flux, limits=limits,
                   fdi=fdi, ftc=ftc, safety=safety, defaults=defaults, method=method,
-                  anti_windup=anti_windup, description=description, foc=foc)
+                  anti_windup=anti_windup, tracking_bandwidth=tracking,
+                  description=description, foc=foc)
 
 
 def resolve_preset_path(name_or_path: str | Path) -> Path:

@@ -293,15 +293,33 @@ class SpeedControllerPair:
     ``bump`` is the torque step at the latest switch, ``T_new - T_old`` (N·m),
     both evaluated in the switching period; it stays at that value until the
     next switch.
+
+    With ``tracking_bandwidth`` = 0 the inactive controller runs open on the
+    speed error (the paper's scheme). That is bumpless only if both
+    controllers happen to output the same torque; two controllers with
+    (near-)integrators do not: the inactive one never sees the error it would
+    need to build up the load torque, and the switch steps the torque by tens
+    of N·m. With ``tracking_bandwidth`` > 0 the inactive controller is run as
+    an observer of the applied torque, ``x+ = Ad x + Bd e + L (T_applied - y)``,
+    with L placing the eigenvalues of ``Ad - L Cd`` at ``exp(-w Ts)`` for
+    w = bw, 1.5 bw, 2 bw (rad/s): its output converges to the torque being
+    applied, so at the switch it takes over from that torque (observer-based
+    bumpless transfer, Astrom and Hagglund's tracking generalised to a
+    state-space controller).
     """
 
-    __slots__ = ("k1", "k2", "active", "bump")
+    __slots__ = ("k1", "k2", "active", "bump", "_gain")
 
-    def __init__(self, k1: DiscreteLti, k2: DiscreteLti, anti_windup: bool = True) -> None:
+    def __init__(self, k1: DiscreteLti, k2: DiscreteLti, anti_windup: bool = True,
+                 tracking_bandwidth: float = 0.0) -> None:
         self.k1 = SpeedController(k1, anti_windup)
         self.k2 = SpeedController(k2, anti_windup)
         self.active = 1
         self.bump = 0.0
+        self._gain = None
+        if tracking_bandwidth > 0.0:
+            self._gain = (tracking_gain(k1, tracking_bandwidth),
+                          tracking_gain(k2, tracking_bandwidth))
 
     def step(self, e: float, torque_limit: float, active: int) -> float:
         """Run both controllers on ``e`` (rad/s); return the torque of ``active`` (1|2)."""
@@ -310,7 +328,14 @@ class SpeedControllerPair:
         if active != self.active:
             self.bump = (t2 - t1) if active == 2 else (t1 - t2)
             self.active = active
-        return t1 if active == 1 else t2
+        applied = t1 if active == 1 else t2
+        if self._gain is not None:
+            idle, gain = (self.k2, self._gain[1]) if active == 1 else (self.k1, self._gain[0])
+            # the idle controller's update already ran; add the observer term
+            # with the output it gave this period (its unsaturated output)
+            err = applied - idle.torque_unsat
+            idle.runner.x = [x + g * err for x, g in zip(idle.runner.x, gain)]
+        return applied
 
     def reset(self) -> None:
         """Zero both controllers (after leaving the safe state)."""
@@ -329,3 +354,23 @@ def max_real_pole(sys: ContinuousLti) -> float:
     """Largest real part of the poles (rad/s); -inf for a static gain."""
     p = sys.poles()
     return float(np.max(p.real)) if p.size else -math.inf
+
+
+def tracking_gain(sys: DiscreteLti, bandwidth: float) -> tuple[float, ...]:
+    """Observer gain L of the bumpless-transfer tracking loop (see SpeedControllerPair).
+
+    Places the eigenvalues of ``Ad - L Cd`` at ``exp(-w Ts)``, w = bandwidth
+    (rad/s) times 1, 1.5, 2, ...; one per controller state.
+    """
+    import numpy as np
+    import scipy.signal
+
+    A = np.array(sys.Ad, dtype=float)
+    C = np.array(sys.Cd, dtype=float)
+    n = A.shape[0]
+    if n == 0:
+        return ()
+    poles = np.exp(-bandwidth * sys.Ts * (1.0 + 0.5 * np.arange(n)))
+    # observer gain by duality: place the poles of A^T - C^T L^T
+    L = scipy.signal.place_poles(A.T, C.T, poles).gain_matrix.T
+    return tuple(float(v) for v in L[:, 0])

@@ -223,6 +223,10 @@ def preset_toml(k1, k2, residual=None, base_preset: str = "default", header: str
 
     table("motor", base["motor"])
     sc = {k: v for k, v in base["speed_controller"].items() if not isinstance(v, dict)}
+    # Both designed controllers have near-integrators: without tracking, the
+    # idle one never builds up the load torque and the switch steps the
+    # torque by about 22 N·m in paper-test2 (controller/speed_control.py).
+    sc["tracking_bandwidth"] = TRACKING_BANDWIDTH
     table("speed_controller", sc)
     for name, d in (("K1", k1), ("K2", k2)):
         num, den = _coeffs(d.K)
@@ -261,12 +265,18 @@ def preset_toml(k1, k2, residual=None, base_preset: str = "default", header: str
     return "\n".join(lines).lstrip("\n") + "\n"
 
 
+#: bumpless-transfer tracking bandwidth written into designed presets, rad/s
+#: (paper-test2: speed std over 12-18 s 39 rpm with it, 93 rpm without)
+TRACKING_BANDWIDTH = 20.0
+
+
 def add_arguments(parser) -> None:
     """Register the options of ``drive-ecu design``."""
     parser.add_argument("--speed", action="store_true", help="design K1 and K2")
     parser.add_argument("--fdi", action="store_true", help="design the FDI residual generator")
     parser.add_argument("--out", required=True, help="preset TOML to write")
-    parser.add_argument("--base", default="default", help="preset the other sections come from")
+    parser.add_argument("--base", default="paper-swapped",
+                        help="preset the other sections come from (default: paper-swapped)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
 
 

@@ -145,3 +145,4 @@ def test_default_is_the_designed_preset():
         np.testing.assert_array_equal(a, b)
     assert default.fdi.threshold == designed.fdi.threshold
     assert default.ftc == designed.ftc and default.limits == designed.limits
+    assert default.tracking_bandwidth == designed.tracking_bandwidth > 0

@@ -82,3 +82,31 @@ def test_bump_is_torque_step_at_switch():
     # Both controllers ran on the same error all the time.
     ref1 = _run(DiscreteLti.from_continuous(p.K1.sys, TS), np.ones(51))
     assert pair.k1.torque == pytest.approx(ref1[-1])
+
+
+def test_tracking_makes_the_switch_bumpless_for_integrating_controllers():
+    """Two near-integrating controllers: without tracking the idle one never builds up the
+    torque the load needs, so the switch steps the torque; with tracking it takes over."""
+    from controller.speed_control import (ContinuousLti, DiscreteLti, SpeedControllerPair,
+                                          tracking_gain)
+
+    Ts = 1e-3
+    k1 = DiscreteLti.from_continuous(ContinuousLti.from_tf([2.0, 40.0], [1.0, 1e-3]), Ts)
+    k2 = DiscreteLti.from_continuous(ContinuousLti.from_tf([0.5, 5.0], [1.0, 1e-3]), Ts)
+    # the tracking loop's poles are where they were placed
+    gain = tracking_gain(k2, 20.0)
+    A, C = np.array(k2.Ad), np.array(k2.Cd)
+    np.testing.assert_allclose(np.linalg.eigvals(A - np.outer(gain, C[0])), np.exp(-20.0 * Ts),
+                               rtol=1e-9)
+
+    def bump(tracking: float) -> float:
+        pair = SpeedControllerPair(k1, k2, tracking_bandwidth=tracking)
+        J, T_load, w = 0.01, 30.0, 0.0
+        for k in range(4000):
+            active = 1 if k < 3000 else 2
+            torque = pair.step(-w, 100.0, active)
+            w += Ts * (torque - T_load) / J
+        return abs(pair.bump)
+
+    assert bump(0.0) > 10.0      # the idle K2 sat near zero: a 30 N·m class step
+    assert bump(20.0) < 0.05 * bump(0.0)
