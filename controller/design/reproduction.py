@@ -257,7 +257,14 @@ def main(argv=None) -> int:
     plots = Path(args.plots)
     plots.mkdir(parents=True, exist_ok=True)
     page = build_page(plots, points=args.points, progress=lambda line: print(line, flush=True))
-    Path(args.out).write_text(page)
+    out = Path(args.out)
+    if out.exists():
+        # keep the bench KPI block the bench side wrote (tools/reproduction_kpis.py)
+        old = out.read_text()
+        if KPI_MARK_BEGIN in old and KPI_MARK_END in old:
+            block = old[old.index(KPI_MARK_BEGIN):old.index(KPI_MARK_END)]
+            page = page[:page.index(KPI_MARK_BEGIN)] + block + page[page.index(KPI_MARK_END):]
+    out.write_text(page)
     print(f"wrote {args.out}")
     return 0
 
