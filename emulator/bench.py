@@ -143,7 +143,7 @@ class InProcessEcu:
 class RunState:
     """What the bench has collected so far (kept whatever stops the run)."""
 
-    truth: list[dict] = field(default_factory=list)
+    truth: list[tuple] = field(default_factory=list)
     status: str = "running"
     error: str | None = None
     frames: int = 0
@@ -399,7 +399,7 @@ def main(args: argparse.Namespace) -> int:
                               "overruns": node.stats.overruns},
         "bus_load": {label: bus_load(contract, rate, scenario.control_period).drive_load
                      for label, rate in (("500k", 500e3), ("1M", 1e6))},
-        "limits": _limit_counts(truth_rows, node),
+        "limits": _limit_counts(cols),
         "clamped_on_send": node.injector.clamped,
     }
     files = write_report(out, cols, events, meta)
@@ -414,7 +414,7 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-def _rerun_block(plant_log, ecu_log, truth_rows: list[dict], ecu_rows: list | None) -> None:
+def _rerun_block(plant_log, ecu_log, truth_rows: list[tuple], ecu_rows: list | None) -> None:
     """One batch of periods to Rerun: truth from the plant node, the rest from the ECU."""
     cols = join_columns(truth_rows, ecu_rows if ecu_rows is not None else [])
     period = cols["period"].astype(np.int64)
@@ -460,12 +460,11 @@ def _rejects(core) -> dict[str, int] | None:
              "out_of_range", "decode_error")}
 
 
-def _limit_counts(truth_rows: list[dict], node) -> dict[str, Any]:
-    if not truth_rows:
+def _limit_counts(cols: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Periods with the power stage's voltage or current limit active, and the first one."""
+    if not len(cols["t"]):
         return {}
-    v = np.array([r["v_limit_active"] for r in truth_rows])
-    i = np.array([r["i_limit_active"] for r in truth_rows])
-    t = np.array([r["t"] for r in truth_rows])
+    v, i, t = cols["v_limit_active"], cols["i_limit_active"], cols["t"]
     return {
         "voltage_limit_periods": int(np.count_nonzero(v > 0)),
         "current_limit_periods": int(np.count_nonzero(i > 0)),

@@ -259,6 +259,17 @@ class FaultInjector:
         self._tx = {name: contract.transmitter(name) for name in SIGNAL_SOURCES}
         self._states = [_State(f, seed) for f in self.faults]
         self._sent = {name: 0 for name in SIGNAL_SOURCES}
+        # per message, prepared once (frames() runs every period): its signal
+        # sources, the fault states acting on it by layer, its wrapping signals
+        self._plan = tuple(
+            (name, tuple(sources.items()),
+             tuple(s for s in self._states if s.fault.message == name and s.fault.kind in SIGNAL_FAULTS),
+             tuple(s for s in self._states if s.fault.message == name and s.fault.kind in COUNTER_FAULTS),
+             tuple(s for s in self._states if s.fault.message == name
+                   and s.fault.kind in FRAME_FAULTS - COUNTER_FAULTS),
+             tuple((sig, modulo) for (msg_name, sig), modulo in WRAPPING_SIGNALS.items()
+                   if msg_name == name))
+            for name, sources in SIGNAL_SOURCES.items())
 
     @classmethod
     def from_scenario(cls, scenario: Any, contract: Any = None) -> "FaultInjector":
@@ -295,26 +306,21 @@ class FaultInjector:
         """
         del k  # the windows are defined in time, the counters by transmissions
         out: list[can.Message] = []
-        for name, sources in SIGNAL_SOURCES.items():
-            values = {sig: float(getattr(measurements, attr)) for sig, attr in sources.items()}
-            states = [s for s in self._states if s.fault.message == name]
-            for st in states:
-                if st.fault.kind in SIGNAL_FAULTS:
-                    self._signal_fault(st, t, values)
-            for (msg_name, sig), modulo in WRAPPING_SIGNALS.items():
-                if msg_name == name:
-                    values[sig] = float(int(round(values[sig])) % modulo)
+        for name, sources, signal_states, counter_states, frame_states, wrapping in self._plan:
+            values = {sig: float(getattr(measurements, attr)) for sig, attr in sources}
+            for st in signal_states:
+                self._signal_fault(st, t, values)
+            for sig, modulo in wrapping:
+                values[sig] = float(int(round(values[sig])) % modulo)
             counter = self._sent[name] % _COUNTER_MODULO
             self._sent[name] += 1
-            for st in states:
-                if st.fault.kind in COUNTER_FAULTS:
-                    counter = self._counter_fault(st, t, counter)
+            for st in counter_states:
+                counter = self._counter_fault(st, t, counter)
             frame: can.Message | None = self._tx[name].pack(values, timestamp=t, counter=counter)
-            for st in states:
+            for st in frame_states:
                 if frame is None:
                     break
-                if st.fault.kind in FRAME_FAULTS - COUNTER_FAULTS:
-                    frame = self._frame_fault(st, t, frame)
+                frame = self._frame_fault(st, t, frame)
             if frame is not None:
                 out.append(frame)
         return out

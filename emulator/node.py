@@ -23,6 +23,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import can
 
@@ -185,9 +186,8 @@ class PlantNode:
         self.stats.late += 1
 
 
-@dataclass(frozen=True)
-class PeriodRecord:
-    """What one lockstep period produced, for the bench's trace and logs."""
+class PeriodRecord(NamedTuple):
+    """What one period produced, for the bench's trace and logs (a NamedTuple: built every period)."""
 
     k: int
     t: float
@@ -413,30 +413,23 @@ def main(args) -> int:
     return status
 
 
-#: truth columns the plant node contributes to the trace
-TRUTH_COLUMNS = (
-    "period", "t", "speed_true", "torque_true", "load_torque", "flux_true", "flux_angle",
-    "isd", "isq", "isd_ref_ps", "isq_ref_ps", "ia", "ib", "ic", "v_alpha", "v_beta", "v_d", "v_q",
-    "v_limit_active", "i_limit_active", "speed_wire", "j", "f_v",
-)
+#: names of the leading fields of a truth row (see :func:`truth_row`)
+_ROW_HEAD = ("period", "t", "speed_wire", "j", "f_v")
+#: trace names of the TruthSample fields where they differ (the truth's own t
+#: is the period end; the power stage's references are after its current limit)
+_TRUTH_NAMES = {"t": "t_end", "speed": "speed_true", "torque": "torque_true",
+                "flux": "flux_true", "isd_ref": "isd_ref_ps", "isq_ref": "isq_ref_ps"}
+#: truth columns the plant node contributes to the trace, in row order
+TRUTH_COLUMNS = _ROW_HEAD + tuple(_TRUTH_NAMES.get(f, f) for f in TruthSample._fields)
 
 
-def truth_row(rec: PeriodRecord) -> dict[str, float]:
+def truth_row(rec: PeriodRecord) -> tuple:
     """The trace row of the plant for one period (truth never goes on the bus).
 
-    The row's ``t`` is the start of period k, when the measurements the ECU
-    got for k were taken; the truth columns are the plant state at the end of
-    period k (t + Ts), the result of period k's command.
+    A plain tuple in :data:`TRUTH_COLUMNS` order: the bench keeps one per
+    period, and a tuple costs a fraction of a dict. The row's ``t`` is the
+    start of period k, when the measurements the ECU got for k were taken; the
+    truth columns are the plant state at the end of period k (``t_end`` =
+    t + Ts), the result of period k's command.
     """
-    tr = rec.truth
-    return {
-        "period": rec.k, "t": rec.t,
-        "speed_true": tr.speed, "torque_true": tr.torque, "load_torque": tr.load_torque,
-        "flux_true": tr.flux, "flux_angle": tr.flux_angle, "isd": tr.isd, "isq": tr.isq,
-        "isd_ref_ps": tr.isd_ref, "isq_ref_ps": tr.isq_ref,
-        "ia": tr.ia, "ib": tr.ib, "ic": tr.ic, "v_alpha": tr.v_alpha, "v_beta": tr.v_beta,
-        "v_d": tr.v_d, "v_q": tr.v_q, "v_limit_active": tr.v_limit_active,
-        "i_limit_active": float(tr.i_limit_active),
-        "speed_wire": rec.measurements.encoder_speed,
-        "j": rec.j, "f_v": rec.f_v,
-    }
+    return (rec.k, rec.t, rec.measurements.encoder_speed, rec.j, rec.f_v) + rec.truth

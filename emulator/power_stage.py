@@ -45,6 +45,7 @@ from __future__ import annotations
 import cmath
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from emulator.motor import Motor, MotorParams
 
@@ -101,9 +102,8 @@ class PowerStageParams:
         return _SQRT_3_2 * self.i_max
 
 
-@dataclass(frozen=True)
-class CurrentCommand:
-    """One control period's command from the ECU.
+class CurrentCommand(NamedTuple):
+    """One control period's command from the ECU (a NamedTuple: one is built every period).
 
     Parameters
     ----------

@@ -40,29 +40,35 @@ INTEGER_COLUMNS = frozenset({"period", "alarm", "active_controller", "state", "f
                              "switch_reason", "enable", "i_limit_active"})
 
 
-def join_columns(truth_rows: list[dict], ecu_rows: dict[int, tuple] | list[tuple]) -> dict[str, np.ndarray]:
-    """Join the plant's truth rows and the ECU's signal tuples by period."""
+def join_columns(truth_rows: list[tuple], ecu_rows: dict[int, dict] | list[tuple]) -> dict[str, np.ndarray]:
+    """Join the plant's truth rows and the ECU's signals by period.
+
+    Parameters
+    ----------
+    truth_rows : list of tuple
+        ``emulator.node.truth_row`` of each period, in order.
+    ecu_rows : list of EcuSignals or dict
+        The in-process ECU's signal tuples, one per period in the same order,
+        or (from a child process's trace) a dict period -> {signal: value}.
+    """
     from emulator.node import TRUTH_COLUMNS
 
     n = len(truth_rows)
-    cols = {name: np.array([r.get(name, math.nan) for r in truth_rows], dtype=float)
-            for name in TRUTH_COLUMNS}
-    if isinstance(ecu_rows, list):
-        ecu = ecu_rows[:n]
-    else:
-        ecu = [ecu_rows.get(int(k)) for k in cols["period"]]
+    table = np.array(truth_rows, dtype=float).reshape(n, len(TRUTH_COLUMNS))
+    cols = {name: table[:, j].copy() for j, name in enumerate(TRUTH_COLUMNS)}
     for name in ECU_COLUMNS:
         cols[name] = np.full(n, math.nan)
-    if ecu and ecu[0] is not None and hasattr(ecu[0], "_fields"):
-        fields = ecu[0]._fields
-        for i, row in enumerate(ecu):
-            if row is None:
-                continue
+    if isinstance(ecu_rows, list):
+        ecu = ecu_rows[:n]
+        if ecu:
+            fields = ecu[0]._fields
+            signals = np.array(ecu, dtype=float)
             for j, name in enumerate(fields):
-                if name in cols and name != "t" and name in ECU_COLUMNS:
-                    cols[name][i] = row[j]
-    elif ecu:
-        for i, row in enumerate(ecu):
+                if name in ECU_COLUMNS:
+                    cols[name][: len(ecu)] = signals[:, j]
+    else:
+        for i, k in enumerate(cols["period"]):
+            row = ecu_rows.get(int(k))
             if row is None:
                 continue
             for name in ECU_COLUMNS:
