@@ -30,7 +30,7 @@ from emulator.trace import read_trace
 RPM = 60.0 / (2.0 * np.pi)
 REPO = Path(__file__).resolve().parents[1]
 PRESETS = {
-    "paper (eq. 22 as K1, paper residual)": "paper",
+    "paper (K1 = eq. 23, K2 = eq. 22, paper residual)": "paper",
     "paper-swapped (K1 = eq. 23, K2 = eq. 22)": "paper-swapped",
     "designed (D-K, = default)": "designed",
 }

@@ -182,7 +182,7 @@ Paper, Table 1: Kμ1 66.5° / 31 dB, Kμ2 66.8° / 44.4 dB.
 
 So the labels of eq. 22 and eq. 23 are taken as swapped: **K1 (nominal) =
 eq. 23, K2 (sensor-fault mode) = eq. 22**, in both the `paper` and the
-`default` presets (`controller/presets/*.toml`, with labels that say which
+`paper-swapped` presets (`controller/presets/*.toml`, with labels that say which
 equation each one is). Neither controller has an integrator (DESIGN finding
 2): the steady speed error under rated load stays at a few tenths of an rpm
 to a few rpm.
