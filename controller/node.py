@@ -7,9 +7,17 @@ since the previous step, at ``t = t0 + k Ts``. The answer goes out with the
 status frames first and DriveCommand, DriveFrame last, so that DriveFrame
 closes the period on the wire (emulator/node.py waits for it).
 
-Realtime: the core steps on its own 1 ms (``--period``) timer with the frames
-received in that period; SimSync frames, if any, are ignored. Overruns are
-counted and the timer re-synchronised instead of bursting.
+Realtime: the core steps when the period's feedback is in (the PhaseCurrents
+frame, which the plant sends last), so that its command refers to the
+measurements of that period, as a drive synchronised to its power stage
+does; if no feedback comes for 1.5 periods it steps on its own clock
+anyway, so that the watchdog sees the silence. Stepping on a free-running
+timer instead was tried and is unstable with this motor: the command's frame
+angle then refers to an instant up to one period away from the plant's, an
+orientation error of up to omega_e*Ts = 0.33 rad at rated speed, and at
+rated load (slip 1.7/Tr, beyond a current-fed machine's pull-out) that is
+enough to lose the drive. SimSync frames, if any, are ignored. Late steps
+(more than a period after the previous one) are counted as overruns.
 
 Both modes send one EcuStatus when they start (the emulator waits for it
 before period 0), run until SIGINT/SIGTERM and shut down cleanly: the bus is
@@ -26,6 +34,8 @@ from pathlib import Path
 
 #: ``SimSync`` identifier (dbc/drive.dbc; checked against the contract in main).
 SIMSYNC_ID = 0x7F0
+#: the feedback frame the plant sends last in a period (realtime steps on it)
+PHASE_CURRENTS_ID = 0x101
 
 
 def add_arguments(parser) -> None:
@@ -75,20 +85,26 @@ def run_lockstep(core, bus, t0: float, Ts: float, stop, rows: list, max_periods:
             return
 
 
-def run_realtime(core, bus, t0: float, Ts: float, stop, rows: list, max_periods: int | None) -> int:
-    """Step on the wall clock every ``Ts``; returns the number of overruns."""
+def run_realtime(core, bus, t0: float, Ts: float, stop, rows: list, max_periods: int | None,
+                 trigger_id: int = PHASE_CURRENTS_ID) -> int:
+    """Step on each feedback frame *trigger_id* (or 1.5 Ts of silence); returns the overruns."""
     pending = []
     k = 0
     overruns = 0
-    deadline = time.monotonic() + Ts
+    last = time.monotonic()
     while not stop.flag:
-        remaining = deadline - time.monotonic()
-        if remaining > 0.0:
-            msg = bus.recv(timeout=remaining)
-            if msg is not None:
-                if msg.arbitration_id != SIMSYNC_ID:
-                    pending.append(msg)
+        remaining = last + 1.5 * Ts - time.monotonic()
+        msg = bus.recv(timeout=remaining) if remaining > 0.0 else None
+        if msg is not None:
+            if msg.arbitration_id == SIMSYNC_ID:
                 continue
+            pending.append(msg)
+            if msg.arbitration_id != trigger_id:
+                continue
+        now = time.monotonic()
+        if now - last > 2.0 * Ts:
+            overruns += 1
+        last = now
         result = core.step(t0 + k * Ts, pending)
         pending = []
         for f in result.frames:
@@ -97,11 +113,6 @@ def run_realtime(core, bus, t0: float, Ts: float, stop, rows: list, max_periods:
         k += 1
         if max_periods is not None and k >= max_periods:
             break
-        deadline += Ts
-        late = time.monotonic() - deadline
-        if late > Ts:
-            overruns += 1
-            deadline = time.monotonic() + Ts
     return overruns
 
 
@@ -135,8 +146,9 @@ def main(args) -> int:
         print(f"drive-ecu: --period must be > 0, got {args.period}", file=sys.stderr)
         return 2
     contract = load_contract()
-    if contract.frame_id("SimSync") != SIMSYNC_ID:
-        print("drive-ecu: dbc SimSync identifier differs from the node's", file=sys.stderr)
+    if (contract.frame_id("SimSync"), contract.frame_id("PhaseCurrents")) != (SIMSYNC_ID,
+                                                                              PHASE_CURRENTS_ID):
+        print("drive-ecu: dbc SimSync or PhaseCurrents identifier differs from the node's", file=sys.stderr)
         return 2
     core = EcuCore(preset, contract, args.period)
     try:

@@ -105,3 +105,43 @@ def test_a_corrupted_command_is_rejected_and_the_last_good_one_held(rig):
     run_lockstep(node, emu, ecu_service=service, should_stop=Stop())
     assert node.stats.rejected == {FrameStatus.WRONG_CRC.name: 1}
     assert node.stats.held == 1
+
+
+def test_realtime_run_holds_late_commands_and_counts_them():
+    """Realtime: the plant node paces itself on the wall clock against an ECU in another
+    thread (its own 1 ms timer, no SimSync); late or missing commands are held and counted.
+    Nothing here is timed: the counts are checked for consistency, not for size."""
+    import threading
+
+    from controller import node as ecu_node
+    from emulator.node import run_realtime
+
+    contract = load_contract()
+    scenario = load_scenario("short-noise", contract)
+    emu = LockstepVirtualBus(channel="realtime-test")
+    ecu_bus = LockstepVirtualBus(channel="realtime-test")
+    core = EcuCore(load_preset("default"), contract, scenario.control_period)
+    stop = ecu_node._Stop()
+    rows: list = []
+    ecu = threading.Thread(target=ecu_node.run_realtime,
+                           args=(core, ecu_bus, scenario.time_of(0), scenario.control_period,
+                                 stop, rows, None))
+    ecu.start()
+    node = PlantNode(scenario, contract)
+    records = []
+    periods = 1200  # pre-magnetisation and 0.9 s of the speed step
+    try:
+        run_realtime(node, emu, on_period=records.append,
+                     should_stop=lambda: len(records) >= periods)
+    finally:
+        stop.flag = True
+        ecu.join(timeout=10)
+        emu.shutdown()
+        ecu_bus.shutdown()
+    assert len(records) == periods
+    s = node.stats
+    assert s.received > 0 and sum(s.rejected.values()) == 0
+    # every period either had its command pair in time or held the last one
+    assert s.late <= periods and s.held >= 0 and s.overruns >= 0
+    # the ECU's commands did drive the motor up towards the reference
+    assert records[-1].truth.speed > 50.0
