@@ -49,6 +49,33 @@ def add_arguments(parser) -> None:
     parser.add_argument("--trace", type=Path, default=None, help="write the signals to FILE.parquet at exit")
     parser.add_argument("--max-periods", type=int, default=None,
                         help="stop after this many periods (tests); default: until a signal")
+    parser.add_argument("--rerun", default="off",
+                        help="off | save:PATH | spawn | connect[=URL]: log the signals to Rerun")
+    parser.add_argument("--recording-id", default=None,
+                        help="Rerun recording id shared with the plant node (the bench passes it)")
+
+
+#: periods per Rerun batch (1 s at 1 ms)
+RERUN_BLOCK = 1000
+
+
+class _Rows(list):
+    """The node's ``(period, signals)`` rows; hands each full block to a sink as it fills."""
+
+    def __init__(self, sink=None) -> None:
+        super().__init__()
+        self.sink = sink
+        self.sent = 0
+
+    def append(self, row) -> None:
+        super().append(row)
+        if self.sink is not None and len(self) - self.sent >= RERUN_BLOCK:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.sink is not None and len(self) > self.sent:
+            self.sink(self[self.sent:])
+            self.sent = len(self)
 
 
 class _Stop:
@@ -156,9 +183,18 @@ def main(args) -> int:
     except BusSpecError as exc:
         print(f"drive-ecu: {exc}", file=sys.stderr)
         return 2
+    rerun = None
+    if args.rerun != "off":
+        from controller.rerun_trace import EcuRerun
+
+        try:
+            rerun = EcuRerun(args.rerun, args.recording_id or f"ecu-{int(time.time())}")
+        except ValueError as exc:
+            print(f"drive-ecu: {exc}", file=sys.stderr)
+            return 2
     stop = _Stop()
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    rows: list = []
+    rows = _Rows(rerun.log_rows if rerun is not None else None)
     overruns = 0
     print(f"drive-ecu: running preset {preset.name} on {args.bus}, {args.mode}, "
           f"Ts = {args.period * 1e3:g} ms", file=sys.stderr, flush=True)
@@ -175,6 +211,9 @@ def main(args) -> int:
             signal.signal(sig, handler)
         if args.trace is not None:
             write_trace(rows, args.trace)
+        if rerun is not None:
+            rows.flush()
+            rerun.close()
     r = core.rejects
     print(f"drive-ecu: {len(rows)} periods, state {core.state.name}, fault {core.fault_code.name}, "
           f"dropped frames {r.e2e_errors} (+{r.unknown_id} unknown ids)"

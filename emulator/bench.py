@@ -273,6 +273,12 @@ def main(args: argparse.Namespace) -> int:
     sink = args.rerun
     if sink == "save":
         sink = f"save:{out / 'run.rrd'}"
+    # An ECU in its own process logs into the same recording itself: with a
+    # file sink each process writes its own .rrd and the bench merges them.
+    ecu_sink = sink
+    if not choice.in_process and sink.startswith("save:"):
+        ecu_sink = f"save:{out / 'run-ecu.rrd'}"
+        sink = f"save:{out / 'run-emulator.rrd'}"
 
     lockstep = args.mode == "lockstep"
     log_paths = [out / "bus.log"] + ([Path(args.record)] if args.record else [])
@@ -340,7 +346,8 @@ def main(args: argparse.Namespace) -> int:
             cmd = [sys.executable, "-m", "controller", "run", "--bus", choice.spec,
                    "--preset", args.preset, "--mode", args.mode,
                    "--t0", repr(scenario.time_of(0)), "--period", repr(scenario.control_period),
-                   "--trace", str(ecu_trace_path)]
+                   "--trace", str(ecu_trace_path), "--rerun", ecu_sink,
+                   "--recording-id", recording_id]
             print(f"bench: starting ECU: {' '.join(cmd[1:])}", file=err)
             ecu_proc = subprocess.Popen(cmd)
             clock[0] = time.perf_counter()
@@ -383,6 +390,8 @@ def main(args: argparse.Namespace) -> int:
         tail = len(truth_rows) % SETTLE_RERUN_EVERY
         _rerun_block(rerun, ecu_rerun, truth_rows[-tail:], ecu.signals[-tail:] if ecu else None)
     rerun.close()
+    if ecu_proc is not None and sink.startswith("save:"):
+        _merge_recordings(out, err)
 
     sim = len(truth_rows) * scenario.control_period
     core = ecu.core if ecu is not None else None
@@ -421,6 +430,25 @@ def _rerun_block(plant_log, ecu_log, truth_rows: list[tuple], ecu_rows: list | N
     plant_log.log_block(cols["t"], {c: cols[c] for c in RERUN_TRUTH_COLUMNS}, period=period)
     if ecu_rows:
         ecu_log.log_block(cols["t"], {c: cols[c] for c in RERUN_ECU_COLUMNS}, period=period)
+
+
+def _merge_recordings(out: Path, err) -> None:
+    """Join the two nodes' files into run.rrd with ``rerun rrd merge`` (both kept if it fails)."""
+    import shutil
+
+    parts = [out / "run-emulator.rrd", out / "run-ecu.rrd"]
+    exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    present = [str(p) for p in parts if p.exists()]
+    try:
+        with open(out / "run.rrd", "wb") as merged:
+            subprocess.run([exe, "rrd", "merge", *present], stdout=merged, check=True,
+                           stderr=subprocess.PIPE, timeout=300)
+    except (OSError, subprocess.SubprocessError) as exc:
+        print(f"bench: could not merge {', '.join(p.name for p in parts)} into run.rrd "
+              f"({exc}); both are kept", file=err)
+        return
+    for p in parts:
+        p.unlink(missing_ok=True)
 
 
 def _stop_child(proc: subprocess.Popen, err) -> None:

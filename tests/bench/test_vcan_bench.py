@@ -4,7 +4,8 @@
 kernel has none (tools/run-with-vcan.sh). The bench runs the plant node in its
 own process and starts the ECU as a ``drive-ecu run`` child; the test checks
 that both exit 0, that the candump log holds every message type with valid
-E2E and counters, and that the alarm and the switch to K2 show in EcuStatus.
+E2E and counters, that the alarm and the switch to K2 show in EcuStatus, and
+that both processes logged into the one Rerun recording.
 Python in the guest is several times slower and a frame round trip takes
 milliseconds: nothing here is timed.
 """
@@ -32,7 +33,7 @@ def vcan_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("vcan-bench")
     proc = subprocess.run(
         [sys.executable, "-m", "emulator", "bench", "--scenario", "short-noise",
-         "--bus", f"socketcan:{CHANNEL}", "--out", str(out), "--rerun", "off",
+         "--bus", f"socketcan:{CHANNEL}", "--out", str(out), "--rerun", "save",
          "--timeout", "30", "--quiet"],
         capture_output=True, text=True, timeout=1800,
     )
@@ -89,3 +90,15 @@ def test_alarm_and_switch_in_ecu_status(vcan_run):
     assert alarm is not None, "no alarm in EcuStatus"
     assert switch is not None, "no switch to K2 in EcuStatus"
     assert switch > alarm
+
+
+def test_both_nodes_in_one_rerun_recording(vcan_run):
+    from emulator.rerun_log import read_recording
+
+    _, out = vcan_run
+    rec = read_recording(str(out / "run.rrd"))
+    texts = " ".join(text for _, _, text in rec.events)
+    # the plant node logged the scenario, the ECU process its own decisions
+    assert "[emulator]" in texts and "[ecu]" in texts
+    assert "speed/true" in rec.scalars and "residual/level" in rec.scalars
+    assert not (out / "run-ecu.rrd").exists()  # merged into run.rrd
