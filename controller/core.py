@@ -47,7 +47,7 @@ from controller.foc import (
 )
 from controller.ftc import ActiveController, ControllerMode, SwitchingLaw, SwitchReason
 from controller.preset import Preset
-from controller.safety import EcuState, FaultCode, SafetyInputs, SafetySupervisor
+from controller.safety import EcuState, FaultCode, SafetySupervisor
 from controller.speed_control import DiscreteLti, LtiRunner, SpeedControllerPair
 
 #: Messages the ECU receives; any other identifier is UNKNOWN_ID.
@@ -126,9 +126,12 @@ class EcuSignals(NamedTuple):
     enable: float
 
 
-@dataclass(frozen=True)
-class EcuStepResult:
-    """Frames to send this period and the signals of the period."""
+class EcuStepResult(NamedTuple):
+    """Frames to send this period and the signals of the period.
+
+    A named tuple (immutable, cheaper to build than a frozen dataclass:
+    one is built every period).
+    """
 
     frames: list[can.Message]
     signals: EcuSignals
@@ -155,6 +158,14 @@ class RejectCounts:
 
 def _sat(v: float, lo: float, hi: float) -> float:
     return lo if v < lo else hi if v > hi else v
+
+
+# Module-level aliases of the states step() tests every period (an Enum
+# attribute lookup costs several times a global lookup).
+_INIT = EcuState.INIT
+_MAGNETISING = EcuState.MAGNETISING
+_RUN = EcuState.RUN
+_SAFE_STATE = EcuState.SAFE_STATE
 
 
 class EcuCore:
@@ -195,6 +206,7 @@ class EcuCore:
             FrameStatus.DECODE_ERROR: "decode_error",
         }
         self.rejects = RejectCounts()
+        self._e2e_errors = 0
 
         m = preset.motor
         self._k_t = m.torque_per_flux_current
@@ -242,10 +254,11 @@ class EcuCore:
         enc = cur = False
         reset_edge = False
         rx = self._rx
-        ok = self._status_ok
+        ok, ok_some_lost = self._status_ok
         for msg in frames:
             res = rx.check(msg)
-            if res.status in ok:
+            status = res.status
+            if status is ok or status is ok_some_lost:
                 name = res.name
                 v = res.values
                 if name == "EncoderFeedback":
@@ -265,9 +278,11 @@ class EcuCore:
                         reset_edge = True
                     self._reset_bit = bit
             else:
-                attr = self._count_attr.get(res.status)
+                attr = self._count_attr.get(status)
                 if attr is not None:
                     setattr(self.rejects, attr, getattr(self.rejects, attr) + 1)
+                    # cached for the frames: RejectCounts changes only here
+                    self._e2e_errors = self.rejects.e2e_errors
         # A period without a usable frame widens the counter jump the next
         # frame may make (AUTOSAR MaxDeltaCounter growth), so a dropout is
         # OK_SOME_LOST, not WRONG_SEQUENCE.
@@ -297,14 +312,17 @@ class EcuCore:
         """
         enc, cur, reset_edge = self._receive(frames)
         ia, ib, ic = self.i_abc
+        speed_meas = self.speed_meas
         i_peak = max(abs(ia), abs(ib), abs(ic))
         sup = self.safety
         prev_state = sup.state
-        state = sup.step(SafetyInputs(t, self.enable, enc, cur, self.speed_meas, i_peak, reset_edge))
+        state = sup.step_values(t, self.enable, enc, cur, speed_meas, i_peak, reset_edge)
         if sup.entered_safe:
             sup.start_ramp(self.torque_ref)
-        if prev_state is EcuState.SAFE_STATE and state is not EcuState.SAFE_STATE:
+        if prev_state is _SAFE_STATE and state is not _SAFE_STATE:
             self._restart()
+        running = state is _RUN
+        safe = state is _SAFE_STATE
 
         # Field orientation from the measured (held) currents and speed.
         obs = self.flux_observer
@@ -315,44 +333,41 @@ class EcuCore:
         # The decision of the previous period selects the orientation speed:
         # in sensor-fault mode the noisy measurement puts its noise into the
         # slip and hence into the torque (preset [foc], off by default).
-        omega_orient = self.speed_meas
+        omega_orient = speed_meas
         if self._orient_by_observer:
-            omega_hat = self.speed_observer.output1((self.speed_meas, self._obs_u_prev))
-            if self.ftc.active == 2 and state is EcuState.RUN:
+            omega_hat = self.speed_observer.output_pair(speed_meas, self._obs_u_prev)
+            if self.ftc.active == 2 and running:
                 omega_orient = omega_hat
         omega_frame = obs.update(i_sd, i_sq, omega_orient)
 
         # FDI output from the speed of t_k; its state advances with this
         # period's torque once that is known (controller/fdi.py).
-        running = state is EcuState.RUN
-        fdi_out = self.fdi.step(self.speed_meas, self.fdi_enable and running)
-        alarm = fdi_out.alarm
+        fdi = self.fdi
+        residual, level, alarm = fdi.evaluate(speed_meas, self.fdi_enable and running)
 
-        speed_ref = self.speed_ref if running or state is EcuState.SAFE_STATE else 0.0
+        speed_ref = self.speed_ref if running or safe else 0.0
         flux_ref = self.flux_ref
-        if state is EcuState.RUN or state is EcuState.MAGNETISING:
-            decision = self.ftc.step(alarm, self.mode)
-            self.reason = decision.reason
-            active = int(decision.active)
-        elif state is EcuState.SAFE_STATE:
+        ftc = self.ftc
+        if running or state is _MAGNETISING:
+            self.reason = ftc.step_reason(alarm, self.mode)
+        elif safe:
             self.reason = SwitchReason.SAFE_STATE
-            active = int(self.ftc.active)
-        else:
-            active = int(self.ftc.active)
+        active = int(ftc.active)
 
         enable = True
-        if state is EcuState.RUN or state is EcuState.MAGNETISING or (
-                state is EcuState.SAFE_STATE and not sup.ramp_done):
-            i_sd_ref = self.flux_controller.step(flux_ref, psi, self._current_max)
-            psi_eff = psi if psi > self._psi_min else self._psi_min
-            rest = self._current_max * self._current_max - i_sd_ref * i_sd_ref
-            t_avail = self._k_t * psi_eff * (rest ** 0.5 if rest > 0.0 else 0.0)
+        if running or state is _MAGNETISING or (safe and not sup.ramp_done):
+            current_max = self._current_max
+            psi_min = self._psi_min
+            k_t = self._k_t
+            i_sd_ref = self.flux_controller.step(flux_ref, psi, current_max)
+            psi_eff = psi if psi > psi_min else psi_min
+            rest = current_max * current_max - i_sd_ref * i_sd_ref
+            t_avail = k_t * psi_eff * (rest ** 0.5 if rest > 0.0 else 0.0)
             t_lim = self._torque_max if self._torque_max < t_avail else t_avail
-            torque = self.speed.step(speed_ref - self.speed_meas, t_lim, active)
-            if state is EcuState.SAFE_STATE:
+            torque = self.speed.step(speed_ref - speed_meas, t_lim, active)
+            if safe:
                 torque = sup.ramp()
-            i_sq_ref, _ = limit_torque_current(torque, i_sd_ref, psi, self._k_t,
-                                               self._current_max, self._psi_min)
+            i_sq_ref, _ = limit_torque_current(torque, i_sd_ref, psi, k_t, current_max, psi_min)
         else:
             # INIT, DISABLED, or the safe state after its ramp: pulses off and
             # controllers cleared, so a later start begins without stored state.
@@ -363,39 +378,43 @@ class EcuCore:
             self.speed.reset()
             self.flux_controller.reset()
         self.torque_ref = torque
-        self.torque_applied = self._k_t * psi * i_sq if self._fdi_estimated else torque
-        self.fdi.update(self.torque_applied)
+        torque_applied = self._k_t * psi * i_sq if self._fdi_estimated else torque
+        self.torque_applied = torque_applied
+        fdi.update(torque_applied)
         if self._orient_by_observer:
-            self.speed_observer.update((self.speed_meas, self.torque_applied))
-            self._obs_u_prev = self.torque_applied
+            self.speed_observer.update_pair(speed_meas, torque_applied)
+            self._obs_u_prev = torque_applied
 
         # Frames.
         k = self.k
         self.k = k + 1
         theta_tx = 0.0 if theta >= _THETA_WRAP else theta
-        rej = self.rejects
-        e2e = rej.e2e_errors
+        e2e = self._e2e_errors
         fault = int(sup.fault)
-        level = fdi_out.level
+        state_i = int(state)
+        alarm_f = 1.0 if alarm else 0.0
+        threshold = fdi.threshold
+        cyclic = k % STATUS_EVERY == 0
         # EcuStatus is cyclic (every STATUS_EVERY periods) and also sent in the
         # period a decision changes, so that the bus shows alarm, switch and
         # safe-state times to the control period, not to the status cycle.
-        decision = (active, alarm, int(state), fault)
-        status_due = k % STATUS_EVERY == 0 or decision != self._last_decision
+        decision = (active, alarm, state_i, fault)
+        status_due = cyclic or decision != self._last_decision
         self._last_decision = decision
         frames_out: list[can.Message] = []
         if status_due:
             frames_out.append(self._tx_status.pack({
-                "ActiveController": active, "Alarm": 1.0 if alarm else 0.0,
-                "State": int(state), "SwitchReason": int(self.reason), "FaultCode": fault,
+                "ActiveController": active, "Alarm": alarm_f,
+                "State": state_i, "SwitchReason": int(self.reason), "FaultCode": fault,
                 "ResidualLevel": _sat(level, 0.0, 65.535),
                 "E2EErrors": e2e if e2e < 65535 else 65535}, timestamp=t))
-        if k % STATUS_EVERY == 0:
+        if cyclic:
             frames_out.append(self._tx_fdi.pack({
-                "Residual": _sat(fdi_out.residual, -32.768, 32.767),
+                "Residual": _sat(residual, -32.768, 32.767),
                 "ResidualLevel": _sat(level, 0.0, 65.535),
-                "Threshold": _sat(self.fdi.threshold, 0.0, 65.535)}, timestamp=t))
+                "Threshold": _sat(threshold, 0.0, 65.535)}, timestamp=t))
         if k % DIAGNOSTICS_EVERY == 0:
+            rej = self.rejects
             frames_out.append(self._tx_diag.pack({
                 "WrongCrc": min(rej.wrong_crc, 255), "Repeated": min(rej.repeated, 255),
                 "WrongSequence": min(rej.wrong_sequence, 255),
@@ -404,19 +423,19 @@ class EcuCore:
                 "OutOfRange": min(rej.out_of_range + rej.decode_error, 255)}, timestamp=t))
 
         # the command pair goes last: on the wire DriveFrame closes the period
-        frames_out += [
-            self._tx_cmd.pack({"Enable": 1.0 if enable else 0.0, "IsdRef": i_sd_ref,
-                               "IsqRef": i_sq_ref, "Theta": theta_tx}, timestamp=t),
-            self._tx_frame.pack({"OmegaFrame": omega_frame, "TorqueRef": torque,
-                                 "FluxRef": flux_ref}, timestamp=t),
-        ]
+        enable_f = 1.0 if enable else 0.0
+        frames_out.append(self._tx_cmd.pack({"Enable": enable_f, "IsdRef": i_sd_ref,
+                                             "IsqRef": i_sq_ref, "Theta": theta_tx}, timestamp=t))
+        frames_out.append(self._tx_frame.pack({"OmegaFrame": omega_frame, "TorqueRef": torque,
+                                               "FluxRef": flux_ref}, timestamp=t))
 
+        speed = self.speed
         sig = EcuSignals(
-            t, speed_ref, self.speed_meas, torque, self.speed.k1.torque, self.speed.k2.torque,
+            t, speed_ref, speed_meas, torque, speed.k1.torque, speed.k2.torque,
             i_sd_ref, i_sq_ref, i_sd, i_sq, flux_ref, psi, theta_tx, omega_frame,
-            fdi_out.residual, level, self.fdi.threshold, 1.0 if alarm else 0.0, float(active),
-            float(int(state)), float(fault), float(int(self.reason)), self.speed.bump,
-            float(e2e), 1.0 if enable else 0.0)
+            residual, level, threshold, alarm_f, float(active),
+            float(state_i), float(fault), float(int(self.reason)), speed.bump,
+            float(e2e), enable_f)
         return EcuStepResult(frames_out, sig)
 
     def hello(self, t: float) -> can.Message:

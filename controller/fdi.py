@@ -129,23 +129,33 @@ class ResidualEvaluator:
 
     def step(self, r: float) -> float:
         """Evaluated level for the new residual sample ``r``."""
-        f = self._filter.step1((r,)) if self._filter is not None else r
+        filt = self._filter
+        if filt is not None:
+            f = filt.output_scalar(r)
+            filt.update_scalar(r)
+        else:
+            f = r
         if not self._rms:
             return abs(f)
         sq = f * f
         i = self._i
-        self._sumsq += sq - self._buf[i]
-        self._buf[i] = sq
-        self._i = i + 1 if i + 1 < self._n else 0
-        if self._count < self._n:
+        n = self._n
+        buf = self._buf
+        self._sumsq += sq - buf[i]
+        buf[i] = sq
+        self._i = i + 1 if i + 1 < n else 0
+        if self._count < n:
             self._count += 1
-        self._since_resum += 1
+        since = self._since_resum + 1
         # A running sum drifts by rounding; re-summing once per window keeps
         # it exact at O(1) amortised cost.
-        if self._since_resum >= self._n:
-            self._sumsq = math.fsum(self._buf)
-            self._since_resum = 0
-        return math.sqrt(max(self._sumsq, 0.0) / self._n)
+        if since >= n:
+            self._sumsq = math.fsum(buf)
+            since = 0
+        self._since_resum = since
+        s = self._sumsq
+        # max(s, 0.0) without the call (same result for -0.0 and NaN)
+        return math.sqrt((0.0 if s < 0.0 else s) / n)
 
     def reset(self) -> None:
         """Forget the filter state and the window."""
@@ -188,14 +198,22 @@ class Fdi:
         they can be watched) but the alarm is suppressed. Call :meth:`update`
         once the torque of this period is known.
         """
+        return FdiOutput(*self.evaluate(speed_meas, enabled))
+
+    def evaluate(self, speed_meas: float, enabled: bool = True) -> tuple[float, float, bool]:
+        """:meth:`step` as a plain ``(residual, level, alarm)`` tuple.
+
+        The core calls this every period; a plain tuple is cheaper to build
+        than :class:`FdiOutput`.
+        """
         self._y = speed_meas
-        r = self.generator.output1((speed_meas, self._u_prev))
+        r = self.generator.output_pair(speed_meas, self._u_prev)
         level = self.evaluator.step(r)
-        return FdiOutput(r, level, enabled and level >= self.threshold)
+        return r, level, enabled and level >= self.threshold
 
     def update(self, torque: float) -> None:
         """Advance the generator with the torque (N m) applied over [t_k, t_{k+1}]."""
-        self.generator.update((self._y, torque))
+        self.generator.update_pair(self._y, torque)
         self._u_prev = torque
 
     def reset(self) -> None:

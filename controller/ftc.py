@@ -46,6 +46,14 @@ class ActiveController(enum.IntEnum):
     K2 = 2
 
 
+# Module-level aliases of the members the law uses every period (an Enum
+# attribute lookup costs several times a global lookup).
+_FTC = ControllerMode.FTC
+_K1 = ActiveController.K1
+_K2 = ActiveController.K2
+_BELOW = SwitchReason.RESIDUAL_BELOW_THRESHOLD
+
+
 class FtcDecision(NamedTuple):
     """One period's decision: active controller, reason, and whether it changed this period."""
 
@@ -82,42 +90,42 @@ class SwitchingLaw:
     def step(self, alarm: bool, mode: ControllerMode = ControllerMode.FTC) -> FtcDecision:
         """Decide for this period from ``alarm`` (level >= threshold) and the bench mode."""
         before = self.active
-        if mode is not ControllerMode.FTC:
-            # The law keeps counting so that releasing the force gives a
-            # decision consistent with the alarm history.
-            self._count(alarm)
-            self.active = (ActiveController.K1 if mode is ControllerMode.FORCE_K1
-                           else ActiveController.K2)
-            return FtcDecision(self.active, SwitchReason.FORCED_BY_BENCH, self.active != before)
-        self._count(alarm)
-        if self.latched:
-            if self.clear_periods is not None and self._clear_run >= self.clear_periods:
-                self.latched = False
-                self.active = ActiveController.K1
-                return FtcDecision(self.active, SwitchReason.CLEAR_TIME_ELAPSED,
-                                   self.active != before)
-            # Latched: the decision in force is still the one the hold made.
-            self.active = ActiveController.K2
-            return FtcDecision(self.active, SwitchReason.ALARM_HOLD_ELAPSED, self.active != before)
-        if alarm:
-            if self._alarm_run > self.hold_periods:
-                self.latched = True
-                self.active = ActiveController.K2
-                return FtcDecision(self.active, SwitchReason.ALARM_HOLD_ELAPSED,
-                                   self.active != before)
-            self.active = ActiveController.K1
-            return FtcDecision(self.active, SwitchReason.RESIDUAL_ABOVE_THRESHOLD_HOLDING,
-                               self.active != before)
-        self.active = ActiveController.K1
-        return FtcDecision(self.active, SwitchReason.RESIDUAL_BELOW_THRESHOLD, self.active != before)
+        reason = self.step_reason(alarm, mode)
+        return FtcDecision(self.active, reason, self.active != before)
 
-    def _count(self, alarm: bool) -> None:
+    def step_reason(self, alarm: bool, mode: ControllerMode = ControllerMode.FTC) -> SwitchReason:
+        """:meth:`step` without the decision tuple: updates :attr:`active`, returns the reason.
+
+        The core calls this every period and reads :attr:`active` itself.
+        """
+        # The law keeps counting in a forced mode too, so that releasing the
+        # force gives a decision consistent with the alarm history.
         if alarm:
             self._alarm_run += 1
             self._clear_run = 0
         else:
             self._alarm_run = 0
             self._clear_run += 1
+        if mode is not _FTC:
+            self.active = _K1 if mode is ControllerMode.FORCE_K1 else _K2
+            return SwitchReason.FORCED_BY_BENCH
+        if self.latched:
+            if self.clear_periods is not None and self._clear_run >= self.clear_periods:
+                self.latched = False
+                self.active = _K1
+                return SwitchReason.CLEAR_TIME_ELAPSED
+            # Latched: the decision in force is still the one the hold made.
+            self.active = _K2
+            return SwitchReason.ALARM_HOLD_ELAPSED
+        if alarm:
+            if self._alarm_run > self.hold_periods:
+                self.latched = True
+                self.active = _K2
+                return SwitchReason.ALARM_HOLD_ELAPSED
+            self.active = _K1
+            return SwitchReason.RESIDUAL_ABOVE_THRESHOLD_HOLDING
+        self.active = _K1
+        return _BELOW
 
     def reset(self) -> None:
         """Back to K1, counters cleared (after leaving the safe state)."""

@@ -47,6 +47,13 @@ class FaultCode(enum.IntEnum):
     E2E_PERSISTENT = 5
 
 
+# Module-level aliases of the members the state machine tests every period
+# (an Enum attribute lookup costs several times a global lookup).
+_INIT = EcuState.INIT
+_RUN = EcuState.RUN
+_SAFE_STATE = EcuState.SAFE_STATE
+
+
 class FeedbackWatchdog:
     """Counts consecutive periods without a usable frame; times out at ``n_periods``."""
 
@@ -128,40 +135,53 @@ class SafetySupervisor:
 
     def step(self, inp: SafetyInputs) -> EcuState:
         """Advance the state machine one period and return the new state."""
-        enc_timeout = self.encoder.update(inp.encoder_ok)
-        cur_timeout = self.currents.update(inp.currents_ok)
+        return self.step_values(*inp)
+
+    def step_values(self, t: float, enable: bool, encoder_ok: bool, currents_ok: bool,
+                    speed_meas: float, i_phase_max: float, reset_edge: bool) -> EcuState:
+        """:meth:`step` with the fields of :class:`SafetyInputs` as arguments.
+
+        The core calls this every period; it saves building the tuple.
+        """
+        encoder = self.encoder
+        currents = self.currents
+        enc_timeout = encoder.update(encoder_ok)
+        cur_timeout = currents.update(currents_ok)
         self.entered_safe = False
-        if self.state is EcuState.SAFE_STATE:
-            if not inp.reset_edge:
-                return self.state
+        state = self.state
+        if state is _SAFE_STATE:
+            if not reset_edge:
+                return state
             # Reset: re-check from scratch; a fault still present trips again below.
             self.fault = FaultCode.NONE
-            self.state = EcuState.INIT
-        if self.state is EcuState.INIT:
-            if not (self.encoder.seen and self.currents.seen):
-                return self.state
-        fault = FaultCode.NONE
+            self.state = state = EcuState.INIT
+        if state is _INIT:
+            if not (encoder.seen and currents.seen):
+                return state
+        spec = self.spec
+        fault = None
         if enc_timeout:
             fault = FaultCode.ENCODER_TIMEOUT
         elif cur_timeout:
             fault = FaultCode.CURRENT_TIMEOUT
-        elif abs(inp.speed_meas) > self.spec.speed_max:
+        elif abs(speed_meas) > spec.speed_max:
             fault = FaultCode.OVERSPEED
-        elif inp.i_phase_max > self.spec.current_trip:
+        elif i_phase_max > spec.current_trip:
             fault = FaultCode.OVERCURRENT
-        if fault is not FaultCode.NONE:
+        if fault is not None:
             self.fault = fault
-            self.state = EcuState.SAFE_STATE
+            self.state = _SAFE_STATE
             self.entered_safe = True
             self.ramp_done = False
-            return self.state
-        if not inp.enable:
-            self.state = EcuState.DISABLED
-        elif inp.t < 0.0:
-            self.state = EcuState.MAGNETISING
+            return _SAFE_STATE
+        if not enable:
+            state = EcuState.DISABLED
+        elif t < 0.0:
+            state = EcuState.MAGNETISING
         else:
-            self.state = EcuState.RUN
-        return self.state
+            state = _RUN
+        self.state = state
+        return state
 
     def start_ramp(self, torque: float) -> None:
         """Latch the torque (N m) the safe-state ramp starts from."""

@@ -175,11 +175,19 @@ class DiscreteLti:
 class LtiRunner:
     """State of a :class:`DiscreteLti`, stepped with plain floats.
 
-    Splitting :meth:`output` and :meth:`update` lets a caller saturate the
+    Splitting :meth:`output1` and :meth:`update` lets a caller saturate the
     output and decide whether to update (anti-windup) without recomputing.
+
+    :meth:`output_scalar`/:meth:`update_scalar` (one input) and
+    :meth:`output_pair`/:meth:`update_pair` (two inputs) take the inputs as
+    plain floats and are unrolled for two and three states, the orders of
+    every controller and filter shipped. Each unrolled sum adds its terms in
+    the order of the generic loop (``0.0``, then ``C x`` by state, then
+    ``D u`` by input), so the results are bit-for-bit those of
+    :meth:`output1`/:meth:`update`.
     """
 
-    __slots__ = ("sys", "x", "_A", "_B", "_C", "_D", "_n", "_m")
+    __slots__ = ("sys", "x", "_A", "_B", "_C", "_D", "_n", "_m", "_c", "_d", "_ab")
 
     def __init__(self, sys: DiscreteLti) -> None:
         self.sys = sys
@@ -189,6 +197,11 @@ class LtiRunner:
         self._D = sys.Dd
         self._n = len(sys.Ad)
         self._m = len(sys.Dd[0])
+        # Flat coefficient tuples for the unrolled paths: first output row,
+        # its feed-through row, and [A | B] row by row.
+        self._c = tuple(sys.Cd[0]) if self._n else ()
+        self._d = tuple(sys.Dd[0])
+        self._ab = tuple(v for i in range(self._n) for v in sys.Ad[i] + sys.Bd[i])
         self.x = [0.0] * self._n
 
     def reset(self) -> None:
@@ -232,6 +245,78 @@ class LtiRunner:
         self.update(u)
         return y
 
+    def output_scalar(self, u0: float) -> float:
+        """:meth:`output1` of a one-input system, input as a float."""
+        n = self._n
+        if n == 3:
+            c0, c1, c2 = self._c
+            x0, x1, x2 = self.x
+            return 0.0 + c0 * x0 + c1 * x1 + c2 * x2 + self._d[0] * u0
+        if n == 2:
+            c0, c1 = self._c
+            x0, x1 = self.x
+            return 0.0 + c0 * x0 + c1 * x1 + self._d[0] * u0
+        return self.output1((u0,))
+
+    def update_scalar(self, u0: float) -> None:
+        """:meth:`update` of a one-input system, input as a float."""
+        n = self._n
+        if n == 3:
+            a00, a01, a02, b0, a10, a11, a12, b1, a20, a21, a22, b2 = self._ab
+            x0, x1, x2 = self.x
+            self.x = [0.0 + a00 * x0 + a01 * x1 + a02 * x2 + b0 * u0,
+                      0.0 + a10 * x0 + a11 * x1 + a12 * x2 + b1 * u0,
+                      0.0 + a20 * x0 + a21 * x1 + a22 * x2 + b2 * u0]
+        elif n == 2:
+            a00, a01, b0, a10, a11, b1 = self._ab
+            x0, x1 = self.x
+            self.x = [0.0 + a00 * x0 + a01 * x1 + b0 * u0,
+                      0.0 + a10 * x0 + a11 * x1 + b1 * u0]
+        else:
+            self.update((u0,))
+
+    def output_pair(self, u0: float, u1: float) -> float:
+        """:meth:`output1` of a two-input system, inputs as floats."""
+        n = self._n
+        if n == 3:
+            c0, c1, c2 = self._c
+            d0, d1 = self._d
+            x0, x1, x2 = self.x
+            return 0.0 + c0 * x0 + c1 * x1 + c2 * x2 + d0 * u0 + d1 * u1
+        if n == 2:
+            c0, c1 = self._c
+            d0, d1 = self._d
+            x0, x1 = self.x
+            return 0.0 + c0 * x0 + c1 * x1 + d0 * u0 + d1 * u1
+        return self.output1((u0, u1))
+
+    def update_pair(self, u0: float, u1: float) -> None:
+        """:meth:`update` of a two-input system, inputs as floats."""
+        n = self._n
+        if n == 3:
+            (a00, a01, a02, b00, b01, a10, a11, a12, b10, b11,
+             a20, a21, a22, b20, b21) = self._ab
+            x0, x1, x2 = self.x
+            self.x = [0.0 + a00 * x0 + a01 * x1 + a02 * x2 + b00 * u0 + b01 * u1,
+                      0.0 + a10 * x0 + a11 * x1 + a12 * x2 + b10 * u0 + b11 * u1,
+                      0.0 + a20 * x0 + a21 * x1 + a22 * x2 + b20 * u0 + b21 * u1]
+        elif n == 2:
+            a00, a01, b00, b01, a10, a11, b10, b11 = self._ab
+            x0, x1 = self.x
+            self.x = [0.0 + a00 * x0 + a01 * x1 + b00 * u0 + b01 * u1,
+                      0.0 + a10 * x0 + a11 * x1 + b10 * u0 + b11 * u1]
+        else:
+            self.update((u0, u1))
+
+    def add_scaled(self, gain: Sequence[float], k: float) -> None:
+        """``x += gain * k`` element by element (the tracking correction)."""
+        if self._n == 3:
+            x0, x1, x2 = self.x
+            g0, g1, g2 = gain
+            self.x = [x0 + g0 * k, x1 + g1 * k, x2 + g2 * k]
+        else:
+            self.x = [x + g * k for x, g in zip(self.x, gain)]
+
 
 class SpeedController:
     """One discretised speed controller with a torque limit and clamping anti-windup.
@@ -257,8 +342,8 @@ class SpeedController:
 
     def step(self, e: float, torque_limit: float) -> float:
         """Compute the limited torque (N·m) for speed error ``e`` (rad/s) and update."""
-        u = (e,)
-        y = self.runner.output1(u)
+        runner = self.runner
+        y = runner.output_scalar(e)
         lim = torque_limit
         if y > lim:
             ys = lim
@@ -267,15 +352,15 @@ class SpeedController:
         else:
             ys = y
         if ys != y and self.anti_windup:
-            old = self.runner.x
-            self.runner.update(u)
-            y_next = self.runner.output1(u)
+            old = runner.x
+            runner.update_scalar(e)
+            y_next = runner.output_scalar(e)
             # Hold the state only if it would drive the output deeper into
             # saturation; recovering motion is always allowed.
             if (y > lim and y_next > y) or (y < -lim and y_next < y):
-                self.runner.x = old
+                runner.x = old
         else:
-            self.runner.update(u)
+            runner.update_scalar(e)
         self.torque_unsat = y
         self.torque = ys
         return ys
@@ -308,7 +393,7 @@ class SpeedControllerPair:
     state-space controller).
     """
 
-    __slots__ = ("k1", "k2", "active", "bump", "_gain")
+    __slots__ = ("k1", "k2", "active", "bump", "_gain", "_gain1", "_gain2")
 
     def __init__(self, k1: DiscreteLti, k2: DiscreteLti, anti_windup: bool = True,
                  tracking_bandwidth: float = 0.0) -> None:
@@ -320,21 +405,30 @@ class SpeedControllerPair:
         if tracking_bandwidth > 0.0:
             self._gain = (tracking_gain(k1, tracking_bandwidth),
                           tracking_gain(k2, tracking_bandwidth))
+        # unpacked once: step() reads them every period
+        self._gain1, self._gain2 = self._gain if self._gain is not None else (None, None)
 
     def step(self, e: float, torque_limit: float, active: int) -> float:
         """Run both controllers on ``e`` (rad/s); return the torque of ``active`` (1|2)."""
-        t1 = self.k1.step(e, torque_limit)
-        t2 = self.k2.step(e, torque_limit)
+        k1 = self.k1
+        k2 = self.k2
+        t1 = k1.step(e, torque_limit)
+        t2 = k2.step(e, torque_limit)
         if active != self.active:
             self.bump = (t2 - t1) if active == 2 else (t1 - t2)
             self.active = active
-        applied = t1 if active == 1 else t2
-        if self._gain is not None:
-            idle, gain = (self.k2, self._gain[1]) if active == 1 else (self.k1, self._gain[0])
+        if active == 1:
+            applied = t1
+            idle = k2
+            gain = self._gain2
+        else:
+            applied = t2
+            idle = k1
+            gain = self._gain1
+        if gain is not None:
             # the idle controller's update already ran; add the observer term
             # with the output it gave this period (its unsaturated output)
-            err = applied - idle.torque_unsat
-            idle.runner.x = [x + g * err for x, g in zip(idle.runner.x, gain)]
+            idle.runner.add_scaled(gain, applied - idle.torque_unsat)
         return applied
 
     def reset(self) -> None:

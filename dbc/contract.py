@@ -32,7 +32,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import can
 import cantools
@@ -80,6 +80,16 @@ class FrameStatus(enum.Enum):
 
 
 _USABLE = frozenset((FrameStatus.OK, FrameStatus.OK_SOME_LOST))
+# Module-level aliases of the statuses the check path returns per frame (an
+# Enum attribute lookup costs several times a global lookup).
+_OK = FrameStatus.OK
+_OK_SOME_LOST = FrameStatus.OK_SOME_LOST
+_REPEATED = FrameStatus.REPEATED
+_WRONG_SEQUENCE = FrameStatus.WRONG_SEQUENCE
+_OUT_OF_RANGE = FrameStatus.OUT_OF_RANGE
+# The alive-counter bits (8..11) of a protected payload read as one
+# little-endian int, cleared by this mask before the counter is written.
+_NOT_COUNTER = ~0xF00
 _P01_TO_STATUS = {
     P01Status.INITIAL: FrameStatus.OK,
     P01Status.OK: FrameStatus.OK,
@@ -90,9 +100,11 @@ _P01_TO_STATUS = {
 }
 
 
-@dataclass(frozen=True, slots=True)
-class CheckResult:
+class CheckResult(NamedTuple):
     """Outcome of checking one received frame (or one period without it).
+
+    A named tuple (immutable): building one is a fraction of the cost of a
+    frozen dataclass, and one is built per received frame.
 
     Attributes
     ----------
@@ -539,6 +551,10 @@ class Transmitter:
         self._arbitration_id = codec.spec.frame_id
         self._is_extended = codec.spec.is_extended_id
         self._length = codec.spec.length
+        self._pack_table = codec.pack_table
+        self._shift = codec.shift_codec
+        self._default_word = codec.default_word
+        self._crc_start = codec.crc_start
         self.name = codec.spec.name
         self.clamped = 0
         self._next = 0
@@ -559,11 +575,46 @@ class Transmitter:
 
     def pack_data(self, values: Mapping[str, float], counter: int | None = None) -> bytearray:
         """Payload bytes of :meth:`pack` (same rules), without a ``can.Message``."""
+        if not self._shift:
+            return self._pack_data_cantools(values, counter)
+        # Shift codec (every message of drive.dbc): the payload is one
+        # little-endian int; this loop runs per signal of every sent frame.
+        table = self._pack_table
+        word = self._default_word
+        for short, value in values.items():
+            try:
+                _, scale, offset, lo, hi, start, mask, clear = table[short]
+            except KeyError:
+                raise EncodeError(self._unknown(short)) from None
+            r = (value - offset) / scale
+            if r < lo:
+                r = lo
+                self.clamped += 1
+            elif r > hi:
+                r = hi
+                self.clamped += 1
+            elif r != r:  # NaN: no nearer limit to clamp to
+                raise EncodeError(f"{self.name}.{short}: value is NaN")
+            word = (word & clear) | ((round(r) & mask) << start)
+        if self._crc_start < 0:
+            if counter is not None:
+                raise EncodeError(f"{self.name} has no alive counter (not E2E protected)")
+            return bytearray(word.to_bytes(self._length, "little"))
+        counter = self._take_counter(counter)
+        raw = ((word & _NOT_COUNTER) | (counter << 8)).to_bytes(self._length, "little")
+        crc = self._crc_start
+        table_crc = CRC8_TABLE
+        for byte in raw[1:]:
+            crc = table_crc[crc ^ byte]
+        data = bytearray(raw)
+        data[0] = crc
+        return data
+
+    def _pack_data_cantools(self, values: Mapping[str, float], counter: int | None) -> bytearray:
+        """:meth:`pack_data` of a message cantools' codec packs (big-endian or multiplexed)."""
         codec = self._codec
         table = codec.pack_table
-        shift = codec.shift_codec
-        word = codec.default_word
-        raw = None if shift else dict(codec.raw_defaults)
+        raw = dict(codec.raw_defaults)
         for short, value in values.items():
             try:
                 full, scale, offset, lo, hi, start, mask, clear = table[short]
@@ -578,20 +629,23 @@ class Transmitter:
                 self.clamped += 1
             elif r != r:  # NaN: no nearer limit to clamp to
                 raise EncodeError(f"{self.name}.{short}: value is NaN")
-            if shift:
-                word = (word & clear) | ((round(r) & mask) << start)
-            else:
-                raw[full] = round(r)
-        if codec.crc_start >= 0:
-            return self._protect(word, raw, counter)
-        if counter is not None:
-            raise EncodeError(f"{self.name} has no alive counter (not E2E protected)")
-        if shift:
-            return bytearray(word.to_bytes(self._length, "little"))
-        return bytearray(self._encode(raw, scaling=False, strict=False))
+            raw[full] = round(r)
+        if codec.crc_start < 0:
+            if counter is not None:
+                raise EncodeError(f"{self.name} has no alive counter (not E2E protected)")
+            return bytearray(self._encode(raw, scaling=False, strict=False))
+        counter = self._take_counter(counter)
+        data = bytearray(self._encode(raw, scaling=False, strict=False))
+        data[1] = (data[1] & 0xF0) | counter
+        crc = codec.crc_start
+        table_crc = CRC8_TABLE
+        for i in range(1, self._length):
+            crc = table_crc[crc ^ data[i]]
+        data[0] = crc
+        return data
 
-    def _protect(self, word: int, raw: dict[str, int] | None, counter: int | None) -> bytearray:
-        codec = self._codec
+    def _take_counter(self, counter: int | None) -> int:
+        """The alive counter of the frame being packed (the next one, or the forced one)."""
         if counter is None:
             counter = self._next
             # Only the internal sequence advances the internal counter; a
@@ -601,17 +655,7 @@ class Transmitter:
         elif not 0 <= counter <= 15:
             raise EncodeError(f"{self.name}: forced counter must be 0..15, got {counter}")
         self._last = counter
-        if raw is None:
-            data = bytearray(word.to_bytes(self._length, "little"))
-        else:
-            data = bytearray(self._encode(raw, scaling=False, strict=False))
-        data[1] = (data[1] & 0xF0) | counter
-        crc = codec.crc_start
-        table_crc = CRC8_TABLE
-        for i in range(1, self._length):
-            crc = table_crc[crc ^ data[i]]
-        data[0] = crc
-        return data
+        return counter
 
     def pack(
         self,
@@ -660,6 +704,21 @@ class Transmitter:
         return f"{self.name} has no signal {short!r} (have: {', '.join(codec.pack_table)})"
 
 
+def _check_rows(codec: _Codec) -> tuple[tuple, ...]:
+    """``codec.unpack_table`` rows with a flag ``free`` appended.
+
+    ``free`` is True when every raw value the bit field can hold is inside
+    [raw_min, raw_max] and the signal has no value table: such a signal
+    cannot be out of range, and :meth:`Receiver.check` skips its test.
+    """
+    rows = []
+    for row in codec.unpack_table:
+        lo, hi, choices, mask, sign = row[3], row[4], row[5], row[7], row[8]
+        bit_lo, bit_hi = (-sign, sign - 1) if sign else (0, mask)
+        rows.append(row + (not choices and lo <= bit_lo and hi >= bit_hi,))
+    return tuple(rows)
+
+
 class Receiver:
     """E2E Profile 1 check state per message; :meth:`check` never raises.
 
@@ -674,12 +733,14 @@ class Receiver:
         if not 1 <= max_delta_counter <= COUNTER_MAX:
             raise ValueError(f"max_delta_counter must be 1..14, got {max_delta_counter}")
         self.max_delta_counter = max_delta_counter
-        # id key -> (codec, state); state is None for unprotected messages.
-        self._by_id: dict[int, tuple[_Codec, P01CheckState | None]] = {}
+        # id key -> (codec, state, check rows); state is None for unprotected
+        # messages, see _check_rows for the rows.
+        self._by_id: dict[int, tuple[_Codec, P01CheckState | None, tuple]] = {}
         self._states: dict[str, P01CheckState | None] = {}
         for codec in codecs:
             state = P01CheckState(max_delta_counter) if codec.crc_start >= 0 else None
-            self._by_id[_id_key(codec.spec.frame_id, codec.spec.is_extended_id)] = (codec, state)
+            self._by_id[_id_key(codec.spec.frame_id, codec.spec.is_extended_id)] = (
+                codec, state, _check_rows(codec))
             self._states[codec.spec.name] = state
         self.counts: dict[FrameStatus, int] = {s: 0 for s in FrameStatus}
 
@@ -708,36 +769,38 @@ class Receiver:
                 kind = "extended" if msg.is_extended_id else "standard"
                 return self._result(None, FrameStatus.UNKNOWN_ID, ts,
                                     f"{kind} identifier 0x{msg.arbitration_id:X} not received here")
-            codec, state = entry
-            name = codec.spec.name
+            codec, state, rows = entry
+            spec = codec.spec
+            name = spec.name
             data = bytes(msg.data)
-            length = codec.spec.length
+            length = spec.length
             if len(data) != length:
                 return self._result(name, FrameStatus.WRONG_LENGTH, ts,
                                     f"{len(data)} data bytes instead of {length}")
-            status = FrameStatus.OK
+            status = _OK
             detail = ""
             if state is not None:
                 crc = codec.crc_start
                 table = CRC8_TABLE
-                for i in range(1, length):
-                    crc = table[crc ^ data[i]]
+                for byte in data[1:]:
+                    crc = table[crc ^ byte]
                 if crc != data[0]:
                     return self._result(name, FrameStatus.WRONG_CRC, ts,
                                         f"CRC 0x{data[0]:02X}, expected 0x{crc:02X}")
                 counter = data[1] & 0x0F
                 if counter > COUNTER_MAX:
-                    return self._result(name, FrameStatus.OUT_OF_RANGE, ts,
+                    return self._result(name, _OUT_OF_RANGE, ts,
                                         f"alive counter {counter} (valid 0..14)")
                 p01, delta = state.update(counter)
                 status = _P01_TO_STATUS[p01]
-                if status is FrameStatus.OK_SOME_LOST:
-                    detail = f"counter {counter}: {delta - 1} frame(s) lost"
-                elif status is FrameStatus.REPEATED:
-                    return self._result(name, status, ts, f"counter {counter} repeated")
-                elif status is FrameStatus.WRONG_SEQUENCE:
-                    return self._result(name, status, ts,
-                                        f"counter {counter} jumped by {delta} (resynchronised)")
+                if status is not _OK:
+                    if status is _OK_SOME_LOST:
+                        detail = f"counter {counter}: {delta - 1} frame(s) lost"
+                    elif status is _REPEATED:
+                        return self._result(name, status, ts, f"counter {counter} repeated")
+                    elif status is _WRONG_SEQUENCE:
+                        return self._result(name, status, ts,
+                                            f"counter {counter} jumped by {delta} (resynchronised)")
                 elif p01 is P01Status.INITIAL:
                     detail = "initial"
             values = {}
@@ -745,11 +808,11 @@ class Receiver:
             if codec.shift_codec:
                 # fused unpack + range check: this is the per-frame hot path
                 word = int.from_bytes(data, "little")
-                for short, k, o, lo, hi, choices, start, mask, sign in codec.unpack_table:
+                for short, k, o, lo, hi, choices, start, mask, sign, free in rows:
                     r = (word >> start) & mask
                     if sign and r & sign:
                         r -= mask + 1
-                    if r < lo or r > hi or (choices and r not in choices):
+                    if not free and (r < lo or r > hi or (choices and r not in choices)):
                         bad = bad or f"{short} raw {r} outside [{lo}, {hi}] or its value table"
                     values[short] = r * k + o
             else:
@@ -759,8 +822,11 @@ class Receiver:
                         bad = bad or f"{short} raw {r} outside [{lo}, {hi}] or its value table"
                     values[short] = r * k + o
             if bad is not None:
-                return self._result(name, FrameStatus.OUT_OF_RANGE, ts, bad, values)
-            return self._result(name, status, ts, detail, values)
+                status = _OUT_OF_RANGE
+                detail = bad
+            # _result inlined: this is the return of every frame received
+            self.counts[status] += 1
+            return CheckResult(name, status, values, ts, detail)
         except Exception as exc:  # the receive loop must never see an exception
             return self._result(None, FrameStatus.DECODE_ERROR, 0.0, f"{type(exc).__name__}: {exc}")
 

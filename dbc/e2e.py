@@ -161,6 +161,19 @@ class P01Status(enum.Enum):
     WRONG_SEQUENCE = "wrong_sequence"
     NO_NEW_DATA = "no_new_data"
 
+    # Members are singletons, so identity hashing is correct; Enum's own
+    # __hash__ is Python code, and the receiver maps a status per frame.
+    __hash__ = object.__hash__
+
+
+# Module-level aliases of the statuses P01CheckState.update returns per frame
+# (an Enum attribute lookup costs several times a global lookup).
+_INITIAL = P01Status.INITIAL
+_OK = P01Status.OK
+_OK_SOME_LOST = P01Status.OK_SOME_LOST
+_REPEATED = P01Status.REPEATED
+_WRONG_SEQUENCE = P01Status.WRONG_SEQUENCE
+
 
 @dataclass(slots=True)
 class P01CheckState:
@@ -212,20 +225,20 @@ class P01CheckState:
         if last < 0:
             self.last_counter = counter
             self.missed_periods = 0
-            return P01Status.INITIAL, 0
+            return _INITIAL, 0
         delta = (counter - last) % COUNTER_MODULUS
         if delta == 0:
-            return P01Status.REPEATED, 0
+            return _REPEATED, 0
         allowed = self.max_delta_counter + self.missed_periods
         if allowed > COUNTER_MAX:
             allowed = COUNTER_MAX
         self.last_counter = counter
         self.missed_periods = 0
         if delta == 1:
-            return P01Status.OK, 1
+            return _OK, 1
         if delta <= allowed:
-            return P01Status.OK_SOME_LOST, delta
-        return P01Status.WRONG_SEQUENCE, delta
+            return _OK_SOME_LOST, delta
+        return _WRONG_SEQUENCE, delta
 
     def no_new_data(self) -> P01Status:
         """Record one period in which no frame of this message arrived."""
