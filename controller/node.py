@@ -102,14 +102,19 @@ def run_lockstep(core, bus, t0: float, Ts: float, stop, rows: list, max_periods:
         if len(msg.data) < 4:
             continue  # a malformed marker cannot close a period
         k = int.from_bytes(bytes(msg.data[:4]), "little")
-        result = core.step(t0 + k * Ts, pending)
+        _step(core, bus, t0 + k * Ts, k, pending, rows)
         pending = []
-        for f in result.frames:
-            bus.send(f)
-        rows.append((k, result.signals))
         n += 1
         if max_periods is not None and n >= max_periods:
             return
+
+
+def _step(core, bus, t: float, k: int, frames: list, rows: list) -> None:
+    """One core step of period *k* at *t*: answer on the bus, keep the signals."""
+    result = core.step(t, frames)
+    for f in result.frames:
+        bus.send(f)
+    rows.append((k, result.signals))
 
 
 def run_realtime(core, bus, t0: float, Ts: float, stop, rows: list, max_periods: int | None,
@@ -132,11 +137,8 @@ def run_realtime(core, bus, t0: float, Ts: float, stop, rows: list, max_periods:
         if now - last > 2.0 * Ts:
             overruns += 1
         last = now
-        result = core.step(t0 + k * Ts, pending)
+        _step(core, bus, t0 + k * Ts, k, pending, rows)
         pending = []
-        for f in result.frames:
-            bus.send(f)
-        rows.append((k, result.signals))
         k += 1
         if max_periods is not None and k >= max_periods:
             break
