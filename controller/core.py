@@ -434,7 +434,7 @@ class EcuCore:
             t, speed_ref, speed_meas, torque, speed.k1.torque, speed.k2.torque,
             i_sd_ref, i_sq_ref, i_sd, i_sq, flux_ref, psi, theta_tx, omega_frame,
             residual, level, threshold, alarm_f, float(active),
-            float(state_i), float(fault), float(int(self.reason)), speed.bump,
+            float(state_i), float(fault), float(self.reason), speed.bump,
             float(e2e), enable_f)
         return EcuStepResult(frames_out, sig)
 

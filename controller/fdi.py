@@ -130,11 +130,7 @@ class ResidualEvaluator:
     def step(self, r: float) -> float:
         """Evaluated level for the new residual sample ``r``."""
         filt = self._filter
-        if filt is not None:
-            f = filt.output_scalar(r)
-            filt.update_scalar(r)
-        else:
-            f = r
+        f = filt.step_scalar(r) if filt is not None else r
         if not self._rms:
             return abs(f)
         sq = f * f

@@ -275,6 +275,20 @@ class LtiRunner:
         else:
             self.update((u0,))
 
+    def step_scalar(self, u0: float) -> float:
+        """:meth:`output_scalar` then :meth:`update_scalar` in one call; returns the output."""
+        if self._n == 3:
+            c0, c1, c2 = self._c
+            a00, a01, a02, b0, a10, a11, a12, b1, a20, a21, a22, b2 = self._ab
+            x0, x1, x2 = self.x
+            self.x = [0.0 + a00 * x0 + a01 * x1 + a02 * x2 + b0 * u0,
+                      0.0 + a10 * x0 + a11 * x1 + a12 * x2 + b1 * u0,
+                      0.0 + a20 * x0 + a21 * x1 + a22 * x2 + b2 * u0]
+            return 0.0 + c0 * x0 + c1 * x1 + c2 * x2 + self._d[0] * u0
+        y = self.output_scalar(u0)
+        self.update_scalar(u0)
+        return y
+
     def output_pair(self, u0: float, u1: float) -> float:
         """:meth:`output1` of a two-input system, inputs as floats."""
         n = self._n
@@ -343,7 +357,10 @@ class SpeedController:
     def step(self, e: float, torque_limit: float) -> float:
         """Compute the limited torque (N·m) for speed error ``e`` (rad/s) and update."""
         runner = self.runner
-        y = runner.output_scalar(e)
+        old = runner.x
+        # output and update in one call; the update is undone below if the
+        # anti-windup holds the state (step_scalar replaces x, never mutates it)
+        y = runner.step_scalar(e)
         lim = torque_limit
         if y > lim:
             ys = lim
@@ -352,15 +369,11 @@ class SpeedController:
         else:
             ys = y
         if ys != y and self.anti_windup:
-            old = runner.x
-            runner.update_scalar(e)
             y_next = runner.output_scalar(e)
             # Hold the state only if it would drive the output deeper into
             # saturation; recovering motion is always allowed.
             if (y > lim and y_next > y) or (y < -lim and y_next < y):
                 runner.x = old
-        else:
-            runner.update_scalar(e)
         self.torque_unsat = y
         self.torque = ys
         return ys

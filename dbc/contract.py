@@ -587,14 +587,11 @@ class Transmitter:
             except KeyError:
                 raise EncodeError(self._unknown(short)) from None
             r = (value - offset) / scale
-            if r < lo:
-                r = lo
+            if not lo <= r <= hi:  # one test on the common path
+                if r != r:  # NaN: no nearer limit to clamp to
+                    raise EncodeError(f"{self.name}.{short}: value is NaN")
+                r = lo if r < lo else hi
                 self.clamped += 1
-            elif r > hi:
-                r = hi
-                self.clamped += 1
-            elif r != r:  # NaN: no nearer limit to clamp to
-                raise EncodeError(f"{self.name}.{short}: value is NaN")
             word = (word & clear) | ((round(r) & mask) << start)
         if self._crc_start < 0:
             if counter is not None:
@@ -688,14 +685,11 @@ class Transmitter:
             Unknown signal name, NaN value, a counter outside 0..15, or a
             counter for an unprotected message.
         """
-        data = self.pack_data(values, counter)
-        return can.Message(
-            timestamp=timestamp,
-            arbitration_id=self._arbitration_id,
-            is_extended_id=self._is_extended,
-            dlc=self._length,
-            data=data,
-        )
+        # Positional arguments (timestamp, arbitration_id, is_extended_id,
+        # is_remote_frame, is_error_frame, channel, dlc, data): python-can's
+        # constructor costs half as much called so, and it runs per frame.
+        return can.Message(timestamp, self._arbitration_id, self._is_extended, False, False, None,
+                           self._length, self.pack_data(values, counter))
 
     def _unknown(self, short: str) -> str:
         codec = self._codec
@@ -824,9 +818,10 @@ class Receiver:
             if bad is not None:
                 status = _OUT_OF_RANGE
                 detail = bad
-            # _result inlined: this is the return of every frame received
+            # _result inlined, and _make skips the keyword-capable __new__:
+            # this is the return of every frame received
             self.counts[status] += 1
-            return CheckResult(name, status, values, ts, detail)
+            return CheckResult._make((name, status, values, ts, detail))
         except Exception as exc:  # the receive loop must never see an exception
             return self._result(None, FrameStatus.DECODE_ERROR, 0.0, f"{type(exc).__name__}: {exc}")
 

@@ -110,3 +110,36 @@ def test_tracking_makes_the_switch_bumpless_for_integrating_controllers():
 
     assert bump(0.0) > 10.0      # the idle K2 sat near zero: a 30 N·m class step
     assert bump(20.0) < 0.05 * bump(0.0)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 3, 4])
+@pytest.mark.parametrize("m", [1, 2])
+def test_unrolled_runner_paths_are_bit_identical_to_the_generic_loop(n, m):
+    # The float-argument paths are unrolled for 2 and 3 states; they must add
+    # in the generic loop's order, so every output and state is the same bits.
+    rng = np.random.default_rng(10 * n + m)
+    sys = DiscreteLti(
+        tuple(tuple(rng.normal(scale=0.5, size=n)) for _ in range(n)),
+        tuple(tuple(rng.normal(size=m)) for _ in range(n)),
+        (tuple(rng.normal(size=n)),) if n else (),
+        (tuple(rng.normal(size=m)),), 1e-3, Discretisation.TUSTIN)
+    generic = LtiRunner(sys)
+    fast = LtiRunner(sys)
+    fused = LtiRunner(sys)
+    gain = tuple(rng.normal(size=n))
+    for u in rng.normal(scale=100.0, size=(200, m)):
+        u = tuple(float(v) for v in u)
+        if m == 1:
+            y = fast.output_scalar(u[0])
+            fast.update_scalar(u[0])
+            assert fused.step_scalar(u[0]) == y
+        else:
+            y = fast.output_pair(*u)
+            fast.update_pair(*u)
+            fused.step1(u)
+        assert y == generic.step1(u)
+        for r in (fast, fused):
+            r.add_scaled(gain, u[0])
+        generic.x = [x + g * u[0] for x, g in zip(generic.x, gain)]
+        assert fast.x == generic.x
+        assert fused.x == generic.x
