@@ -285,6 +285,13 @@ class LtiRunner:
                       0.0 + a10 * x0 + a11 * x1 + a12 * x2 + b1 * u0,
                       0.0 + a20 * x0 + a21 * x1 + a22 * x2 + b2 * u0]
             return 0.0 + c0 * x0 + c1 * x1 + c2 * x2 + self._d[0] * u0
+        if self._n == 2:
+            c0, c1 = self._c
+            a00, a01, b0, a10, a11, b1 = self._ab
+            x0, x1 = self.x
+            self.x = [0.0 + a00 * x0 + a01 * x1 + b0 * u0,
+                      0.0 + a10 * x0 + a11 * x1 + b1 * u0]
+            return 0.0 + c0 * x0 + c1 * x1 + self._d[0] * u0
         y = self.output_scalar(u0)
         self.update_scalar(u0)
         return y
