@@ -95,6 +95,23 @@ class LockstepVirtualBus(VirtualBus):
         fast = queue.SimpleQueue()
         self.channel[self.channel.index(self.queue)] = fast
         self.queue = fast
+        self._empty = queue.Empty
+
+    def drain(self) -> list[can.Message]:
+        """Every frame waiting now, oldest first, without blocking.
+
+        The in-process ECU takes its whole period's input at once; one
+        ``recv(0)`` per frame costs the receive-path bookkeeping of
+        ``BusABC.recv`` each time (no filters are set on these buses).
+        """
+        self._check_if_open()
+        get = self.queue.get_nowait
+        out = []
+        try:
+            while True:
+                out.append(get())
+        except self._empty:
+            return out
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._check_if_open()
@@ -127,8 +144,7 @@ class InProcessEcu:
         self.signals: list[tuple] = []
 
     def service(self) -> None:
-        recv = self.bus.recv
-        while (msg := recv(0.0)) is not None:
+        for msg in self.bus.drain():
             if msg.arbitration_id != self._sync_id:
                 self._pending.append(msg)
                 continue
