@@ -83,10 +83,6 @@ __all__ = [
     "Scenario",
     "Setpoints",
     "SpeedChange",
-    "LoadStep",
-    "LoadRamp",
-    "LoadSpeedProportional",
-    "LoadTable",
     "ParameterChange",
     "Intermittent",
     "Fault",
@@ -182,76 +178,8 @@ class Setpoints:
         return value
 
 
-@dataclass(frozen=True)
-class LoadStep:
-    """Load torque *torque* (N·m) added from *t* (s) on."""
-
-    t: float
-    torque: float
-
-
-@dataclass(frozen=True)
-class LoadRamp:
-    """Load torque rising linearly from 0 at *t_start* to *torque* (N·m) at *t_end* (s), then held."""
-
-    t_start: float
-    t_end: float
-    torque: float
-
-
-@dataclass(frozen=True)
-class LoadSpeedProportional:
-    """Load torque *coefficient* · omega (N·m·s/rad · rad/s) from *t* (s) on (fan, friction)."""
-
-    coefficient: float
-    t: float
-
-
-@dataclass(frozen=True)
-class LoadTable:
-    """Load torque interpolated linearly in time, held at the ends.
-
-    Attributes
-    ----------
-    t : tuple of float
-        Strictly increasing times, s.
-    torque : tuple of float
-        Torque at those times, N·m.
-    """
-
-    t: tuple[float, ...]
-    torque: tuple[float, ...]
-
-
-LoadPart = LoadStep | LoadRamp | LoadSpeedProportional | LoadTable
-
-
-def load_torque(parts: tuple[LoadPart, ...], t: float, omega: float) -> float:
-    """Sum of the load parts at time *t* (s) and speed *omega* (rad/s), N·m.
-
-    A reference for tests and reports; the plant uses ``emulator.load``.
-    """
-    total = 0.0
-    for part in parts:
-        if isinstance(part, LoadStep):
-            total += part.torque if t >= part.t else 0.0
-        elif isinstance(part, LoadRamp):
-            x = (t - part.t_start) / (part.t_end - part.t_start)
-            total += part.torque * min(max(x, 0.0), 1.0)
-        elif isinstance(part, LoadSpeedProportional):
-            total += part.coefficient * omega if t >= part.t else 0.0
-        else:
-            total += _interp(t, part.t, part.torque)
-    return total
-
-
-def _interp(t: float, xs: tuple[float, ...], ys: tuple[float, ...]) -> float:
-    if t <= xs[0]:
-        return ys[0]
-    for x0, x1, y0, y1 in zip(xs, xs[1:], ys, ys[1:]):
-        if t <= x1:
-            return y0 + (y1 - y0) * (t - x0) / (x1 - x0)
-    return ys[-1]
+#: the load parts a scenario can name: the load model's own blocks (emulator/load.py)
+LoadPart = Any
 
 
 @dataclass(frozen=True)
@@ -405,8 +333,8 @@ class Scenario:
         every other field at its default.
     setpoints : Setpoints
         Bench set-points.
-    load : tuple of LoadPart
-        Load parts, summed.
+    load : tuple of emulator.load.LoadProfile
+        Load parts (``Step``, ``Ramp``, ``SpeedProportional``, ``Table``), summed.
     parameter_changes : tuple of ParameterChange
         In time order.
     faults : tuple of Fault
@@ -439,8 +367,8 @@ class Scenario:
         return k * self.control_period - self.premagnetisation
 
     def load_torque(self, t: float, omega: float) -> float:
-        """Load torque at time *t* (s) and speed *omega* (rad/s), N·m (reference)."""
-        return load_torque(self.load, t, omega)
+        """Load torque at time *t* (s) and speed *omega* (rad/s), N·m."""
+        return self.load_profile().torque(t, omega)
 
     def mechanics_at(self, t: float) -> tuple[float, float]:
         """Rotor ``(j, f_v)`` at time *t* (s): kg·m², N·m·s/rad."""
@@ -452,7 +380,7 @@ class Scenario:
 
     def load_profile(self) -> Any:
         """The load as an ``emulator.load.LoadProfile`` (a ``LoadSum``) for the plant."""
-        return _build_load_profile(importlib.import_module("emulator.load"), self.load)
+        return importlib.import_module("emulator.load").LoadSum(tuple(self.load))
 
     def mechanics_changes(self) -> tuple[Any, ...]:
         """The parameter changes as ``emulator.plant.MechanicsChange`` (absolute J, f_v)."""
@@ -507,23 +435,24 @@ class Scenario:
             events.append(
                 Event(ch.t, "speed_ref", f"speed reference {_rpm(ch.speed_ref)} rpm ({how})")
             )
+        load = importlib.import_module("emulator.load")
         for part in self.load:
-            if isinstance(part, LoadStep):
-                events.append(Event(part.t, "load", f"load step {part.torque:+.4g} N·m"))
-            elif isinstance(part, LoadRamp):
+            if isinstance(part, load.Step):
+                events.append(Event(part.time, "load", f"load step {part.final:+.4g} N·m"))
+            elif isinstance(part, load.Ramp):
                 events.append(
                     Event(part.t_start, "load",
-                          f"load ramp to {part.torque:+.4g} N·m at {part.t_end:g} s")
+                          f"load ramp to {part.torque_end:+.4g} N·m at {part.t_end:g} s")
                 )
-            elif isinstance(part, LoadSpeedProportional):
+            elif isinstance(part, load.SpeedProportional):
                 events.append(
-                    Event(part.t, "load",
-                          f"speed-proportional load {part.coefficient:g} N·m·s/rad")
+                    Event(part.t_start, "load",
+                          f"speed-proportional load {part.k:g} N·m·s/rad")
                 )
             else:
                 events.append(
-                    Event(part.t[0], "load",
-                          f"load table, {len(part.t)} points to {part.t[-1]:g} s")
+                    Event(part.times[0], "load",
+                          f"load table, {len(part.times)} points to {part.times[-1]:g} s")
                 )
         for change in self.parameter_changes:
             events.append(
@@ -957,21 +886,25 @@ class _Parser:
         )
 
     def load_part(self, tbl: dict[str, Any], p: str) -> LoadPart:
+        """One ``[[load]]`` entry as the load model's block (emulator/load.py)."""
+        load = importlib.import_module("emulator.load")
         kind = self.string(tbl, "kind", p)
         if kind == "step":
-            part: LoadPart = LoadStep(t=self.time(tbl, "t", p), torque=self.number(tbl, "torque", p))
+            part: LoadPart = load.Step(time=self.time(tbl, "t", p),
+                                       final=self.number(tbl, "torque", p), initial=0.0)
             allowed: tuple[str, ...] = ("kind", "t", "torque")
         elif kind == "ramp":
             t0 = self.time(tbl, "t_start", p)
             t1 = self.time(tbl, "t_end", p)
             if t1 <= t0:
                 raise self.error(_join(p, "t_end"), f"must be after t_start ({t0:g} s), not {t1:g}")
-            part = LoadRamp(t_start=t0, t_end=t1, torque=self.number(tbl, "torque", p))
+            part = load.Ramp(t_start=t0, t_end=t1, torque_start=0.0,
+                             torque_end=self.number(tbl, "torque", p))
             allowed = ("kind", "t_start", "t_end", "torque")
         elif kind == "speed_proportional":
-            part = LoadSpeedProportional(
-                coefficient=self.number(tbl, "coefficient", p),
-                t=self.time(tbl, "t", p, -self.premagnetisation),
+            part = load.SpeedProportional(
+                k=self.number(tbl, "coefficient", p),
+                t_start=self.time(tbl, "t", p, -self.premagnetisation),
             )
             allowed = ("kind", "coefficient", "t")
         elif kind == "table":
@@ -990,7 +923,7 @@ class _Parser:
                     )
                 if i and t <= ts[i - 1]:
                     raise self.error(f"{p}.t[{i}]", "times must be strictly increasing")
-            part = LoadTable(t=tuple(ts), torque=tuple(torques))
+            part = load.Table(times=tuple(ts), torques=tuple(torques))
             allowed = ("kind", "t", "torque")
         else:
             raise self.error(
@@ -1174,19 +1107,3 @@ def _signal(contract: Any, message: str, short: str) -> Any:
     return next(s for s in contract.message(message).signals if s.name == short)
 
 
-def _build_load_profile(load_mod: Any, parts: tuple[LoadPart, ...]) -> Any:
-    """Map the scenario's load parts onto ``emulator.load`` and sum them."""
-    built = []
-    for part in parts:
-        if isinstance(part, LoadStep):
-            built.append(load_mod.Step(time=part.t, final=part.torque, initial=0.0))
-        elif isinstance(part, LoadRamp):
-            built.append(
-                load_mod.Ramp(t_start=part.t_start, t_end=part.t_end,
-                              torque_start=0.0, torque_end=part.torque)
-            )
-        elif isinstance(part, LoadSpeedProportional):
-            built.append(load_mod.SpeedProportional(k=part.coefficient, t_start=part.t))
-        else:
-            built.append(load_mod.Table(times=part.t, torques=part.torque))
-    return load_mod.LoadSum(tuple(built))

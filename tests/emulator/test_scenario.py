@@ -7,11 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from emulator.load import Ramp, SpeedProportional, Step, Table
 from emulator.scenario import (
-    LoadRamp,
-    LoadSpeedProportional,
-    LoadStep,
-    LoadTable,
     ScenarioError,
     list_scenarios,
     load_scenario,
@@ -42,7 +39,8 @@ def test_paper_test2_has_the_papers_values(contract):
     assert s.setpoints.controller_mode == "FTC"
     assert s.setpoints.fdi_enable is True
     # rated load 5000 W / 1450 rpm, one step at 1 s
-    assert s.load == (LoadStep(t=1.0, torque=pytest.approx(5000.0 / (1450.0 * RPM), abs=0.01)),)
+    assert s.load == (Step(time=1.0, final=pytest.approx(5000.0 / (1450.0 * RPM), abs=0.01),
+                           initial=0.0),)
     (change,) = s.parameter_changes
     assert change.t == 6.0
     assert change.j == pytest.approx(1.2 * J0)
@@ -79,7 +77,7 @@ def test_paper_test1_runs_one_controller_without_fdi(contract, name, mode):
 def test_short_noise_leaves_room_for_the_switch(contract):
     s = load_scenario("short-noise", contract=contract)
     assert s.duration == 3.5
-    assert s.load[0].t == 0.5
+    assert s.load[0].time == 0.5
     assert s.faults[0].start == 1.0
     # the ECU's default hold time is 2 s: the switch at ~3.0 s lies inside the run
     assert s.faults[0].start + 2.0 < s.duration
@@ -219,9 +217,9 @@ def test_good_file_reads_every_section(contract):
     assert s.period_count == round(4.2 / 0.002)
     assert s.time_of(0) == -0.2
     assert s.setpoints.controller_mode == "FORCE_K2" and s.setpoints.fdi_enable is False
-    assert [type(p) for p in s.load] == [LoadStep, LoadRamp, LoadSpeedProportional, LoadTable]
+    assert [type(p) for p in s.load] == [Step, Ramp, SpeedProportional, Table]
     # the speed-proportional part is on from the start of the pre-magnetisation
-    assert s.load[2].t == -0.2
+    assert s.load[2].t_start == -0.2
 
 
 def test_speed_reference_steps_and_ramps(contract):
@@ -290,14 +288,6 @@ def test_physics_tables_map_by_field_name(contract):
     assert s.power_stage.v_dc == 700.0 and isinstance(s.power_stage.v_dc, float)
     assert (s.encoder.lines, s.encoder.method) == (1024, "MT")
     assert s.current_sensor.offset == (0.1, 0.2, 0.3)
-
-
-def test_load_profile_for_the_plant_matches_the_parts(contract):
-    s = load_scenario(DATA / "good-everything.toml", contract=contract)
-    profile = s.load_profile()
-    for t in (-0.1, 0.4, 0.5, 1.2, 1.9, 2.4, 2.9, 3.5):
-        for omega in (0.0, 80.0):
-            assert profile.torque(t, omega) == pytest.approx(s.load_torque(t, omega)), (t, omega)
 
 
 def test_mechanics_changes_for_the_plant(contract):
