@@ -60,10 +60,11 @@ class BusChoice:
 
 def choose_bus(requested: str | None) -> BusChoice:
     """Pick the bus: the one asked for, else vcan0 when it exists, else the virtual bus."""
-    from dbc.busspec import parse_bus_spec, socketcan_available
+    from dbc.busspec import check_bus_spec, socketcan_available
 
     if requested:
-        spec = parse_bus_spec(requested)
+        # checked here, so that a bad or missing bus is refused before the run starts
+        spec = check_bus_spec(requested)
         in_process = spec.interface == "virtual"
         how = "both nodes in this process" if in_process else "ECU as a drive-ecu child process"
         return BusChoice(requested, in_process, f"--bus {requested} given; {how}")

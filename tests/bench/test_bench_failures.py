@@ -1,0 +1,51 @@
+"""When a node fails, the bench stops, keeps everything it has and says what happened."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import can
+
+from emulator import bench
+from emulator.trace import read_trace
+
+
+def run(tmp_path, *extra: str) -> int:
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    return bench.main(parser.parse_args(["--scenario", "short-noise", "--out", str(tmp_path),
+                                         "--rerun", "off", "--quiet", *extra]))
+
+
+def test_ecu_that_stops_answering_fails_the_run_and_keeps_the_outputs(tmp_path, monkeypatch,
+                                                                       capsys):
+    original = bench.InProcessEcu.service
+
+    def service(self):
+        if len(self.signals) < 500:
+            original(self)
+        else:
+            self.bus.drain()  # the ECU has hung: it takes its frames and never answers
+
+    monkeypatch.setattr(bench.InProcessEcu, "service", service)
+    assert run(tmp_path, "--timeout", "0.05") == 1
+    err = capsys.readouterr().err
+    assert "stopped early: the ECU did not answer period 500" in err
+    # the 500 periods before the hang are all there
+    trace = read_trace(tmp_path / "trace.parquet")
+    assert len(trace["t"]) == 500
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["run"]["status"] == "incomplete"
+    assert "did not answer period 500" in report["run"]["error"]
+    with can.LogReader(str(tmp_path / "bus.log")) as reader:
+        frames = list(reader)
+    assert frames, "the bus log must keep the frames of the run so far"
+
+
+def test_bad_inputs_are_refused_before_anything_runs(tmp_path, capsys):
+    assert run(tmp_path / "a", "--preset", "no-such-preset") == 2
+    assert "no-such-preset" in capsys.readouterr().err
+    assert run(tmp_path / "b", "--bus", "nosuchinterface:x") == 2
+    assert "nosuchinterface" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
