@@ -213,35 +213,6 @@ def _progress(t: float, duration: float, wall: float, sim_elapsed: float, stream
           flush=True)
 
 
-def _ecu_events(columns: dict[str, np.ndarray]) -> list[Any]:
-    """Alarm, switch and safe-state events seen in the ECU's signals."""
-    from emulator.scenario import Event
-
-    t = columns["t"]
-    out = []
-
-    def edges(name: str, test) -> np.ndarray:
-        x = columns.get(name)
-        if x is None or len(x) < 2:
-            return np.array([], dtype=int)
-        flag = test(np.nan_to_num(x, nan=0.0))
-        return np.flatnonzero(flag[1:] & ~flag[:-1]) + 1
-
-    for i in edges("alarm", lambda a: a > 0.5):
-        out.append(Event(float(t[i]), "alarm", "FDI alarm raised"))
-    for i in edges("alarm", lambda a: a < 0.5):
-        out.append(Event(float(t[i]), "alarm_clear", "FDI alarm cleared"))
-    for i in edges("active_controller", lambda a: a > 1.5):
-        out.append(Event(float(t[i]), "switch", "switch to K2"))
-    for i in edges("active_controller", lambda a: (a > 0.5) & (a < 1.5)):
-        if i > 0 and columns["active_controller"][i - 1] > 1.5:
-            out.append(Event(float(t[i]), "switch", "switch back to K1"))
-    for i in edges("state", lambda a: np.abs(a - 3.0) < 0.5):
-        code = columns.get("fault_code", np.zeros_like(t))[i]
-        out.append(Event(float(t[i]), "safe_state", f"safe state (fault code {int(code)})"))
-    return out
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", required=True, help="scenario name or TOML file")
     parser.add_argument("--preset", default="default", help="ECU preset name or TOML file")
@@ -400,9 +371,14 @@ def main(args: argparse.Namespace) -> int:
         ecu_rows = _read_ecu_trace(ecu_trace_path, err)
     cols = join_columns(truth_rows, ecu_rows)
     write_parquet(cols, out / "trace.parquet")
-    events = sorted(list(scenario.events()) + _ecu_events(cols), key=lambda e: e.t)
-    for ev in _ecu_events(cols):
-        ecu_rerun.event(ev.t, ev.text, "WARN")
+    from emulator.rerun_log import decision_events
+    from emulator.scenario import Event
+
+    decisions = decision_events(cols)
+    events = sorted([*scenario.events(), *(Event(t, kind, text) for t, kind, text, _ in decisions)],
+                    key=lambda e: e.t)
+    for t, _, text, level in decisions:
+        ecu_rerun.event(t, text, level)
     if rerun.enabled and len(truth_rows) % SETTLE_RERUN_EVERY:
         tail = len(truth_rows) % SETTLE_RERUN_EVERY
         _rerun_block(rerun, ecu_rerun, truth_rows[-tail:], ecu.signals[-tail:] if ecu else None)

@@ -506,41 +506,53 @@ EVENT_LEVELS = {"fault_start": "WARN", "fault_stop": "INFO", "load": "INFO",
 SAFE_STATE_CODE = 3
 
 
-def trace_events(columns: Mapping[str, np.ndarray]) -> list[tuple[float, str, str]]:
+def decision_events(columns: Mapping[str, np.ndarray]) -> list[tuple[float, str, str, str]]:
     """Events a trace shows by itself: alarm on/off, controller switches, safe state.
 
     Parameters
     ----------
     columns : Mapping[str, numpy.ndarray]
         Trace columns; ``t`` (s) and any of ``alarm``, ``active_controller``,
-        ``state``.
+        ``state`` (and ``fault_code``, named in the safe-state text).
 
     Returns
     -------
-    list of (t s, text, level), in time order.
+    list of (t s, kind, text, level), in time order; kinds ``alarm``,
+    ``alarm_clear``, ``switch``, ``safe_state``.
     """
     t = np.asarray(columns["t"], dtype=np.float64)
-    out: list[tuple[float, str, str]] = []
+    out: list[tuple[float, str, str, str]] = []
 
-    def changes(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def changes(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         v = np.asarray(columns[name], dtype=np.float64)
         ok = np.isfinite(v) & (v >= 0)  # -1 / NaN: rows the bench did not fill
-        tv, v = t[ok], np.rint(v[ok])
+        rows, v = np.flatnonzero(ok), np.rint(v[ok])
         k = np.flatnonzero(v[1:] != v[:-1]) + 1
-        return tv[k], v[k - 1], v[k]
+        return t[rows[k]], v[k - 1], v[k], rows[k]
 
     if "alarm" in columns:
-        for ti, _, new in zip(*changes("alarm")):
-            out.append((float(ti), "FDI alarm raised" if new > 0.5 else "FDI alarm cleared",
-                        "WARN" if new > 0.5 else "INFO"))
+        for ti, _, new, _ in zip(*changes("alarm")):
+            if new > 0.5:
+                out.append((float(ti), "alarm", "FDI alarm raised", "WARN"))
+            else:
+                out.append((float(ti), "alarm_clear", "FDI alarm cleared", "INFO"))
     if "active_controller" in columns:
-        for ti, old, new in zip(*changes("active_controller")):
-            out.append((float(ti), f"switch K{int(old)} -> K{int(new)}", "WARN"))
+        for ti, old, new, _ in zip(*changes("active_controller")):
+            out.append((float(ti), "switch", f"switch K{int(old)} -> K{int(new)}", "WARN"))
     if "state" in columns:
-        for ti, _, new in zip(*changes("state")):
+        code = columns.get("fault_code")
+        for ti, _, new, row in zip(*changes("state")):
             if new == SAFE_STATE_CODE:
-                out.append((float(ti), "safe state entered", "ERROR"))
+                text = "safe state entered"
+                if code is not None and np.isfinite(code[row]):
+                    text += f" (fault code {int(code[row])})"
+                out.append((float(ti), "safe_state", text, "ERROR"))
     return sorted(out)
+
+
+def trace_events(columns: Mapping[str, np.ndarray]) -> list[tuple[float, str, str]]:
+    """:func:`decision_events` as (t s, text, level), in time order."""
+    return [(t, text, level) for t, _, text, level in decision_events(columns)]
 
 
 def log_run(logger: TraceLogger, columns: Mapping[str, np.ndarray], events: Iterable[Any] = ()) -> None:
