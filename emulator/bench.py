@@ -163,7 +163,6 @@ class RunState:
     truth: list[tuple] = field(default_factory=list)
     status: str = "running"
     error: str | None = None
-    frames: int = 0
 
 
 class FrameLog:

@@ -20,13 +20,6 @@ import numpy as np
 #: each frame with ``LOG_EPOCH + t``: 1001.000000 is t = 1 s.
 LOG_EPOCH = 1000.0
 
-#: columns the bench issue requires, in the order they are written
-REQUIRED_COLUMNS = (
-    "t", "speed_ref", "speed_true", "speed_meas", "torque_ref", "torque_true",
-    "load_torque", "isd_ref", "isq_ref", "flux_true", "flux_est", "residual",
-    "threshold", "alarm", "active_controller",
-)
-
 #: trace columns taken from the ECU's signals (the ECU's own t is the period's t)
 ECU_COLUMNS = (
     "speed_ref", "speed_meas", "torque_ref", "torque_k1", "torque_k2", "isd_ref", "isq_ref",
