@@ -56,6 +56,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from emulator.exact_period import transition_coefficients
+
 #: Name of the transform used by every space vector in the project.
 TRANSFORM = "power-invariant"
 
@@ -571,44 +573,9 @@ def electrical_transition(params: MotorParams, omega_m: float, h: float) -> Elec
 
 
 def _transition(a11: float, g: float, gk_r: float, b_r: float, a_r: float, omega_e: float, h: float) -> ElectricalStep:
-    """:func:`electrical_transition` from precomputed constants (the bench's hot path)."""
-    c = complex(-a_r, omega_e)
-    a12 = -gk_r * c
-    a21 = b_r
-    a22 = c
-    half_tr = 0.5 * (a11 + a22)
-    disc = cmath.sqrt(half_tr * half_tr - (a11 * a22 - a12 * a21))
-    l1 = half_tr + disc
-    l2 = half_tr - disc
-    e1 = cmath.exp(l1 * h)
-    e2 = cmath.exp(l2 * h)
-    if abs(disc) > 1e-9 * abs(half_tr):
-        # f(A) = (f(l1)(A - l2 I) - f(l2)(A - l1 I))/(l1 - l2)
-        d = 1.0 / (l1 - l2)
-        alpha = (l1 * e2 - l2 * e1) * d  # coefficient of I
-        beta = (e1 - e2) * d  # coefficient of A
-        f1 = (e1 - 1.0) / l1
-        f2 = (e2 - 1.0) / l2
-        gal = (l1 * f2 - l2 * f1) * d
-        gbe = (f1 - f2) * d
-    else:
-        # Repeated eigenvalue: f(A) = f(l) I + f'(l)(A - l I).
-        lam = half_tr
-        e = cmath.exp(lam * h)
-        beta = h * e
-        alpha = e - lam * beta
-        f0 = (e - 1.0) / lam
-        gbe = (h * e - f0) / lam
-        gal = f0 - lam * gbe
-    # Positional: a keyword-built named tuple costs several microseconds more.
-    return ElectricalStep(
-        alpha + beta * a11,
-        beta * a12,
-        beta * a21,
-        alpha + beta * a22,
-        (gal + gbe * a11) * g,
-        gbe * a21 * g,
-    )
+    """:func:`electrical_transition` from precomputed constants (the arithmetic is in
+    :func:`emulator.exact_period.transition_coefficients`, compiled)."""
+    return ElectricalStep._make(transition_coefficients(a11, g, gk_r, b_r, a_r, omega_e, h))
 
 
 def steady_state_voltage(

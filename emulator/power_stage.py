@@ -47,6 +47,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from emulator.exact_period import current_loop_period, warm_up
 from emulator.motor import Motor, MotorParams
 
 #: DC-link voltage [V] recommended for the paper's scenarios (module docstring).
@@ -204,6 +205,7 @@ class PowerStage:
         self.params = params
         self.gains = design_current_pi(motor, params.bandwidth_hz, params.f_inner)
         self._h = 1.0 / params.f_inner
+        warm_up()  # the compiled period loop is ready before the first period
         self._kp = self.gains.kp
         self._ki_h = self.gains.ki * self._h
         self._v_max = params.v_max
@@ -360,7 +362,7 @@ class PowerStage:
 
 
     def _run_exact(self, motor: Motor, n_steps: int, load_torque: float, substeps: int, h: float) -> None:
-        """The bench's hot path: controller and ``"exact"`` motor steps fused, in local variables.
+        """The bench's hot path: controller and ``"exact"`` motor steps fused in one period.
 
         One electrical map ``Phi(w_bar)`` serves the whole period, at the speed
         ``w_bar`` predicted for the middle of the period from the acceleration
@@ -371,85 +373,22 @@ class PowerStage:
         to second order in ``|A| h``, evaluated at the step's mid-point speed. Without it, the speed trace
         drifted 0.2 rpm from a solve_ivp reference after a rated load step;
         with it, 0.01 rpm (tests/emulator/test_plant.py), and 0.022 rpm from
-        RK4 over a 3.3 s run-up with a load step (benchmarks/bench_plant.py). Same controller arithmetic
-        as :meth:`voltage`, inlined because method calls and attribute
-        look-ups cost more than the arithmetic in CPython.
+        RK4 over a 3.3 s run-up with a load step (benchmarks/bench_plant.py).
+        The controller arithmetic is that of :meth:`voltage`; the loop itself
+        is :func:`emulator.exact_period.current_loop_period`, compiled.
         """
-        w = motor.omega_m
-        i_s = motor.i_s
-        psi = motor.psi_r
-        k_t = motor._k_t
-        inv_j = motor._inv_j
-        te = k_t * (psi.real * i_s.imag - psi.imag * i_s.real)
-        acc = (te - motor._f_v * w - load_torque) * inv_j
-        w_bar = w + 0.5 * acc * n_steps * self._h
-        tr = motor.transition(w_bar, h)
-        p11, p12, p21, p22, g1, g2 = tr
-        # d Phi/dw = j p (h N + h**2/2 (A N + N A) + O(h**3)), A at w_bar, N = [[0, -gk_r], [0, 1]].
-        gk_r = motor._inv_sls * motor._k_r
-        c = complex(-motor._a_r, motor._p * w_bar)
-        a11, a12, a21, a22 = motor._a11, -gk_r * c, motor._b_r, c
-        h2 = 0.5 * h * h
-        jp = 1j * motor._p
-        m11 = jp * h2 * (-gk_r * a21)
-        m12 = jp * (-h * gk_r + h2 * (a12 - gk_r * (a11 + a22)))
-        m21 = jp * h2 * a21
-        m22 = jp * (h + h2 * (2.0 * a22 - gk_r * a21))
-        f_v = motor._f_v
-        q = 0.5 * h * f_v * inv_j
-        c0 = (1.0 - q) / (1.0 + q)
-        c1h = 0.5 * h * inv_j / (1.0 + q)
-        l0 = -2.0 * c1h * load_torque
-        hh = 0.5 * h
-        # Mid-step speed deviation from w_bar, w + h/2 (te - load - f_v w)/J - w_bar, as d0 + d1 w + d2 te.
-        d2 = hh * inv_j
-        d1 = 1.0 - d2 * f_v
-        d0 = -w_bar - d2 * load_torque
-        theta0 = motor.theta_m
-        w_sum = 0.0  # sum of (w_start + w_end) over the steps: theta = theta0 + h/2 w_sum
-        kp = self._kp
-        ki_h = self._ki_h
-        v_max = self._v_max
-        v_ff = self._v_ff
-        i_ref = self._i_ref
-        x = self._x
-        rot_c = self._rot.conjugate()  # frame at the step start, conjugated (stationary -> frame)
-        rot_c_step = self._rot_step.conjugate()
-        rot_mid = self._rot * self._rot_half  # frame at the step middle (frame -> stationary)
-        rot_step = self._rot_step
-        n_lim = 0
-        v = 0j
-        v_ab = 0j
-        for _ in range(n_steps):
-            e = i_ref - i_s * rot_c
-            v_u = kp * e + x + v_ff
-            m = abs(v_u)
-            if m > v_max:
-                v = v_u * (v_max / m)
-                n_lim += 1
-                x += ki_h * e + (v - v_u)  # back-calculation anti-windup, as in voltage()
-            else:
-                v = v_u
-                x += ki_h * e
-            v_ab = v * rot_mid
-            rot_c *= rot_c_step
-            rot_mid *= rot_step
-            for _ in range(substeps):
-                dw = d0 + d1 * w + d2 * te
-                i1 = (p11 + dw * m11) * i_s + (p12 + dw * m12) * psi + g1 * v_ab
-                psi = (p21 + dw * m21) * i_s + (p22 + dw * m22) * psi + g2 * v_ab
-                i_s = i1
-                te1 = k_t * (psi.real * i_s.imag - psi.imag * i_s.real)
-                w1 = c0 * w + c1h * (te + te1) + l0
-                w_sum += w + w1
-                w = w1
-                te = te1
+        i_s, psi, w, theta, x, rot, v, v_ab, n_lim = current_loop_period(
+            n_steps, substeps, self._h, h, motor.i_s, motor.psi_r, motor.omega_m, motor.theta_m,
+            load_torque, motor._k_t, motor._inv_j, motor._f_v, motor._p,
+            motor._a11, motor._inv_sls, motor._inv_sls * motor._k_r, motor._b_r, motor._a_r,
+            self._kp, self._ki_h, self._v_max, self._v_ff, self._i_ref, self._x,
+            self._rot, self._rot_step, self._rot_half)
         motor.i_s = i_s
         motor.psi_r = psi
         motor.omega_m = w
-        motor.theta_m = theta0 + hh * w_sum
+        motor.theta_m = theta
         self._x = x
-        self._rot = rot_c.conjugate()
+        self._rot = rot
         self.v_dq = v
         self.v_alphabeta = v_ab
         self.v_limit_steps += n_lim

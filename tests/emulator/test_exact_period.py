@@ -1,0 +1,67 @@
+"""The compiled plant kernel against its own Python source, run by CPython.
+
+emulator/exact_period.py promises that numba's machine code gives the same
+numbers as the Python functions (no fastmath). The Python function is the
+reference here (``py_func``, interpreted by CPython with its own complex
+arithmetic), over random states, including periods on the voltage limit.
+"""
+
+from __future__ import annotations
+
+import cmath
+
+import numpy as np
+import pytest
+
+from emulator import exact_period
+from emulator.motor import Motor, MotorParams, MotorState
+from emulator.power_stage import CurrentCommand, PowerStage, PowerStageParams
+
+pytestmark = pytest.mark.skipif(not exact_period.COMPILED, reason="numba not importable")
+
+
+def _random_transition_args(rng):
+    p = MotorParams()
+    m = Motor(p)
+    g = m._inv_sls
+    return (m._a11, g, g * m._k_r, m._b_r, m._a_r, float(rng.uniform(-700, 700)),
+            float(rng.choice([1e-4, 5e-5])))
+
+
+def test_transition_compiled_equals_python():
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        args = _random_transition_args(rng)
+        assert exact_period.transition_coefficients(*args) == \
+            exact_period.transition_coefficients.py_func(*args)
+
+
+def _period_args(rng, v_max):
+    p = MotorParams()
+    m = Motor(p, MotorState(
+        i_s=complex(*rng.normal(0, 8, 2)), psi_r=cmath.rect(rng.uniform(0.2, 1.1),
+                                                            rng.uniform(-3, 3)),
+        omega_m=float(rng.uniform(-160, 160)), theta_m=float(rng.uniform(0, 6))))
+    ps = PowerStage(PowerStageParams(v_dc=1000.0), p)
+    ps.begin_period(CurrentCommand(isd_ref=float(rng.uniform(0, 7)), isq_ref=float(rng.uniform(-12, 12)),
+                                   theta=float(rng.uniform(0, 6.28)),
+                                   omega_frame=float(rng.uniform(-350, 350)), enable=True))
+    ps._x = complex(*rng.normal(0, 50, 2))
+    return (10, int(rng.choice([1, 2])), ps._h, ps._h, m.i_s, m.psi_r, m.omega_m, m.theta_m,
+            float(rng.uniform(-33, 33)), m._k_t, m._inv_j, m._f_v, m._p, m._a11, m._inv_sls,
+            m._inv_sls * m._k_r, m._b_r, m._a_r, ps._kp, ps._ki_h, v_max, ps._v_ff, ps._i_ref,
+            ps._x, ps._rot, ps._rot_step, ps._rot_half)
+
+
+@pytest.mark.parametrize("v_max", [707.0, 40.0])  # 40 V: most steps on the voltage limit
+def test_period_compiled_equals_python(v_max):
+    rng = np.random.default_rng(11)
+    limited = 0
+    for _ in range(100):
+        args = _period_args(rng, v_max)
+        got = exact_period.current_loop_period(*args)
+        want = exact_period.current_loop_period.py_func(*args)
+        assert got == want
+        limited += want[-1]
+    if v_max < 100:
+        assert limited > 500  # the limited branch was exercised
