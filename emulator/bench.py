@@ -120,12 +120,11 @@ class LockstepVirtualBus(VirtualBus):
         for bus_queue in self.channel:
             if bus_queue is self.queue and not self.receive_own_messages:
                 continue
+            # positional (python-can's order up to is_rx): half the cost of keywords
             bus_queue.put(can.Message(
-                timestamp=timestamp, arbitration_id=msg.arbitration_id,
-                is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data,
-                channel=self.channel_id, is_rx=bus_queue is not self.queue,
-                check=False,
+                timestamp, msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame,
+                msg.is_error_frame, self.channel_id, msg.dlc, msg.data, msg.is_fd,
+                bus_queue is not self.queue,
             ), block=True, timeout=timeout)
 
 
