@@ -9,11 +9,9 @@ D step
     rational function :math:`D_i(s) = c \\prod (s + z_j)/(s + p_j)`
     (:func:`fit_magnitude`), so that :math:`D_i^{-1}` is stable too.
 DG-K
-    With ``real_params=True`` the mu of each iterate is also evaluated with
-    δk, δa real (mixed bound, AB13MD's G scales), and the D fit uses the
-    mixed D scales; that measures how conservative the complex-only design
-    is (the G scalings themselves are not fitted into the plant: see
-    :func:`dk_iteration`).
+    Treating δk, δa as real is :mod:`controller.design.dgk`, which starts
+    from the result of this iteration; each iterate here also reports the
+    mixed (real δk, δa) bound, to show how conservative the complex one is.
 Stopping rule
     Stop when the peak of the mu upper bound did not drop by more than
     ``rel_tol`` in an iteration, or after ``max_iter``; the best iterate is
@@ -125,7 +123,7 @@ def scaled_plant(gp, D):
 
 
 def dk_iteration(gp, omega=None, max_iter: int = 6, d_order: int = 2, rel_tol: float = 0.005,
-                 mixed: bool = False, progress=None, d_clip=(1e-2, 1e2)) -> DKResult:
+                 progress=None, d_clip=(1e-2, 1e2)) -> DKResult:
     """Mu-synthesis by D-K iteration.
 
     Parameters
@@ -138,9 +136,6 @@ def dk_iteration(gp, omega=None, max_iter: int = 6, d_order: int = 2, rel_tol: f
         Order of each fitted D scaling.
     rel_tol : float
         Stop when the mu peak improved by less than this fraction.
-    mixed : bool
-        DG-K: use the D scales of the mixed (real δk, δa) bound in the
-        D step and rank iterates by the mixed peak.
     progress : callable, optional
         Called with each :class:`DKStep` (e.g. ``print``).
     d_clip : tuple of float
@@ -174,14 +169,14 @@ def dk_iteration(gp, omega=None, max_iter: int = 6, d_order: int = 2, rel_tol: f
         log.append(step)
         if progress is not None:
             progress(step)
-        score = step.mu_peak_mixed if mixed else step.mu_peak
-        if best is None or score < (best.mu_peak_mixed if mixed else best.mu_peak):
+        score = step.mu_peak
+        if best is None or score < best.mu_peak:
             best, bestK, bestD = step, K, D
         if prev - score < rel_tol * prev:
             break
         prev = min(prev, score)
         # scales clipped to [1e-2, 1e2]: a channel with no coupling (δa here:
         # a0 e_a = 0.008) has an undetermined scale that would run away
-        dd = np.clip((sw_m if mixed else sw_c).d, d_clip[0], d_clip[1])
+        dd = np.clip(sw_c.d, d_clip[0], d_clip[1])
         D = tuple(fit_magnitude(omega, dd[:, b], d_order) for b in range(gp.n_delta))
     return DKResult(K=bestK, log=tuple(log), best=best, D=bestD)

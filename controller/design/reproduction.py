@@ -69,7 +69,7 @@ def build_page(plots_dir=None, points: int = 120, progress=None) -> str:
     """Run the designs and analyses and return the Markdown page."""
     from .analyze import analyze_controller, plot_analysis
     from .checks import load_step_check
-    from .dk import dk_iteration
+    from .dgk import performance_floor
     from .fdi import design_residual
     from .models import (PAPER_K1_EQ22, PAPER_K2_EQ23, PerformanceWeights, SpeedPlantUncertainty,
                          generalized_plant, tf_from_coeffs)
@@ -133,9 +133,12 @@ def build_page(plots_dir=None, points: int = 120, progress=None) -> str:
                          _num(d.balred.linf_error) if d.balred else "failed",
                          _num(d.mu_balred.get("RP"), ".4f") if d.balred else "–", _num(d.mu_full["RP"], ".4f")])
 
-    say("DG-K comparison ...")
-    gp1 = generalized_plant(unc, K1_SPEC.weights)
-    dg = dk_iteration(gp1, omega=np.geomspace(1e-3, 1e5, 60), max_iter=K1_SPEC.max_iter, mixed=True)
+    dgk_rows = []
+    for d in (d1, d2):
+        for s in d.dgk.log:
+            dgk_rows.append([d.spec.name, str(s.iteration), "start" if s.iteration == 0 else _num(s.gamma, ".4f"),
+                             _num(s.mu_peak_mixed, ".4f"),
+                             _num(s.mu_peak_complex, ".4f"), _num(s.omega_peak), str(s.controller_order)])
 
     F = fdi.F
     import control
@@ -192,16 +195,29 @@ def build_page(plots_dir=None, points: int = 120, progress=None) -> str:
              "least squares); stop when the μ peak improves by less than 0.5 %.\n")
     p.append(_table(["design", "iteration", "γ", "μ (complex)", "μ (δk, δa real)", "ω at peak", "order"], dk_rows))
     gap_cm = max(abs(st.mu_peak - st.mu_peak_mixed) / st.mu_peak for d in (d1, d2) for st in d.dk.log)
-    dg_best, dk_best = dg.best.mu_peak_mixed, d1.dk.best.mu_peak_mixed
-    verdict = ("better" if dg_best < dk_best * 0.995 else "worse" if dg_best > dk_best * 1.005 else "the same")
-    p.append(f"\nComplex versus mixed bound of every iterate: largest relative difference {gap_cm:.1e}. The RP "
-             "peak of these problems is set by the performance block and the Δp channel, not by the real "
-             "parameters, so treating δk, δa as complex in the K step is not conservative here.\n")
-    p.append(f"DG-K variant (the D step uses the D scales of the mixed real/complex bound, iterates ranked by "
-             f"the mixed peak; the bound's G scalings are not fitted into the synthesis plant): K1 best mixed "
-             f"RP μ {dg_best:.4f} against {dk_best:.4f} for complex-only D-K, i.e. {verdict}. "
-             "Without the G part in the plant the mixed D scales are simply the wrong scales for the "
-             "complex H∞ step; a full DG-K (fitting G(jω) and spectral factors) is not implemented.\n")
+    p.append(f"\nComplex versus mixed bound of every D-K iterate: largest relative difference {gap_cm:.1e}. "
+             "At the RP peak the two bounds agree: the peak is set by the performance block and the Δp "
+             "channel, not by the real parameters.\n")
+    p.append("\n## DG-K iteration logs (δk, δa real)\n")
+    p.append("From the D-K controller (iteration 0): per frequency the D and G scalings of the mixed bound in "
+             "its LMI form, fitted per block as ẑ = a z + b w, ŵ = d w (controller/design/dgk.py), K step "
+             "`control.hinfsyn` on that plant; each iterate judged by the mixed bound (AB13MD) of its own "
+             "closed loop, and the design keeps the D-K controller unless DG-K lowers that peak. The "
+             "cross term b = -j(y/x)a is imaginary and odd in ω on the axis, which no stable rational "
+             "function matches, so it is a band-limited least-squares fit, and where it is off the K step "
+             "optimises a different bound than the one the iterate is judged by.\n")
+    p.append(_table(["design", "iteration", "γ (scaled plant)", "μ (δk, δa real)", "μ (complex)", "ω at peak",
+                     "order"], dgk_rows))
+    verdicts = []
+    for d in (d1, d2):
+        start, best = d.dgk.log[0].mu_peak_mixed, d.dgk.best.mu_peak_mixed
+        tried = min(s.mu_peak_mixed for s in d.dgk.log[1:]) if len(d.dgk.log) > 1 else float("nan")
+        floor = performance_floor(generalized_plant(unc, d.spec.weights, with_fault=d.spec.with_fault))
+        verdicts.append(f"{d.spec.name}: D-K {start:.4f}, best DG-K iterate {tried:.4f}, kept {best:.4f}; "
+                        f"floor {floor:.4f}")
+    p.append("\nMixed RP μ peaks: " + "; ".join(verdicts) + ". The floor is the nominal H∞ optimum of the "
+             "performance channels alone (`performance_floor`): no controller, and so no scaling, complex "
+             "or real, gets the RP peak below it.\n")
     p.append("## Order reduction to 3rd order\n")
     p.append("Glover's optimal Hankel-norm approximation (controller/design/reduction.py; the near-integrator "
              "pole is kept exactly, the output is scaled to the DC gain and the result stays strictly proper) "

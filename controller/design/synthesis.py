@@ -56,6 +56,8 @@ class SpeedDesignSpec:
         Reduced order.
     keep_slow : float
         Poles slower than this (rad/s) kept exactly in the reduction.
+    max_iter, dgk_iter : int
+        Iterations of D-K and of the DG-K that follows it.
     """
 
     name: str
@@ -64,6 +66,7 @@ class SpeedDesignSpec:
     order: int = 3
     keep_slow: float = 0.1
     max_iter: int = 4
+    dgk_iter: int = 2
 
 
 def _specs():
@@ -86,7 +89,10 @@ class SpeedDesign:
     ----------
     spec : SpeedDesignSpec
     dk : DKResult
-        D-K log and the full-order controller.
+        D-K log and its full-order controller.
+    dgk : DGKResult
+        DG-K log from the D-K controller; ``dgk.K`` is the full-order
+        controller reduced (the D-K one unless DG-K lowered the mixed peak).
     hankel, balred : ReductionResult
         3rd-order controllers by Hankel-norm approximation and balanced truncation.
     K : control.StateSpace
@@ -99,6 +105,7 @@ class SpeedDesign:
 
     spec: SpeedDesignSpec
     dk: object
+    dgk: object
     hankel: object
     balred: object
     K: object
@@ -131,6 +138,7 @@ def design_speed_controller(spec: SpeedDesignSpec, unc=None, progress=None) -> S
     -------
     SpeedDesign
     """
+    from .dgk import DGKStep, dgk_iteration
     from .dk import dk_iteration
     from .models import SpeedPlantUncertainty, generalized_plant
     from .reduction import balanced_truncation, hankel_norm_approximation
@@ -143,19 +151,32 @@ def design_speed_controller(spec: SpeedDesignSpec, unc=None, progress=None) -> S
                       progress=lambda s: say(f"{spec.name} D-K {s.iteration}: gamma {s.gamma:.4f}  "
                                              f"mu(complex) {s.mu_peak:.4f}  mu(mixed) {s.mu_peak_mixed:.4f}  "
                                              f"order {s.controller_order}"))
-    hk = hankel_norm_approximation(dk.K, spec.order, keep_slow=spec.keep_slow)
+
+    def dgk_line(s):
+        if not isinstance(s, DGKStep):  # a message (a failed K step)
+            say(f"{spec.name} {s}")
+            return
+        head = "start" if s.iteration == 0 else f"gamma {s.gamma:.4f}"
+        say(f"{spec.name} DG-K {s.iteration}: {head}  mu(mixed) {s.mu_peak_mixed:.4f}  "
+            f"mu(complex) {s.mu_peak_complex:.4f}  order {s.controller_order}")
+
+    # DG-K from the D-K result, δk and δa real; kept only if its mixed peak is lower
+    dg = dgk_iteration(gp, dk.K, omega=np.geomspace(1e-3, 1e5, 60), max_iter=spec.dgk_iter,
+                       progress=dgk_line)
+    K_full = dg.K
+    hk = hankel_norm_approximation(K_full, spec.order, keep_slow=spec.keep_slow)
     try:
-        br = balanced_truncation(dk.K, spec.order)
+        br = balanced_truncation(K_full, spec.order)
     except Exception as exc:  # balred refuses some systems; the comparison is optional
         say(f"{spec.name} balred failed: {exc}")
         br = None
     omega = np.geomspace(1e-3, 1e5, 120)
-    mu_full = _mu_peaks(dk.K, spec, unc, omega)
+    mu_full = _mu_peaks(K_full, spec, unc, omega)
     mu_red = _mu_peaks(hk.sys, spec, unc, omega)
     mu_br = _mu_peaks(br.sys, spec, unc, omega) if br is not None else {}
     say(f"{spec.name} reduced to {spec.order}: Hankel L-inf error {hk.linf_error:.3g}, "
         f"RP mu {mu_full['RP']:.4f} -> {mu_red['RP']:.4f}")
-    return SpeedDesign(spec=spec, dk=dk, hankel=hk, balred=br, K=hk.sys, mu_full=mu_full,
+    return SpeedDesign(spec=spec, dk=dk, dgk=dg, hankel=hk, balred=br, K=hk.sys, mu_full=mu_full,
                        mu_reduced=mu_red, mu_balred=mu_br, seconds=time.perf_counter() - t0)
 
 
@@ -231,8 +252,9 @@ def preset_toml(k1, k2, residual=None, base_preset: str = "default", header: str
     for name, d in (("K1", k1), ("K2", k2)):
         num, den = _coeffs(d.K)
         lines.append(f"[speed_controller.{name}]")
-        lines.append(f'label = "designed {name}: D-K RP mu {d.mu_full["RP"]:.3f} (full order '
-                     f'{d.dk.best.controller_order}), {d.mu_reduced["RP"]:.3f} reduced to order {d.spec.order}"')
+        method = "DG-K" if d.dgk.best.iteration > 0 else "D-K"
+        lines.append(f'label = "designed {name}: {method} RP mu {d.mu_full["RP"]:.3f} (full order '
+                     f'{d.dgk.best.controller_order}), {d.mu_reduced["RP"]:.3f} reduced to order {d.spec.order}"')
         lines.append(f"num = {_fmt_list(num)}")
         lines.append(f"den = {_fmt_list(den)}")
         lines.append("")
