@@ -334,9 +334,11 @@ class Motor:
         default of the bench, because the power stage reuses one map for a
         whole control period. ``"rk4"``/``"rk2"``: classical explicit
         Runge-Kutta on all five states, kept as cross-checks. Measured in the
-        bench's loop (benchmarks/bench_plant.py, 10 kHz): exact about 20 us
-        per 1 ms period and 0.02 rpm from the reference, RK4 about 36 us and
-        < 1e-4 rpm, RK2 about 22 us but 0.22 rpm (too coarse at 10 kHz).
+        bench's loop (benchmarks/bench_plant.py, 10 kHz): exact about 5 us
+        per 1 ms period compiled (emulator/exact_period.py; 20 us in CPython)
+        and 0.02 rpm from the reference, RK4 about 36 us and < 1e-4 rpm, RK2
+        about 22 us but 0.22 rpm (too coarse at 10 kHz); RK4 and RK2 run in
+        CPython.
     """
 
     def __init__(self, params: MotorParams, state: MotorState | None = None, method: str = "exact") -> None:
