@@ -17,7 +17,11 @@ from emulator import exact_period
 from emulator.motor import Motor, MotorParams, MotorState
 from emulator.power_stage import CurrentCommand, PowerStage, PowerStageParams
 
-pytestmark = pytest.mark.skipif(not exact_period.COMPILED, reason="numba not importable")
+
+
+def test_kernel_is_compiled():
+    # numba is a dependency: without it the bench silently loses its 10x
+    assert exact_period.COMPILED
 
 
 def _random_transition_args(rng):
