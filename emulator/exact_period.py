@@ -5,14 +5,14 @@ map of the motor at a frozen speed (:func:`transition_coefficients`) and the
 power stage's inner current loop fused with the motor steps
 (:func:`current_loop_period`, ten inner steps per 1 ms period at 10 kHz).
 Both take numbers and return numbers, so they are compiled with numba's
-``njit`` when numba is importable: the same source, run as machine code. In
-CPython the period loop costs about 18 us (complex arithmetic on boxed
-numbers), compiled under 1 us plus the call (``benchmarks/bench_plant.py``
-prints both). Without numba (or with ``NUMBA_DISABLE_JIT=1``) the plain
-Python functions run; the results are the same, to the last bit in the
-tests (``tests/emulator/test_exact_period.py``), because the compiled code
-keeps IEEE semantics (no ``fastmath``, so no reassociation or FMA
-contraction).
+``njit`` when numba is importable: the same source, run as machine code.
+``DrivePlant.advance`` costs about 5 us a period with the compiled loop and
+20 us in CPython (``benchmarks/bench_plant.py``). Without numba (or with
+``NUMBA_DISABLE_JIT=1``) the plain Python functions run. The results are the
+same to the last bit in the tests (``tests/emulator/test_exact_period.py``):
+the compiled code keeps IEEE semantics (no ``fastmath``, so no reassociation
+or FMA contraction), and numba's ``cmath.exp``, ``cmath.sqrt`` and complex
+division give CPython's results on these inputs.
 
 The model behind the arithmetic is documented where it is used:
 :func:`emulator.motor.electrical_transition` (the map) and
@@ -30,13 +30,9 @@ try:  # numba is a dependency; the fallback keeps the bench usable where it cann
         # cache=True keeps the machine code next to the module (__pycache__),
         # so only the first process on a machine pays the ~1 s compilation.
         return _njit(cache=True)(fn)
-
-    COMPILED = True
 except ImportError:  # pragma: no cover - exercised only without numba
     def _compiled(fn):
         return fn
-
-    COMPILED = False
 
 
 @_compiled
@@ -137,7 +133,7 @@ def current_loop_period(
         Feed-forward voltage [V], current reference [A] and integrator state
         [V], commanded frame.
     rot, rot_step, rot_half : complex
-        Frame at the first step, its rotation per inner step and per half step.
+        Frame at the first step, its rotation per inner step and per half inner step.
 
     Returns
     -------
@@ -200,6 +196,10 @@ def current_loop_period(
             w = w1
             te = te1
     return i_s, psi, w, theta0 + hh * w_sum, x, rot_c.conjugate(), v, v_ab, n_lim
+
+
+#: True when the functions above run as machine code (numba importable and JIT not disabled)
+COMPILED = hasattr(current_loop_period, "py_func")
 
 
 def warm_up() -> None:

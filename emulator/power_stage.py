@@ -377,9 +377,11 @@ class PowerStage:
         The controller arithmetic is that of :meth:`voltage`; the loop itself
         is :func:`emulator.exact_period.current_loop_period`, compiled.
         """
+        # float()/int(): a compiled function is specialised on argument types, and
+        # an int load torque (Step(final=30)) would compile a second version mid-run
         i_s, psi, w, theta, x, rot, v, v_ab, n_lim = current_loop_period(
-            n_steps, substeps, self._h, h, motor.i_s, motor.psi_r, motor.omega_m, motor.theta_m,
-            load_torque, motor._k_t, motor._inv_j, motor._f_v, motor._p,
+            int(n_steps), int(substeps), self._h, float(h), motor.i_s, motor.psi_r, motor.omega_m,
+            motor.theta_m, float(load_torque), motor._k_t, motor._inv_j, motor._f_v, motor._p,
             motor._a11, motor._inv_sls, motor._inv_sls * motor._k_r, motor._b_r, motor._a_r,
             self._kp, self._ki_h, self._v_max, self._v_ff, self._i_ref, self._x,
             self._rot, self._rot_step, self._rot_half)

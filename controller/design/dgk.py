@@ -118,8 +118,8 @@ def lmi_scalings(M, structure, d0=None, gamma_max: float = 50.0):
     d0 : ndarray, optional
         Start: D scales per block (AB13MD's), ``x = d**2``.
     gamma_max : float
-        Bound on ``|y_i/x_i|``: a real block with no coupling has an
-        undetermined ratio that would run away.
+        Bound on ``|y_i/x_i|`` in units of ``||M||_2``: a real block with no
+        coupling has an undetermined ratio that would run away.
 
     Returns
     -------
@@ -191,6 +191,11 @@ def fit_stable(omega, values, poles):
     return sys
 
 
+def _response(sys, omega):
+    """Complex frequency response of a SISO system on *omega* (rad/s)."""
+    return np.array([complex(np.squeeze(sys(1j * w))) for w in omega])
+
+
 def _diag(systems):
     import control
 
@@ -218,6 +223,14 @@ def dg_scaled_plant(gp, a, b, d, beta):
     """
     import control
 
+    structure = gp.structure("RP")
+    unc_blocks = structure.blocks[:gp.n_delta]
+    real = [k for k, blk in enumerate(unc_blocks) if blk.real]
+    if any((blk.n_w, blk.n_z) != (1, 1) for blk in unc_blocks) or real != list(range(len(real))):
+        raise ValueError("dg_scaled_plant needs scalar uncertainty blocks with the real ones first "
+                         "(the channel order of controller/design/models.py)")
+    if len(b) != len(real):
+        raise ValueError(f"{len(real)} real blocks but {len(b)} cross terms b")
     P = control.ss(gp.P)
     nd, npi, npo = gp.n_delta, gp.n_perf_in, gp.n_perf_out
     nw, nz = nd + npi, nd + npo
@@ -235,7 +248,10 @@ def dg_scaled_plant(gp, a, b, d, beta):
     for k in range(nr):  # real blocks are the first ones, 1x1 each (models.py channel order)
         S_w[k, k] = 1.0
         S_z[k, k] = 1.0
-    B_blk = control.ss([], [], [], S_z) * _diag(b) * control.ss([], [], [], S_w)
+    if nr:
+        B_blk = control.ss([], [], [], S_z) * _diag(b) * control.ss([], [], [], S_w)
+    else:  # no real block: plain D-K scaling
+        B_blk = control.ss([], [], [], np.zeros((nz, nw)))
     left = _diag([A_blk, B_blk, control.ss([], [], [], np.eye(ny))])
     sum_ = control.ss([], [], [], np.block([
         [np.eye(nz), np.eye(nz), np.zeros((nz, ny))],
@@ -307,6 +323,9 @@ def dgk_iteration(gp, K0, omega=None, max_iter: int = 4, d_order: int = 2, n_pol
         xs, ys = np.array(xs), np.array(ys)
         xs = np.clip(xs, 1e-4, 1e4)  # as in D-K: an uncoupled channel's scale is undetermined
         a = [fit_magnitude(omega, np.sqrt(xs[:, blk]), d_order) for blk in range(gp.n_delta)]
+        # Tried and not kept: d from the fitted a and b (|d|^2 = beta^2 |a|^2 +
+        # |b|^2) instead of its own fit; the first K step got worse (K1 mixed
+        # peak 1.043 instead of 0.978, K2 0.932 instead of 0.637).
         d = []
         for blk in range(gp.n_delta):
             mag2 = beta ** 2 * xs[:, blk]
@@ -315,7 +334,7 @@ def dgk_iteration(gp, K0, omega=None, max_iter: int = 4, d_order: int = 2, n_pol
             d.append(fit_magnitude(omega, np.sqrt(mag2), d_order))
         b = []
         for r, blk in enumerate(real_blocks):
-            a_resp = np.array([complex(np.squeeze(a[blk](1j * w))) for w in omega])
+            a_resp = _response(a[blk], omega)
             b.append(fit_stable(omega, -1j * ys[:, r] / xs[:, blk] * a_resp, poles))
         Phat = dg_scaled_plant(gp, a, b, d, beta)
         try:
@@ -344,6 +363,9 @@ def performance_floor(gp) -> float:
     performance block is σ̄ of the performance channels, so every K has
     ``peak RP mu >= ||N_perf||∞ >= gamma_opt`` of the H∞ problem with the
     uncertainty channels removed; no scaling, complex or real, gets below it.
+    Two approximations, both small: ``hinfsyn`` returns a γ at or just above
+    the optimum (its bisection tolerance), and a peak read on a grid can sit
+    just below the true norm.
     """
     import control
 

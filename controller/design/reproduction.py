@@ -203,8 +203,8 @@ def build_page(plots_dir=None, points: int = 120, progress=None) -> str:
              "its LMI form, fitted per block as ẑ = a z + b w, ŵ = d w (controller/design/dgk.py), K step "
              "`control.hinfsyn` on that plant; each iterate judged by the mixed bound (AB13MD) of its own "
              "closed loop, and the design keeps the D-K controller unless DG-K lowers that peak. The "
-             "cross term b = -j(y/x)a is imaginary and odd in ω on the axis, which no stable rational "
-             "function matches, so it is a band-limited least-squares fit, and where it is off the K step "
+             "cross term b = -j(y/x)a has b/a imaginary and odd in ω on the whole axis, which no stable "
+             "rational b matches, so it is a band-limited least-squares fit, and where it is off the K step "
              "optimises a different bound than the one the iterate is judged by.\n")
     p.append(_table(["design", "iteration", "γ (scaled plant)", "μ (δk, δa real)", "μ (complex)", "ω at peak",
                      "order"], dgk_rows))
@@ -217,7 +217,7 @@ def build_page(plots_dir=None, points: int = 120, progress=None) -> str:
                         f"floor {floor:.4f}")
     p.append("\nMixed RP μ peaks: " + "; ".join(verdicts) + ". The floor is the nominal H∞ optimum of the "
              "performance channels alone (`performance_floor`): no controller, and so no scaling, complex "
-             "or real, gets the RP peak below it.\n")
+             "or real, gets the RP peak below it (to hinfsyn's tolerance and the grid).\n")
     p.append("## Order reduction to 3rd order\n")
     p.append("Glover's optimal Hankel-norm approximation (controller/design/reduction.py; the near-integrator "
              "pole is kept exactly, the output is scaled to the DC gain and the result stays strictly proper) "

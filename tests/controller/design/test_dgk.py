@@ -30,12 +30,18 @@ def test_lmi_form_equals_ab13md(seed):
         M[:2, :2] = M[:2, :2].real  # nearly real corner: the G scalings matter most
     upper, d, _ = mu_upper(M, MIXED)
     beta, x, y = dgk.lmi_scalings(M, MIXED, d0=d)
-    assert beta == pytest.approx(upper, rel=1e-2)
+    assert beta == pytest.approx(upper, rel=1e-3)
     lower, _ = mu_lower(M, MIXED, upper=upper)
     assert beta >= lower * (1 - 1e-9)
     assert x[-1] == 1.0 and len(y) == 2
-    # the returned scalings certify beta: the LMI holds at beta (1 + 1e-6)
-    assert dgk._beta2(M, x, y, dgk._block_index(MIXED)) <= (beta * (1 + 1e-6)) ** 2
+    # the returned scalings certify beta: the LMI, written out here from the
+    # blocks (x on z_i and w_i, y between the real blocks' w and z), holds
+    xz = np.array([x[0], x[1], x[2], 1.0, 1.0])
+    E = np.zeros((5, 5))
+    E[0, 0], E[1, 1] = y
+    F = M.conj().T @ np.diag(xz) @ M + 1j * (E @ M - M.conj().T @ E.T) \
+        - (beta * (1 + 1e-6)) ** 2 * np.diag(xz)
+    assert np.linalg.eigvalsh(F).max() <= 1e-9 * np.linalg.norm(M) ** 2
 
 
 def test_g_scalings_lower_the_bound_below_complex_mu():
@@ -115,6 +121,17 @@ def test_shipped_designs_respect_the_performance_floor():
                                with_fault=spec.with_fault, omega=np.geomspace(1e-3, 1e5, 80),
                                lower=False)
         assert 0.0 < floor <= a.np_.peak_upper * (1 + 1e-6) <= a.rp.peak_upper * (1 + 1e-6)
+
+
+def test_scaled_plant_refuses_a_structure_it_cannot_scale():
+    import control
+
+    from controller.design.synthesis import K1_SPEC
+
+    gp = generalized_plant(SpeedPlantUncertainty(), K1_SPEC.weights)
+    one = control.tf([1.0], [1.0])
+    with pytest.raises(ValueError, match="2 real blocks but 1"):
+        dgk.dg_scaled_plant(gp, [one] * 3, [one], [one] * 3, 1.0)
 
 
 def test_dgk_never_keeps_a_worse_controller():
