@@ -112,7 +112,8 @@ def test_k2_one_hold_delay_after_the_alarm(test2):
     "does not reproduce: under sigma = 10 rad/s sensor noise every K2 tried (paper eq. 22, "
     "the designed K2, low-passed or rescaled K1) leaves more true-speed ripple than K1, "
     "because the noise reaches the torque mainly through the field orientation (slip "
-    "from the measured speed), which a lower-bandwidth K2 rejects worse; the orientation "
+    "from the measured speed), which a lower-bandwidth K2 rejects worse (with a true-speed "
+    "orientation the switch does reduce it: tests/bench/test_orientation_diagnostic.py); the orientation "
     "cannot use a filtered, observed or reference speed instead: at rated load the slip "
     "is 1.7/Tr, beyond the pull-out of a current-fed machine, and any orientation lag "
     "destabilises the drive (see docs/findings.md)"))
