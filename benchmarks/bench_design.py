@@ -59,7 +59,7 @@ def main() -> int:
     t_design = _best(full_design, args.repeat)
     t_up = _best(mu_upper_only, args.repeat)
     t_both = _best(mu_both, args.repeat)
-    print(f"full design (K1, K2 D-K + Hankel, FDI filter): {t_design:8.2f} s   (target < 60 s)")
+    print(f"full design (K1, K2 D-K, DG-K, Hankel; FDI filter): {t_design:8.2f} s   (target < 60 s)")
     print(f"mu RP, 200 points, upper bound only:           {t_up:8.2f} s")
     print(f"mu RP, 200 points, upper and lower bounds:     {t_both:8.2f} s")
     return 0
