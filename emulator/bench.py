@@ -342,7 +342,7 @@ def main(args: argparse.Namespace) -> int:
                              timeout=args.timeout, should_stop=should_stop)
             else:
                 run_realtime(node, emu_bus, on_period=on_period, on_frame=frame_log,
-                             should_stop=should_stop)
+                             should_stop=should_stop, startup_timeout=60.0)
         if state.error is None and stopping["flag"]:
             state.error = "stopped by SIGTERM"
     except LockstepTimeout as exc:

@@ -281,13 +281,18 @@ def run_lockstep(
                                   *node.scenario.mechanics_at(t)))
 
 
-def _wait_for_ecu(bus: can.BusABC, timeout: float, on_frame: FrameSink | None, t: float) -> None:
-    """Block until the ECU process shows up on the bus (its first EcuStatus)."""
+def _wait_for_ecu(bus: can.BusABC, timeout: float, on_frame: FrameSink | None,
+                  t: float | None) -> None:
+    """Block until the ECU process shows up on the bus (its first EcuStatus).
+
+    The frame goes to *on_frame* with time *t*, or with its own (wall-clock)
+    timestamp when *t* is None (realtime).
+    """
     msg = bus.recv(timeout=timeout)
     if msg is None:
         raise LockstepTimeout(f"no frame from the ECU within {timeout:g} s of the start")
     if on_frame is not None:
-        on_frame(msg, t, True)
+        on_frame(msg, msg.timestamp if t is None else t, True)
 
 
 def run_realtime(
@@ -297,6 +302,7 @@ def run_realtime(
     on_period: Callable[[PeriodRecord], None] | None = None,
     on_frame: FrameSink | None = None,
     should_stop: Callable[[], bool] | None = None,
+    startup_timeout: float | None = None,
 ) -> None:
     """Run *node* on the wall clock: one period per control period, latest command held.
 
@@ -305,8 +311,19 @@ def run_realtime(
     period is counted as an overrun and the schedule restarts from now
     rather than trying to catch up (which would bunch periods together).
     Frame timestamps are wall-clock time (as the bus gives them).
+
+    With *startup_timeout* (s) the clock starts only once the ECU has sent its
+    first frame (an ECU in another process takes a while to start; without
+    the wait the scenario's first periods would run with no ECU at all).
+
+    Raises
+    ------
+    LockstepTimeout
+        No frame from the ECU within *startup_timeout*.
     """
     Ts = node.scenario.control_period
+    if startup_timeout is not None:
+        _wait_for_ecu(bus, startup_timeout, on_frame, None)
     next_start = time.monotonic()
     while not node.done:
         if should_stop is not None and should_stop():
@@ -321,10 +338,18 @@ def run_realtime(
         received: list[can.Message] = []
         complete = False
         while True:
-            remaining = end - time.monotonic()
-            if remaining <= 0:
+            now = time.monotonic()
+            remaining = end - now
+            if remaining > 0.0:
+                msg = bus.recv(timeout=remaining)
+            elif complete or now > end + Ts:
                 break
-            msg = bus.recv(timeout=remaining)
+            else:
+                # Overrun: what has already arrived is still taken, without
+                # waiting and for at most one more period, so that a plant that
+                # cannot keep up applies late commands instead of never reading
+                # the bus (and cannot be kept here by a stream of frames).
+                msg = bus.recv(timeout=0.0)
             if msg is None:
                 break
             received.append(msg)
@@ -353,7 +378,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--timeout", type=float, default=2.0,
                         help="lockstep: seconds to wait for the ECU's command of a period")
     parser.add_argument("--startup-timeout", type=float, default=60.0,
-                        help="lockstep: seconds to wait for the ECU's first frame")
+                        help="seconds to wait for the ECU's first frame before the run starts")
     parser.add_argument("--trace", help="write the truth trace to this parquet file")
 
 
@@ -392,7 +417,8 @@ def main(args) -> int:
             run_lockstep(node, bus, on_period=record, timeout=args.timeout,
                          startup_timeout=args.startup_timeout, should_stop=lambda: stop["flag"])
         else:
-            run_realtime(node, bus, on_period=record, should_stop=lambda: stop["flag"])
+            run_realtime(node, bus, on_period=record, should_stop=lambda: stop["flag"],
+                         startup_timeout=args.startup_timeout)
         if stop["flag"]:
             print(f"drive-emulator: stopped by SIGTERM at t = {node.t:.3f} s", file=sys.stderr)
             status = 143

@@ -1,11 +1,12 @@
-"""The bench as two processes over real SocketCAN (vcan0), in lockstep.
+"""The bench as two processes over real SocketCAN (vcan0), in lockstep and in realtime.
 
 ``make test-vcan`` runs this inside a QEMU guest with vcan0 when the host
 kernel has none (tools/run-with-vcan.sh). The bench runs the plant node in its
 own process and starts the ECU as a ``drive-ecu run`` child; the test checks
 that both exit 0, that the candump log holds every message type with valid
 E2E and counters, that the alarm and the switch to K2 show in EcuStatus, and
-that both processes logged into the one Rerun recording.
+that both processes logged into the one Rerun recording; and, once in
+realtime, that the run completes on the wall clock with the ECU answering.
 Python in the guest is several times slower and a frame round trip takes
 milliseconds: nothing here is timed.
 """
@@ -102,3 +103,48 @@ def test_both_nodes_in_one_rerun_recording(vcan_run):
     assert "[emulator]" in texts and "[ecu]" in texts
     assert "speed/true" in rec.scalars and "residual/level" in rec.scalars
     assert not (out / "run-ecu.rrd").exists()  # merged into run.rrd
+
+
+@pytest.fixture(scope="module")
+def vcan_realtime_run(tmp_path_factory):
+    if not Path(f"/sys/class/net/{CHANNEL}").exists():
+        pytest.skip(f"{CHANNEL} does not exist here (run through make test-vcan)")
+    out = tmp_path_factory.mktemp("vcan-realtime")
+    proc = subprocess.run(
+        [sys.executable, "-m", "emulator", "bench", "--scenario", "short-noise",
+         "--bus", f"socketcan:{CHANNEL}", "--mode", "realtime", "--out", str(out),
+         "--rerun", "off", "--quiet"],
+        capture_output=True, text=True, timeout=1800,
+    )
+    print(proc.stdout)
+    print(proc.stderr, file=sys.stderr)
+    return proc, out
+
+
+def test_realtime_two_processes_run_on_the_wall_clock(vcan_realtime_run):
+    """Realtime over SocketCAN: the plant waits for the ECU process, then paces itself.
+
+    The guest is far too slow to hold 1 ms: what is checked is function, not
+    timing. The run completes, the ECU's commands start a round trip after the
+    first feedback (the plant waited for its start-up frame), late commands
+    are counted, and the log is on the wall clock."""
+    from dbc import load_contract
+
+    proc, out = vcan_realtime_run
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    report = json.loads((out / "report.json").read_text())
+    assert report["run"]["status"] == "completed"
+    assert "ECU process exited with status 0" in proc.stderr
+    cmd = report["run"]["emulator_commands"]
+    assert cmd["received"] > 0
+    assert 0 <= cmd["late"] <= report["run"]["periods"]
+    wc = load_contract()
+    feedback_id, command_id = wc.frame_id("EncoderFeedback"), wc.frame_id("DriveCommand")
+    first = {}
+    with can.LogReader(str(out / "bus.log")) as reader:
+        for msg in reader:
+            first.setdefault(msg.arbitration_id, msg.timestamp)
+    assert first[feedback_id] > 1e9  # wall-clock seconds, not scenario time plus the lockstep epoch
+    # the plant started its clock on the ECU's start-up frame: the first command
+    # follows the first feedback by a round trip, not by the ECU's start-up time
+    assert first[command_id] - first[feedback_id] < 1.0

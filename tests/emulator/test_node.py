@@ -158,3 +158,41 @@ def test_realtime_run_holds_late_commands_and_counts_them():
                  and core.fault_code in (FaultCode.ENCODER_TIMEOUT, FaultCode.CURRENT_TIMEOUT)
                  and not records[-1].truth.enabled)
     assert driven or timed_out, (core.state, core.fault_code)
+
+
+def test_realtime_waits_for_the_ecu_before_its_clock_starts():
+    """Realtime with an ECU in another process: no period runs before the ECU's first frame."""
+    import threading
+    import time
+
+    from emulator.node import run_realtime
+
+    contract = load_contract()
+    scenario = load_scenario("short-noise", contract)
+    emu = LockstepVirtualBus(channel="realtime-wait")
+    ecu_bus = LockstepVirtualBus(channel="realtime-wait")
+    node = PlantNode(scenario, contract)
+    try:
+        # nobody there: a clear timeout, no period run
+        t0 = time.monotonic()
+        with pytest.raises(LockstepTimeout, match="no frame from the ECU within 0.2 s"):
+            run_realtime(node, emu, startup_timeout=0.2)
+        assert time.monotonic() - t0 >= 0.2 and node.k == 0
+        # the ECU shows up after 0.3 s: the first period starts after its frame
+        core = EcuCore(load_preset("default"), contract, scenario.control_period)
+        hello_at = []
+
+        def late_ecu():
+            time.sleep(0.3)
+            hello_at.append(time.monotonic())
+            ecu_bus.send(core.hello(scenario.time_of(0)))
+
+        started = []
+        threading.Thread(target=late_ecu).start()
+        run_realtime(node, emu, startup_timeout=5.0,
+                     on_period=lambda rec: started.append(time.monotonic()),
+                     should_stop=lambda: len(started) >= 3)
+        assert hello_at and started[0] >= hello_at[0]
+    finally:
+        emu.shutdown()
+        ecu_bus.shutdown()
