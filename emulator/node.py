@@ -335,6 +335,9 @@ def run_realtime(
             if on_frame is not None:
                 on_frame(msg, time.time(), False)
         end = next_start + Ts
+        # The period's own work (the previous integration, this feedback and
+        # its sends) ran past the period's end before any waiting began.
+        overrun = time.monotonic() > end
         received: list[can.Message] = []
         complete = False
         while True:
@@ -363,10 +366,14 @@ def run_realtime(
         if on_period is not None:
             on_period(PeriodRecord(node.k - 1, t, sent, received, measurements, truth,
                                   *node.scenario.mechanics_at(t)))
-        next_start = end
-        if time.monotonic() > next_start:
+        if overrun:
             node.stats.overruns += 1
             next_start = time.monotonic()
+        else:
+            # Fixed schedule: the next period starts at this one's end however
+            # late the wait woke up (checking "now > end" here instead counted
+            # every period as an overrun and let the periods drift long).
+            next_start = end
 
 
 # --- command line ----------------------------------------------------------

@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from controller.core import EcuCore
@@ -196,3 +197,76 @@ def test_realtime_waits_for_the_ecu_before_its_clock_starts():
     finally:
         emu.shutdown()
         ecu_bus.shutdown()
+
+
+class _FakeClock:
+    """Monotonic and wall time that move only when the node waits (or a test says so)."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def time(self) -> float:
+        return 1.7e9 + self.now
+
+
+class _SilentBus:
+    """A bus with no ECU on it: a receive waits out its timeout and returns nothing.
+
+    Like an operating system it wakes the waiter up a little late (10 us).
+    """
+
+    def __init__(self, clock: _FakeClock) -> None:
+        self.clock = clock
+
+    def send(self, msg, timeout=None) -> None:
+        pass
+
+    def recv(self, timeout=None):
+        if timeout:
+            self.clock.now += timeout + 1e-5
+        return None
+
+
+@pytest.mark.parametrize("work_periods", [0.0, 1.5])
+def test_realtime_schedule_and_overrun_count(monkeypatch, work_periods):
+    """Overruns are periods whose own work outlasts the period; the others keep a fixed grid.
+
+    A fake clock that moves only while the node waits (plus *work_periods*
+    control periods of work per period) makes this exact: with no work no
+    period overruns and the periods stay exactly Ts apart, although every
+    wait wakes up 10 us late; with 1.5 Ts of work every period overruns. No
+    command ever arrives, so every period is late.
+    """
+    import types
+
+    from emulator import node as node_mod
+
+    clock = _FakeClock()
+    monkeypatch.setattr(node_mod, "time", types.SimpleNamespace(monotonic=clock.monotonic,
+                                                                 time=clock.time))
+    contract = load_contract()
+    scenario = load_scenario("short-noise", contract)
+    node = PlantNode(scenario, contract)
+    Ts = scenario.control_period
+    starts = []
+    outgoing = node.outgoing
+
+    def working_outgoing():
+        starts.append(clock.now)
+        clock.now += work_periods * Ts
+        return outgoing()
+
+    node.outgoing = working_outgoing
+    periods = 40
+    node_mod.run_realtime(node, _SilentBus(clock), should_stop=lambda: node.k >= periods)
+    assert node.k == periods
+    assert node.stats.late == periods
+    if work_periods == 0.0:
+        assert node.stats.overruns == 0
+        # every send is 10 us late (the wake-up), but the lateness does not add up
+        assert np.allclose(np.diff(starts[1:]), Ts, rtol=0, atol=1e-9)
+    else:
+        assert node.stats.overruns == periods
