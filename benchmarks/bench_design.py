@@ -3,7 +3,7 @@
 Run: ``python benchmarks/bench_design.py [--repeat N]``.  Prints (best of N):
 
 * the full design of ``drive-ecu design`` (D-K, DG-K, Hankel reduction of K1 and
-  K2, the H-infinity residual generator), target under 60 s;
+  K2, the μ residual generator), target under 60 s;
 * one mu analysis of eq. 23 on a 200-point grid: upper bound only, and upper
   plus lower bound, for the RP structure (δk, δa real, Δp complex, full
   performance block).

@@ -1,4 +1,4 @@
-"""FDI residual generator posed and solved as an H∞ filtering problem.
+"""FDI residual generator posed and solved as an H∞ or a μ filtering problem.
 
 The paper's residual r = F (y - G u) (eq. 25-28) drifts without bound under
 load (DESIGN.md finding 3): G's pole at -0.027 rad/s integrates the load
@@ -26,6 +26,14 @@ with ``[y, u]`` as measurements and r as the "control" gives the filter
 (A, B, C, D) from ``[speed_meas, torque_ref]`` to r, the residual section of
 a preset.  The evaluation (moving RMS) and the threshold are then set from a
 1 kHz simulation of the loop with the designed K1 (:func:`residual_levels`).
+
+μ version (:func:`mu_residual_plant`, the shipped one): the broadband torque
+error T_δ is replaced by the parametric uncertainty itself, δk and δa real
+(the mechanics LFT of :mod:`controller.design.models`, k = k0 (1 + e_k δk),
+a = a0 (1 + e_a δa)), and the filter comes from the D-K iteration
+(:func:`controller.design.dk.dk_iteration`, the filter in the controller's
+place), then Hankel-norm reduction to ``spec.order``. Its robust performance
+is judged with δk, δa real (:func:`residual_rp_mu`).
 """
 
 from __future__ import annotations
@@ -35,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["ResidualSpec", "ResidualDesign", "ResidualLevels", "design_residual", "residual_levels",
-           "residual_plant", "residualize_fast"]
+           "residual_plant", "mu_residual_plant", "residual_rp_mu", "residualize_fast"]
 
 
 @dataclass(frozen=True)
@@ -72,6 +80,10 @@ class ResidualSpec:
         Modes faster than this (rad/s) are residualised (DC kept): the
         H∞ filter has a pole near -6e9 that Tustin at 1 kHz would map to
         z = -1 (ringing).
+    order : int
+        Order the μ filter is reduced to (Hankel norm).
+    mu_iter : int
+        D-K iterations of the μ filter.
     """
 
     J: float = 0.01
@@ -85,6 +97,8 @@ class ResidualSpec:
     window: float = 0.02
     fast: float = 1e4
     eval_hp: float = 300.0
+    order: int = 3
+    mu_iter: int = 5
 
 
 @dataclass(frozen=True)
@@ -118,7 +132,11 @@ class ResidualDesign:
         H∞ norm of the weighted error reached by the shipped (residualised)
         filter, on a grid.
     gamma_solver : float
-        The level SB10AD reported for the full filter.
+        The level SB10AD reported for the full filter (H∞), or the best
+        D-K iterate's complex μ peak (μ).
+    method : {"hinf", "mu"}
+    mu_rp : float
+        Robust-performance μ peak with δk, δa real (:func:`residual_rp_mu`).
     threshold : float
     levels : ResidualLevels
     spec : ResidualSpec
@@ -130,6 +148,8 @@ class ResidualDesign:
     levels: ResidualLevels
     spec: ResidualSpec
     gamma_solver: float = float("nan")
+    method: str = "hinf"
+    mu_rp: float = float("nan")
 
     def toml_lines(self) -> list:
         """The ``[fdi]`` section of a preset."""
@@ -146,8 +166,11 @@ class ResidualDesign:
         enum, eden = evaluation_filter(self.spec)
         return [
             "[fdi]",
-            f'label = "H-infinity residual (load-decoupled, fault high-pass {self.spec.omega_h:g} rad/s, '
-            f'gamma {self.gamma:.3f}), RMS {self.spec.window * 1e3:g} ms"',
+            (f'label = "mu residual (D-K, δk and δa real, RP mu {self.mu_rp:.3f}; load-decoupled, '
+             f'fault high-pass {self.spec.omega_h:g} rad/s), RMS {self.spec.window * 1e3:g} ms"'
+             if self.method == "mu" else
+             f'label = "H-infinity residual (load-decoupled, fault high-pass {self.spec.omega_h:g} rad/s, '
+             f'gamma {self.gamma:.3f}), RMS {self.spec.window * 1e3:g} ms"'),
             f"threshold = {self.threshold!r}   # screen: healthy max {lv.healthy_max:.3g}, "
             f"faulty min {lv.faulty_min:.3g}",
             'method = "tustin"',
@@ -209,6 +232,52 @@ def residual_plant(spec: ResidualSpec):
     P = control.interconnect([mech, load, tdist, uscale, hp, ysum, zsum], inplist=inputs,
                              outlist=outputs, inputs=inputs, outputs=outputs, name="P_fdi")
     return control.ss(P)
+
+
+def mu_residual_plant(spec: ResidualSpec, unc=None):
+    """Generalized plant of the μ filtering problem, δk and δa as real uncertainty channels.
+
+    Inputs ``[w_k, w_a, w_L, f, d_u, r]``, outputs ``[z_k, z_a, z, y, u]``:
+    the residual problem of :func:`residual_plant` with the torque error T_δ
+    replaced by the parameters it stood for (``unc``, default
+    :class:`~controller.design.models.SpeedPlantUncertainty`: e_k 0.2, e_a 0.3).
+
+    Returns
+    -------
+    GeneralizedPlant
+        Two real scalar blocks, a 3-input, 1-output performance block; the
+        filter takes the place of the controller (2 measurements, 1 output).
+    """
+    import control
+
+    from .models import GeneralizedPlant, SpeedPlantUncertainty, _mechanics_lft
+
+    unc = SpeedPlantUncertainty(J=spec.J, fv=spec.fv) if unc is None else unc
+    mech = _mechanics_lft(unc)  # [tq, w_k, w_a] -> [omega, z_k, z_a]
+    load = control.ss([[-spec.eps]], [[spec.c_L * spec.eps]], [[1.0]], [[0.0]],
+                      inputs="w_L", outputs="T_L", name="load_model")
+    uscale = control.ss([], [], [], [[spec.c_u]], inputs="d_u", outputs="u", name="torque_ref")
+    net = control.summing_junction(inputs=["u", "-T_L"], output="tq", name="net_torque")
+    hp = control.ss(control.tf([1.0, 0.0], [1.0, spec.omega_h]), inputs="f", outputs="f_hp", name="Hf")
+    ysum = control.summing_junction(inputs=["omega", "f"], output="y", name="sensor")
+    zsum = control.summing_junction(inputs=["r", "-f_hp"], output="z", name="error")
+    inputs = ["w_k", "w_a", "w_L", "f", "d_u", "r"]
+    outputs = ["z_k", "z_a", "z", "y", "u"]
+    P = control.interconnect([mech, load, uscale, net, hp, ysum, zsum], inplist=inputs,
+                             outlist=outputs, inputs=inputs, outputs=outputs, name="P_fdi_mu")
+    return GeneralizedPlant(P=control.ss(P), n_delta=2, n_perf_in=3, n_perf_out=1, nmeas=2, ncon=1,
+                            parametric=2, input_names=tuple(inputs), output_names=tuple(outputs))
+
+
+def residual_rp_mu(F, spec: ResidualSpec = ResidualSpec(), unc=None, omega=None) -> float:
+    """Robust-performance μ peak of a residual filter, δk and δa real (upper bound, AB13MD)."""
+    from .mu import frequency_response, mu_sweep
+
+    gp = mu_residual_plant(spec, unc)
+    omega = np.geomspace(1e-3, 1e5, 80) if omega is None else omega
+    i, o = gp.channels("RP")
+    H = frequency_response(gp.closed_loop(F), omega)[:, o][:, :, i]
+    return mu_sweep(H, gp.structure("RP"), omega, lower=False).peak_upper
 
 
 def _moving_rms(x, n):
@@ -275,8 +344,9 @@ def residual_levels(F, K, spec: ResidualSpec = ResidualSpec(), Ts: float = 1e-3,
                           load_leak=float(np.max(leak)))
 
 
-def design_residual(K, spec: ResidualSpec = ResidualSpec(), progress=None) -> ResidualDesign:
-    """H∞ residual generator, its level screen with K and a threshold.
+def design_residual(K, spec: ResidualSpec = ResidualSpec(), progress=None,
+                    method: str = "mu") -> ResidualDesign:
+    """Residual generator, its level screen with K and a threshold.
 
     Parameters
     ----------
@@ -284,6 +354,11 @@ def design_residual(K, spec: ResidualSpec = ResidualSpec(), progress=None) -> Re
         Nominal speed controller used in the screen (K1).
     spec : ResidualSpec
     progress : callable, optional
+    method : {"mu", "hinf"}
+        ``"mu"``: D-K on :func:`mu_residual_plant` (δk, δa real), Hankel
+        reduction to ``spec.order``; ``"hinf"``: ``hinfsyn`` on
+        :func:`residual_plant` (the parametric uncertainty as a broadband
+        torque error).
 
     Returns
     -------
@@ -293,19 +368,33 @@ def design_residual(K, spec: ResidualSpec = ResidualSpec(), progress=None) -> Re
     """
     import control
 
+    if method not in ("mu", "hinf"):
+        raise ValueError(f"method must be 'mu' or 'hinf', got {method!r}")
     P = residual_plant(spec)
-    Fh, _, gamma, _ = control.hinfsyn(P, 2, 1)
-    F = residualize_fast(control.ss(Fh), spec.fast)
-    # the level actually reached (grid), with the residualised filter
+    if method == "hinf":
+        Fh, _, gamma, _ = control.hinfsyn(P, 2, 1)
+        F = residualize_fast(control.ss(Fh), spec.fast)
+    else:
+        from .dk import dk_iteration
+        from .reduction import hankel_norm_approximation
+
+        gp = mu_residual_plant(spec)
+        dk = dk_iteration(gp, omega=np.geomspace(1e-3, 1e5, 60), max_iter=spec.mu_iter)
+        gamma = dk.best.mu_peak
+        full = residualize_fast(control.ss(dk.K), spec.fast)
+        F = hankel_norm_approximation(full, spec.order, match_dc=True).sys
+    # the nominal H∞ level reached (grid) on the H∞ problem, for either filter
     CL = P.lft(F, nu=1, ny=2)
     w = np.geomspace(1e-4, 1e5, 400)
     achieved = float(max(np.linalg.svd(np.atleast_2d(CL(1j * x)), compute_uv=False)[0] for x in w))
+    mu_rp = residual_rp_mu(F, spec)
     levels = residual_levels(F, K, spec)
     thr = float(np.sqrt(levels.healthy_max * levels.faulty_min))
     if progress is not None:
-        progress(f"FDI: H-inf filter order {F.nstates}, norm reached {achieved:.4f} (solver gamma "
-                 f"{gamma:.4f}); levels healthy max "
-                 f"{levels.healthy_max:.3g}, faulty min {levels.faulty_min:.3g}, load leak "
-                 f"{levels.load_leak:.3g}; threshold {thr:.3g}")
+        what = (f"mu filter order {F.nstates} (D-K complex peak {gamma:.4f})" if method == "mu"
+                else f"H-inf filter order {F.nstates} (solver gamma {gamma:.4f})")
+        progress(f"FDI: {what}; RP mu (δk, δa real) {mu_rp:.4f}; H-inf norm {achieved:.4f}; "
+                 f"levels healthy max {levels.healthy_max:.3g}, faulty min {levels.faulty_min:.3g}, "
+                 f"load leak {levels.load_leak:.3g}; threshold {thr:.3g}")
     return ResidualDesign(F=F, gamma=achieved, threshold=thr, levels=levels, spec=spec,
-                          gamma_solver=float(gamma))
+                          gamma_solver=float(gamma), method=method, mu_rp=float(mu_rp))

@@ -163,6 +163,11 @@ class GeneralizedPlant:
         Exogenous inputs (r, d[, f]) and performance outputs (z_e, z_u).
     real_params : bool
         Whether δk, δa are real (True) in the analysis structure.
+    parametric : int
+        How many of the uncertainty channels are the parameters δk, δa
+        (scalar, real when ``real_params``), counted from the first; the rest
+        are complex scalars (Δp). 2 for the speed plants; the FDI plant of
+        :mod:`controller.design.fdi` has δk, δa only.
     """
 
     P: object
@@ -173,6 +178,7 @@ class GeneralizedPlant:
     ncon: int = 1
     real_params: bool = True
     input_names: tuple = field(default=())
+    parametric: int = 2
     output_names: tuple = field(default=())
 
     def structure(self, kind: str = "RP", complex_only: bool = False):
@@ -193,7 +199,7 @@ class GeneralizedPlant:
         from .mu import Block, BlockStructure
 
         real = self.real_params and not complex_only
-        unc = [Block(1, 1, real=real), Block(1, 1, real=real), Block(1, 1, real=False)]
+        unc = [Block(1, 1, real=real and b < self.parametric) for b in range(self.n_delta)]
         perf = [Block(self.n_perf_in, self.n_perf_out, real=False)]
         if kind == "RS":
             return BlockStructure(tuple(unc))

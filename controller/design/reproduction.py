@@ -86,6 +86,7 @@ def build_page(plots_dir=None, points: int = 120, progress=None) -> str:
     d2 = design_speed_controller(K2_SPEC, unc)
     say("designing the residual ...")
     fdi = design_residual(d1.K)
+    fdi_hinf = design_residual(d1.K, method="hinf")
     ctrls = [
         ("eq. 22 (printed Kμ1)", tf_from_coeffs(*PAPER_K1_EQ22), None, "66.5° / 31 dB"),
         ("eq. 23 (printed Kμ2)", tf_from_coeffs(*PAPER_K2_EQ23), None, "66.8° / 44.4 dB"),
@@ -239,19 +240,29 @@ def build_page(plots_dir=None, points: int = 120, progress=None) -> str:
              f"{'yes' if c2.noise_speed_std_rpm < c1.noise_speed_std_rpm else 'no'}. A deeper load rejection "
              "needs a higher crossover; with τm = 2.5 ms and e_k = 0.2 the D-K runs tried during the design "
              "(ωb = 50 with Wu x 0.5, ωb = 55 with Wu x 0.4) reached RP μ ≈ 1.0, not below 1.\n")
-    p.append("## FDI residual generator (H∞ filter)\n")
-    p.append("Posed in controller/design/fdi.py: load torque (weighted to 20 rad/s) and a torque error "
-             "standing for the k-uncertainty as disturbances, the additive speed-sensor fault as the signal, "
-             "r asked to follow the fault high-passed at 300 rad/s; `control.hinfsyn` with [y, u] measured; "
-             "modes faster than 1e4 rad/s residualised. The evaluation is a 2nd-order high-pass at 300 rad/s "
-             "(zero at DC: a constant load leaves exactly no residual, unlike the paper's r = F(y - G u), "
-             "DESIGN finding 3) and a 20 ms moving RMS.\n")
-    p.append(f"- H∞ level reached: {fdi.gamma:.4f} (solver {fdi.gamma_solver:.4f}); filter order {F.nstates}")
-    p.append(f"- hy(s) = ({', '.join(_num(x, '.5g') for x in hy[0])}) / ({', '.join(_num(x, '.5g') for x in hy[1])})")
-    p.append(f"- hu(s) = ({', '.join(_num(x, '.5g') for x in hu[0])}) / ({', '.join(_num(x, '.5g') for x in hu[1])})")
-    p.append(f"- screen with the designed K1 (load step, J +20 %, fv +30 %, then σ = 10 rad/s noise): "
-             f"healthy maximum {fdi.levels.healthy_max:.3g}, faulty minimum {fdi.levels.faulty_min:.3g}, "
-             f"threshold (geometric mean) {fdi.threshold:.3g}\n")
+    p.append("## FDI residual generator (μ filter)\n")
+    p.append("Posed in controller/design/fdi.py: load torque (weighted to 20 rad/s) and the parameters δk, "
+             "δa (real, e_k = 0.2, e_a = 0.3) as disturbances, the additive speed-sensor fault as the signal, "
+             "r asked to follow the fault high-passed at 300 rad/s; D-K iteration with the filter in the "
+             "controller's place ([y, u] measured), modes faster than 1e4 rad/s residualised, Hankel-norm "
+             "reduction to 3rd order. The H∞ filter of the same problem, with the parameters replaced by a "
+             "broadband torque error of e_k times the rated torque, is the comparison. The evaluation is a "
+             "2nd-order high-pass at 300 rad/s (zero at DC: a constant load leaves exactly no residual, unlike "
+             "the paper's r = F(y - G u), DESIGN finding 3) and a 20 ms moving RMS.\n")
+    fdi_rows = []
+    for name, d in (("μ (shipped)", fdi), ("H∞", fdi_hinf)):
+        lv = d.levels
+        fdi_rows.append([name, str(d.F.nstates), _num(d.mu_rp, ".4f"), _num(d.gamma, ".4f"),
+                         _num(lv.healthy_max, ".3g"), _num(lv.faulty_min, ".3g"),
+                         _num(lv.faulty_min / lv.healthy_max, ".2f"), _num(d.threshold, ".3g")])
+    p.append(_table(["filter", "order", "RP μ (δk, δa real)", "nominal H∞ norm", "screen: healthy max",
+                     "faulty min", "faulty / healthy", "threshold"], fdi_rows))
+    p.append("\nScreen: the designed K1 at 1 kHz, load step, J +20 %, fv +30 %, then σ = 10 rad/s noise. The μ "
+             "filter gives up nominal performance (the H∞ norm of the nominal problem) for robustness to the "
+             "real parameters, and separates fault from no fault by a wider factor.\n")
+    p.append(f"- shipped filter: hy(s) = ({', '.join(_num(x, '.5g') for x in hy[0])}) / "
+             f"({', '.join(_num(x, '.5g') for x in hy[1])})")
+    p.append(f"- hu(s) = ({', '.join(_num(x, '.5g') for x in hu[0])}) / ({', '.join(_num(x, '.5g') for x in hu[1])})\n")
     p.append("## Bench KPIs\n")
     p.append(KPI_MARK_BEGIN)
     p.append("_Not yet filled: the integrator adds the paper-test2 bench KPIs here with "

@@ -8,9 +8,9 @@ Recipe (the numbers behind each choice are in docs/reproduction.md):
 2. Glover's Hankel-norm approximation to 3rd order
    (:func:`controller.design.reduction.hankel_norm_approximation`), the
    near-integrator pole kept exactly; balanced truncation for comparison.
-3. The FDI residual generator as an H∞ filter
-   (:func:`controller.design.fdi.design_residual`), decoupled from the
-   load torque.
+3. The FDI residual generator by D-K iteration with δk, δa as real
+   uncertainty (:func:`controller.design.fdi.design_residual`), decoupled
+   from the load torque, reduced to 3rd order.
 
 Weight changes against eq. 21 (documented, each for a stated reason):
 
@@ -225,7 +225,8 @@ def preset_toml(k1, k2, residual=None, base_preset: str = "default", header: str
     base = tomllib.loads(base_path.read_text())
     lines = [header.rstrip(), 'name = "designed"',
              'description = "K1, K2 by D-K iteration + Hankel-norm reduction (drive-ecu design)'
-             + (', H-infinity residual generator' if residual is not None else '') + '"', ""]
+             + ((', mu residual generator (δk, δa real)' if residual.method == "mu"
+                 else ', H-infinity residual generator') if residual is not None else '') + '"', ""]
 
     def table(name, data):
         lines.append(f"[{name}]")

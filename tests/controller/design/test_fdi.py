@@ -1,4 +1,4 @@
-"""H-infinity residual generator: load decoupling and fault sensitivity."""
+"""Residual generators (μ and H∞): load decoupling, fault sensitivity, robustness to δk, δa."""
 
 import control
 import numpy as np
@@ -52,3 +52,44 @@ def test_residualize_fast_keeps_dc_and_slow_modes():
     assert red.nstates == 1
     assert complex(red(0.0)) == pytest.approx(complex(sys(0.0)), rel=1e-9)
     assert complex(red(1j)) == pytest.approx(complex(sys(1j)), rel=1e-4)
+
+
+def test_mu_residual_plant_channels():
+    """The μ problem's channels against the mechanics written out by hand."""
+    from controller.design.fdi import mu_residual_plant
+    from controller.design.models import SpeedPlantUncertainty
+
+    spec = ResidualSpec()
+    unc = SpeedPlantUncertainty()
+    gp = mu_residual_plant(spec, unc)
+    P = gp.P
+    assert P.input_labels == ["w_k", "w_a", "w_L", "f", "d_u", "r"]
+    assert P.output_labels == ["z_k", "z_a", "z", "y", "u"]
+    s = 1j * 20.0
+    H = np.asarray(P(s))
+    k0, a0 = 1 / spec.J, spec.fv / spec.J
+    # J dω/dt = (1 + e_k δk)(u - T_L) - fv (1 + e_a δa) ω, with w_k = δk (u - T_L), w_a = δa ω
+    assert H[3, 0] == pytest.approx(k0 * unc.e_k / (s + a0), rel=1e-9)
+    assert H[3, 1] == pytest.approx(-a0 * unc.e_a / (s + a0), rel=1e-9)
+    assert H[3, 4] == pytest.approx(k0 * spec.c_u / (s + a0), rel=1e-9)
+    assert H[0, 4] == pytest.approx(spec.c_u, rel=1e-12)  # z_k = u - T_L
+    assert H[0, 2] == pytest.approx(-spec.c_L * spec.eps / (s + spec.eps), rel=1e-9)
+    assert H[1, 4] == pytest.approx(H[3, 4], rel=1e-12)  # z_a = ω
+    assert H[2, 3] == pytest.approx(-s / (s + spec.omega_h), rel=1e-9)
+    assert H[2, 5] == pytest.approx(1.0)
+    assert [b.real for b in gp.structure("RP").blocks] == [True, True, False]
+
+
+def test_shipped_mu_residual_is_robust_and_beats_the_hinf_filter():
+    """RP μ with δk, δa real: below 1 for the shipped filter, and lower than the H∞ design's."""
+    from controller.design.analyze import _lti_from_spec
+    from controller.design.fdi import residual_plant, residual_rp_mu
+    from controller.preset import load_preset
+
+    spec = ResidualSpec()
+    shipped = _lti_from_spec(type("S", (), {"sys": load_preset("designed").fdi.residual})())
+    Fh, _, _, _ = control.hinfsyn(residual_plant(spec), 2, 1)
+    hinf = residualize_fast(control.ss(Fh), spec.fast)
+    mu_shipped, mu_hinf = residual_rp_mu(shipped, spec), residual_rp_mu(hinf, spec)
+    assert mu_shipped < 1.0
+    assert mu_shipped < 0.95 * mu_hinf
