@@ -219,19 +219,33 @@ def residual_plant(spec: ResidualSpec):
 
     mech = control.ss([[-spec.fv / spec.J]], [[1 / spec.J, -1 / spec.J, -1 / spec.J]], [[1.0]],
                       [[0.0, 0.0, 0.0]], inputs=["u", "T_L", "T_d"], outputs=["omega"], name="mechanics")
-    load = control.ss([[-spec.eps]], [[spec.c_L * spec.eps]], [[1.0]], [[0.0]],
-                      inputs="w_L", outputs="T_L", name="load_model")
     tdist = control.ss([[-spec.omega_t]], [[spec.c_t * spec.omega_t]], [[1.0]], [[0.0]],
                        inputs="w_t", outputs="T_d", name="torque_dist")
+    inputs = ["w_L", "w_t", "f", "d_u", "r"]
+    outputs = ["z", "y", "u"]
+    load, *shared = _residual_blocks(spec)
+    # block order as before the blocks were shared: it sets the state order, and
+    # hinfsyn's result depends on the realisation in its last digits
+    P = control.interconnect([mech, load, tdist, *shared], inplist=inputs,
+                             outlist=outputs, inputs=inputs, outputs=outputs, name="P_fdi")
+    return control.ss(P)
+
+
+def _residual_blocks(spec: ResidualSpec) -> list:
+    """The blocks both residual problems share: load model, torque reference, fault model, sums.
+
+    Signals: ``w_L -> T_L``, ``d_u -> u``, ``f -> f_hp``, ``y = omega + f``,
+    ``z = r - f_hp``; the mechanics (``omega``) differ between the problems.
+    """
+    import control
+
+    load = control.ss([[-spec.eps]], [[spec.c_L * spec.eps]], [[1.0]], [[0.0]],
+                      inputs="w_L", outputs="T_L", name="load_model")
     uscale = control.ss([], [], [], [[spec.c_u]], inputs="d_u", outputs="u", name="torque_ref")
     hp = control.ss(control.tf([1.0, 0.0], [1.0, spec.omega_h]), inputs="f", outputs="f_hp", name="Hf")
     ysum = control.summing_junction(inputs=["omega", "f"], output="y", name="sensor")
     zsum = control.summing_junction(inputs=["r", "-f_hp"], output="z", name="error")
-    inputs = ["w_L", "w_t", "f", "d_u", "r"]
-    outputs = ["z", "y", "u"]
-    P = control.interconnect([mech, load, tdist, uscale, hp, ysum, zsum], inplist=inputs,
-                             outlist=outputs, inputs=inputs, outputs=outputs, name="P_fdi")
-    return control.ss(P)
+    return [load, uscale, hp, ysum, zsum]
 
 
 def mu_residual_plant(spec: ResidualSpec, unc=None):
@@ -254,16 +268,10 @@ def mu_residual_plant(spec: ResidualSpec, unc=None):
 
     unc = SpeedPlantUncertainty(J=spec.J, fv=spec.fv) if unc is None else unc
     mech = _mechanics_lft(unc)  # [tq, w_k, w_a] -> [omega, z_k, z_a]
-    load = control.ss([[-spec.eps]], [[spec.c_L * spec.eps]], [[1.0]], [[0.0]],
-                      inputs="w_L", outputs="T_L", name="load_model")
-    uscale = control.ss([], [], [], [[spec.c_u]], inputs="d_u", outputs="u", name="torque_ref")
     net = control.summing_junction(inputs=["u", "-T_L"], output="tq", name="net_torque")
-    hp = control.ss(control.tf([1.0, 0.0], [1.0, spec.omega_h]), inputs="f", outputs="f_hp", name="Hf")
-    ysum = control.summing_junction(inputs=["omega", "f"], output="y", name="sensor")
-    zsum = control.summing_junction(inputs=["r", "-f_hp"], output="z", name="error")
     inputs = ["w_k", "w_a", "w_L", "f", "d_u", "r"]
     outputs = ["z_k", "z_a", "z", "y", "u"]
-    P = control.interconnect([mech, load, uscale, net, hp, ysum, zsum], inplist=inputs,
+    P = control.interconnect([mech, net, *_residual_blocks(spec)], inplist=inputs,
                              outlist=outputs, inputs=inputs, outputs=outputs, name="P_fdi_mu")
     return GeneralizedPlant(P=control.ss(P), n_delta=2, n_perf_in=3, n_perf_out=1, nmeas=2, ncon=1,
                             parametric=2, input_names=tuple(inputs), output_names=tuple(outputs))
