@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import io
 import re
 import sys
 import tempfile
@@ -28,10 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+import reproduction_kpis  # tools/, beside this script
 from controller import foc
-from emulator import bench
 from emulator import node as plant_node
-from emulator.trace import read_trace
 
 RPM = 30.0 / np.pi
 REPO = Path(__file__).resolve().parents[1]
@@ -61,14 +59,8 @@ def true_speed_orientation():
 
 
 def run(scenario: Path, preset: str, out: Path) -> dict:
-    parser = argparse.ArgumentParser()
-    bench.add_arguments(parser)
-    args = parser.parse_args(["--scenario", str(scenario), "--preset", preset, "--out", str(out),
-                              "--rerun", "off", "--quiet"])
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        if bench.main(args) != 0:
-            raise SystemExit(f"bench run {scenario.name} / {preset} failed")
-    return read_trace(out / "trace.parquet")
+    """The trace of one quiet bench run (the runner of tools/reproduction_kpis.py)."""
+    return reproduction_kpis.run(str(scenario), preset, out)[1]
 
 
 def window(trace: dict, column: str, a: float, b: float) -> np.ndarray:

@@ -21,7 +21,9 @@ from emulator import node as plant_node
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _tool():
+def _tool(monkeypatch):
+    # the tool imports its neighbour tools/reproduction_kpis.py, as it does run as a script
+    monkeypatch.syspath_prepend(str(REPO / "tools"))
     spec = importlib.util.spec_from_file_location(
         "orientation_diagnostic", REPO / "tools" / "orientation_diagnostic.py")
     mod = importlib.util.module_from_spec(spec)
@@ -34,8 +36,8 @@ def _std(trace, a, b):
     return float(np.std(trace["speed_true"][m]))
 
 
-def test_true_speed_orientation_lets_k2_reduce_the_ripple(tmp_path):
-    tool = _tool()
+def test_true_speed_orientation_lets_k2_reduce_the_ripple(tmp_path, monkeypatch):
+    tool = _tool(monkeypatch)
     text = (REPO / "emulator" / "scenarios" / "paper-test2.toml").read_text()
     k1_only = tmp_path / "k1-only.toml"
     k1_only.write_text(re.sub(r'controller_mode\s*=\s*"FTC"', 'controller_mode = "FORCE_K1"', text))

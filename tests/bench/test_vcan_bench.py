@@ -27,20 +27,24 @@ pytestmark = pytest.mark.vcan
 CHANNEL = os.environ.get("VCAN_CHANNEL", "vcan0")
 
 
-@pytest.fixture(scope="module")
-def vcan_run(tmp_path_factory):
+def _bench_over_vcan(tmp_path_factory, name: str, *options: str):
+    """``drive-emulator bench`` on short-noise over vcan0 as two processes; (process, output folder)."""
     if not Path(f"/sys/class/net/{CHANNEL}").exists():
         pytest.skip(f"{CHANNEL} does not exist here (run through make test-vcan)")
-    out = tmp_path_factory.mktemp("vcan-bench")
+    out = tmp_path_factory.mktemp(name)
     proc = subprocess.run(
         [sys.executable, "-m", "emulator", "bench", "--scenario", "short-noise",
-         "--bus", f"socketcan:{CHANNEL}", "--out", str(out), "--rerun", "save",
-         "--timeout", "30", "--quiet"],
+         "--bus", f"socketcan:{CHANNEL}", "--out", str(out), *options, "--quiet"],
         capture_output=True, text=True, timeout=1800,
     )
     print(proc.stdout)
     print(proc.stderr, file=sys.stderr)
     return proc, out
+
+
+@pytest.fixture(scope="module")
+def vcan_run(tmp_path_factory):
+    return _bench_over_vcan(tmp_path_factory, "vcan-bench", "--rerun", "save", "--timeout", "30")
 
 
 def test_both_processes_exit_zero(vcan_run):
@@ -107,18 +111,7 @@ def test_both_nodes_in_one_rerun_recording(vcan_run):
 
 @pytest.fixture(scope="module")
 def vcan_realtime_run(tmp_path_factory):
-    if not Path(f"/sys/class/net/{CHANNEL}").exists():
-        pytest.skip(f"{CHANNEL} does not exist here (run through make test-vcan)")
-    out = tmp_path_factory.mktemp("vcan-realtime")
-    proc = subprocess.run(
-        [sys.executable, "-m", "emulator", "bench", "--scenario", "short-noise",
-         "--bus", f"socketcan:{CHANNEL}", "--mode", "realtime", "--out", str(out),
-         "--rerun", "off", "--quiet"],
-        capture_output=True, text=True, timeout=1800,
-    )
-    print(proc.stdout)
-    print(proc.stderr, file=sys.stderr)
-    return proc, out
+    return _bench_over_vcan(tmp_path_factory, "vcan-realtime", "--mode", "realtime", "--rerun", "off")
 
 
 def test_realtime_two_processes_run_on_the_wall_clock(vcan_realtime_run):
