@@ -268,21 +268,11 @@ class EcuCore:
                     self.i_abc = (v["Ia"], v["Ib"], v["Ic"])
                     cur = True
                 else:  # BenchSetpoint
-                    self.speed_ref = v["SpeedRef"]
-                    self.flux_ref = v["FluxRef"]
-                    self.enable = v["Enable"] >= 0.5
-                    self.mode = ControllerMode(int(v["ControllerMode"]))
-                    self.fdi_enable = v["FdiEnable"] >= 0.5
-                    bit = v["ResetSafeState"] >= 0.5
-                    if bit and not self._reset_bit:
-                        reset_edge = True
-                    self._reset_bit = bit
+                    reset_edge |= self._apply_setpoint(
+                        v["SpeedRef"], v["FluxRef"], v["Enable"], v["ControllerMode"],
+                        v["FdiEnable"], v["ResetSafeState"])
             else:
-                attr = self._count_attr.get(status)
-                if attr is not None:
-                    setattr(self.rejects, attr, getattr(self.rejects, attr) + 1)
-                    # cached for the frames: RejectCounts changes only here
-                    self._e2e_errors = self.rejects.e2e_errors
+                self._reject(status)
         # A period without a usable frame widens the counter jump the next
         # frame may make (AUTOSAR MaxDeltaCounter growth), so a dropout is
         # OK_SOME_LOST, not WRONG_SEQUENCE.
@@ -291,6 +281,26 @@ class EcuCore:
         if not cur:
             rx.no_new_data("PhaseCurrents", 0.0)
         return enc, cur, reset_edge
+
+    def _apply_setpoint(self, speed_ref: float, flux_ref: float, enable: float, mode: float,
+                        fdi_enable: float, reset: float) -> bool:
+        """Take a checked BenchSetpoint; True on a rising edge of its reset bit."""
+        self.speed_ref = speed_ref
+        self.flux_ref = flux_ref
+        self.enable = enable >= 0.5
+        self.mode = ControllerMode(int(mode))
+        self.fdi_enable = fdi_enable >= 0.5
+        bit = reset >= 0.5
+        edge = bit and not self._reset_bit
+        self._reset_bit = bit
+        return edge
+
+    def _reject(self, status) -> None:
+        attr = self._count_attr.get(status)
+        if attr is not None:
+            setattr(self.rejects, attr, getattr(self.rejects, attr) + 1)
+            # cached for the frames: RejectCounts changes only here
+            self._e2e_errors = self.rejects.e2e_errors
 
     # ------------------------------------------------------------------ step
 
@@ -311,6 +321,58 @@ class EcuCore:
         EcuStepResult
         """
         enc, cur, reset_edge = self._receive(frames)
+        sig, status_due = self._period(t, enc, cur, reset_edge)
+        return EcuStepResult(self._frames(sig, status_due, self.k - 1), sig)
+
+    def step_checked(self, t: float, speed: float | None,
+                     currents: tuple[float, float, float] | None,
+                     setpoints: Sequence[tuple] = (), rejects: Sequence = ()
+                     ) -> tuple[EcuSignals, bool]:
+        """One period from inputs already checked, without packing frames.
+
+        :meth:`step` is ``_receive`` (the frame checks), this, and the
+        packing. The columnar replay (:mod:`controller.replay_columns`)
+        checks a whole log's frames at once and packs all output frames at
+        once, so it calls this per period.
+
+        Parameters
+        ----------
+        t : float
+            Scenario time of the period start (s).
+        speed : float or None
+            EncoderFeedback_Speed of the period's last usable frame (rad/s);
+            None when the period had none (the held value is used).
+        currents : (float, float, float) or None
+            PhaseCurrents Ia, Ib, Ic of the last usable frame (A), or None.
+        setpoints : sequence of tuple
+            The usable BenchSetpoint frames of the period, in order, each
+            ``(SpeedRef, FluxRef, Enable, ControllerMode, FdiEnable,
+            ResetSafeState)``.
+        rejects : sequence of dbc.FrameStatus
+            Statuses of the frames dropped this period.
+
+        Returns
+        -------
+        signals : EcuSignals
+        status_due : bool
+            EcuStatus is sent this period (cyclic or a changed decision).
+        """
+        for status in rejects:
+            self._reject(status)
+        enc = speed is not None
+        if enc:
+            self.speed_meas = speed
+        cur = currents is not None
+        if cur:
+            self.i_abc = currents
+        reset_edge = False
+        for v in setpoints:
+            reset_edge |= self._apply_setpoint(*v)
+        return self._period(t, enc, cur, reset_edge)
+
+    def _period(self, t: float, enc: bool, cur: bool, reset_edge: bool
+                ) -> tuple[EcuSignals, bool]:
+        """The control law of one period on the held inputs; advances the period count."""
         ia, ib, ic = self.i_abc
         speed_meas = self.speed_meas
         i_peak = max(abs(ia), abs(ib), abs(ic))
@@ -385,15 +447,14 @@ class EcuCore:
             self.speed_observer.update_pair(speed_meas, torque_applied)
             self._obs_u_prev = torque_applied
 
-        # Frames.
+        # Signals, and whether EcuStatus is due.
         k = self.k
         self.k = k + 1
         theta_tx = 0.0 if theta >= _THETA_WRAP else theta
-        e2e = self._e2e_errors
         fault = int(sup.fault)
         state_i = int(state)
         alarm_f = 1.0 if alarm else 0.0
-        threshold = fdi.threshold
+        enable_f = 1.0 if enable else 0.0
         cyclic = k % STATUS_EVERY == 0
         # EcuStatus is cyclic (every STATUS_EVERY periods) and also sent in the
         # period a decision changes, so that the bus shows alarm, switch and
@@ -401,18 +462,33 @@ class EcuCore:
         decision = (active, alarm, state_i, fault)
         status_due = cyclic or decision != self._last_decision
         self._last_decision = decision
+        speed = self.speed
+        sig = EcuSignals(
+            t, speed_ref, speed_meas, torque, speed.k1.torque, speed.k2.torque,
+            i_sd_ref, i_sq_ref, i_sd, i_sq, flux_ref, psi, theta_tx, omega_frame,
+            residual, level, fdi.threshold, alarm_f, float(active),
+            float(state_i), float(fault), float(self.reason), speed.bump,
+            float(self._e2e_errors), enable_f)
+        return sig, status_due
+
+    def _frames(self, sig: EcuSignals, status_due: bool, k: int) -> list[can.Message]:
+        """The frames of period *k* from its signals (which and when: the module docstring)."""
+        t = sig.t
+        level = sig.residual_level
         frames_out: list[can.Message] = []
         if status_due:
+            e2e = int(sig.e2e_errors)
             frames_out.append(self._tx_status.pack({
-                "ActiveController": active, "Alarm": alarm_f,
-                "State": state_i, "SwitchReason": int(self.reason), "FaultCode": fault,
+                "ActiveController": int(sig.active_controller), "Alarm": sig.alarm,
+                "State": int(sig.state), "SwitchReason": int(sig.switch_reason),
+                "FaultCode": int(sig.fault_code),
                 "ResidualLevel": _sat(level, 0.0, 65.535),
                 "E2EErrors": e2e if e2e < 65535 else 65535}, timestamp=t))
-        if cyclic:
+        if k % STATUS_EVERY == 0:
             frames_out.append(self._tx_fdi.pack({
-                "Residual": _sat(residual, -32.768, 32.767),
+                "Residual": _sat(sig.residual, -32.768, 32.767),
                 "ResidualLevel": _sat(level, 0.0, 65.535),
-                "Threshold": _sat(threshold, 0.0, 65.535)}, timestamp=t))
+                "Threshold": _sat(sig.threshold, 0.0, 65.535)}, timestamp=t))
         if k % DIAGNOSTICS_EVERY == 0:
             rej = self.rejects
             frames_out.append(self._tx_diag.pack({
@@ -421,22 +497,14 @@ class EcuCore:
                 "WrongLength": min(rej.wrong_length, 255),
                 "UnknownId": min(rej.unknown_id, 255),
                 "OutOfRange": min(rej.out_of_range + rej.decode_error, 255)}, timestamp=t))
-
         # the command pair goes last: on the wire DriveFrame closes the period
-        enable_f = 1.0 if enable else 0.0
-        frames_out.append(self._tx_cmd.pack({"Enable": enable_f, "IsdRef": i_sd_ref,
-                                             "IsqRef": i_sq_ref, "Theta": theta_tx}, timestamp=t))
-        frames_out.append(self._tx_frame.pack({"OmegaFrame": omega_frame, "TorqueRef": torque,
-                                               "FluxRef": flux_ref}, timestamp=t))
-
-        speed = self.speed
-        sig = EcuSignals(
-            t, speed_ref, speed_meas, torque, speed.k1.torque, speed.k2.torque,
-            i_sd_ref, i_sq_ref, i_sd, i_sq, flux_ref, psi, theta_tx, omega_frame,
-            residual, level, threshold, alarm_f, float(active),
-            float(state_i), float(fault), float(self.reason), speed.bump,
-            float(e2e), enable_f)
-        return EcuStepResult(frames_out, sig)
+        frames_out.append(self._tx_cmd.pack({
+            "Enable": sig.enable, "IsdRef": sig.isd_ref, "IsqRef": sig.isq_ref,
+            "Theta": sig.theta}, timestamp=t))
+        frames_out.append(self._tx_frame.pack({
+            "OmegaFrame": sig.omega_frame, "TorqueRef": sig.torque_ref,
+            "FluxRef": sig.flux_ref}, timestamp=t))
+        return frames_out
 
     def hello(self, t: float) -> can.Message:
         """An EcuStatus frame of the present state, sent by a node when it starts listening.
