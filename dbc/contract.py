@@ -466,6 +466,12 @@ class WireContract:
         """A new :class:`Transmitter` of *name* (alive counter starting at 0)."""
         return Transmitter(self._get(name))
 
+    def columns(self, name: str):
+        """The :class:`dbc.columns.MessageColumns` of *name*: its codec over arrays of frames."""
+        from dbc.columns import MessageColumns
+
+        return MessageColumns(self._get(name))
+
     def receiver(
         self, max_delta_counter: int = 1, names: Iterable[str] | None = None
     ) -> Receiver:
@@ -559,6 +565,7 @@ class Transmitter:
         self.clamped = 0
         self._next = 0
         self._last: int | None = None
+        self._columns = None  # dbc.columns.MessageColumns, made on first pack_columns
 
     def __repr__(self) -> str:
         return f"Transmitter({self.name!r}, next counter {self._next}, clamped {self.clamped})"
@@ -690,6 +697,31 @@ class Transmitter:
         # constructor costs half as much called so, and it runs per frame.
         return can.Message(timestamp, self._arbitration_id, self._is_extended, False, False, None,
                            self._length, self.pack_data(values, counter))
+
+    def pack_columns(self, values: Mapping[str, Any], n: int):
+        """Payloads of the next *n* frames at once, as *n* calls of :meth:`pack_data` give them.
+
+        *values* maps short signal names to arrays of length *n*. The alive
+        counters continue this transmitter's sequence and it advances past
+        them; ``clamped`` counts as one by one. Returns a uint8 array of
+        shape (n, length) (:meth:`dbc.columns.MessageColumns.pack`).
+        """
+        import numpy as np
+
+        from dbc.columns import MessageColumns
+
+        columns = self._columns
+        if columns is None:
+            columns = self._columns = MessageColumns(self._codec)
+        counters = None
+        if columns.protected:
+            counters = (self._next + np.arange(n)) % (COUNTER_MAX + 1)
+        data, clamped = columns.pack(values, counters, n)
+        self.clamped += clamped
+        if counters is not None and n:
+            self._last = int(counters[-1])
+            self._next = (self._last + 1) % (COUNTER_MAX + 1)
+        return data
 
     def _unknown(self, short: str) -> str:
         codec = self._codec
