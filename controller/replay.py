@@ -86,9 +86,12 @@ Comparison and exit status
 
 from __future__ import annotations
 
+import gc
 import itertools
 import json
 import math
+
+import numpy as np
 import sys
 import time
 from collections import deque
@@ -440,6 +443,8 @@ class ReplayRun:
         Frames after the last SimSync.
     stepping : str
         ``"simsync"`` or ``"period"``.
+    engine : str
+        ``"columnar"`` (:mod:`controller.replay_columns`) or ``"frame-by-frame"``.
     unknown_ids : int
         Frames with an identifier the project DBC does not know.
     inputs : int
@@ -466,6 +471,7 @@ class ReplayRun:
     hello: bool = False
     not_stepped: int = 0
     stepping: str = ""
+    engine: str = "frame-by-frame"
     unknown_ids: int = 0
     inputs: int = 0
     wall: float = 0.0
@@ -768,6 +774,16 @@ class Comparator:
                 st.extra += 1
                 self._unpaired(name, ts, math.inf, "replayed", "recorded")
 
+    def idle(self) -> bool:
+        """True when no frame waits for its counterpart."""
+        return not any(rq or pq for rq, pq in self._queues.values())
+
+    def matched(self, name: str, n: int) -> None:
+        """*n* frames of *name* recorded and replayed, paired and equal (compared as arrays)."""
+        st = self._stats[name]
+        st.recorded += n
+        st.replayed += n
+
     def drop(self, key: int) -> None:
         """Forget the unpaired frames with *key* (a period cut short by the end of the log)."""
         for rq, pq in self._queues.values():
@@ -935,6 +951,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--epoch", default="auto",
                         help="log timestamp of t = 0 in seconds, or auto (default; see the "
                              "module docs: 1000 s for bench lockstep logs)")
+    parser.add_argument("--stream", action="store_true",
+                        help="read and step the log one frame at a time even where the "
+                             "columnar replay applies (candump logs with SimSync, no --map); "
+                             "the results are the same, the columnar path is faster")
     parser.add_argument("--period", type=float, default=None,
                         help="control period Ts (s); default: from the SimSync timestamps, "
                              "the mapping, or 1 ms")
@@ -953,7 +973,7 @@ def _infer_period(frames, sync_id: int) -> float | None:
     return round((last[1] - first[1]) / (last[0] - first[0]), 9)
 
 
-def _epoch(arg: str, frames, has_sync: bool) -> tuple[float, str]:
+def _epoch(arg: str, ts0: float, has_sync: bool) -> tuple[float, str]:
     if arg != "auto":
         try:
             value = float(arg)
@@ -962,7 +982,6 @@ def _epoch(arg: str, frames, has_sync: bool) -> tuple[float, str]:
         if not math.isfinite(value):
             raise ReplayInputError(f"--epoch {arg!r}: seconds or 'auto'")
         return value, "given"
-    ts0 = frames[0].timestamp
     if has_sync and _BENCH_WINDOW[0] <= ts0 < _BENCH_WINDOW[1]:
         return BENCH_LOG_EPOCH, "bench lockstep log"
     return ts0, "first frame"
@@ -977,7 +996,8 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
     inp = result["input"]
     run = result["run"]
     lines = [f"replay: {inp['file']} ({inp['format']}, {inp['frames']} frames), preset "
-             f"{result['preset']}, {run['periods']} periods stepped on {run['stepping']}, "
+             f"{result['preset']}, {run['periods']} periods stepped on {run['stepping']} "
+             f"({run['engine']}), "
              f"epoch {run['epoch']:g} s ({run['epoch_source']}), Ts {run['control_period'] * 1e3:g} ms"]
     problems = []
     if inp["skipped_lines"]:
@@ -1077,8 +1097,26 @@ def run_replay(args) -> dict[str, Any]:
                 "fdi_enable": float(d.fdi_enable)})
         except MappingError as exc:
             raise ReplayInputError(str(exc)) from None
+    columnar_possible = (translator is None and not getattr(args, "stream", False)
+                         and _suffixes(Path(args.log))[0] == ".log")
+    if columnar_possible:
+        from controller import frame_table
+
+        frame_table.warm_up()  # numba: load (or compile) the scanner before the clock starts
+    # The start-up's objects (modules, preset, DBC) live as long as the
+    # process: out of the cyclic collector's way, its first full pass does
+    # not fall into the replay (it cost about as much as the whole ECU there).
+    gc.collect()
+    gc.freeze()
     replay0 = time.perf_counter()  # start-up (imports, preset, contract) is timed apart
     startup = replay0 - wall0
+    columnar = None
+    if columnar_possible:
+        columnar = _replay_columnar(args, preset, contract, tol)
+    if columnar is not None:
+        log, run, core, comparison, epoch, epoch_source, Ts, ts_source = columnar
+        return _result(args, preset, log, run, core, comparison, None, epoch, epoch_source, Ts,
+                       ts_source, startup, replay0)
     log, stream = open_log(args.log)
     # The time base, the control period and the stepping are decided from
     # the head of the log; the rest is streamed through the core.
@@ -1086,21 +1124,9 @@ def run_replay(args) -> dict[str, Any]:
     sync_id = contract.frame_id("SimSync")
     has_sync = translator is None and any(
         m.arbitration_id == sync_id and not m.is_extended_id for m in head)
-    epoch, epoch_source = _epoch(args.epoch, head, has_sync)
-    if args.period is not None:
-        if not args.period > 0.0:
-            raise ReplayInputError(f"--period must be > 0, got {args.period}")
-        Ts, ts_source = args.period, "given"
-    elif has_sync and (inferred := _infer_period(head, sync_id)):
-        Ts, ts_source = inferred, "SimSync"
-    elif mapping is not None and mapping.control_period:
-        Ts, ts_source = mapping.control_period, "mapping"
-    else:
-        Ts, ts_source = 1e-3, "default"
-    try:
-        core = EcuCore(preset, contract, Ts)
-    except (ValueError, DbcError) as exc:
-        raise ReplayInputError(f"cannot build the ECU core: {exc}") from None
+    epoch, epoch_source = _epoch(args.epoch, head[0].timestamp, has_sync)
+    Ts, ts_source = _period_choice(args, has_sync and _infer_period(head, sync_id), mapping)
+    core = _core(preset, contract, Ts)
     comparator = Comparator(contract, tol, epoch) if translator is None else None
     writer = None
     if args.out:
@@ -1137,6 +1163,166 @@ def run_replay(args) -> dict[str, Any]:
         mapping_info = {"file": Path(args.mapping).name, "translated": translator.translated,
                         "unmapped": translator.unmapped, "undecodable": translator.undecodable,
                         "clamped": translator.clamped}
+    return _result(args, preset, log, run, core, comparison, mapping_info, epoch, epoch_source,
+                   Ts, ts_source, startup, replay0)
+
+
+def _period_choice(args, inferred: float | None, mapping) -> tuple[float, str]:
+    """The control period and where it came from: ``--period``, SimSync, the mapping, 1 ms."""
+    if args.period is not None:
+        if not args.period > 0.0:
+            raise ReplayInputError(f"--period must be > 0, got {args.period}")
+        return args.period, "given"
+    if inferred:
+        return inferred, "SimSync"
+    if mapping is not None and mapping.control_period:
+        return mapping.control_period, "mapping"
+    return 1e-3, "default"
+
+
+def _core(preset, contract, Ts: float):
+    from controller.core import EcuCore
+    from dbc import DbcError
+
+    try:
+        return EcuCore(preset, contract, Ts)
+    except (ValueError, DbcError) as exc:
+        raise ReplayInputError(f"cannot build the ECU core: {exc}") from None
+
+
+def _replay_columnar(args, preset, contract, tol: Tolerances):
+    """The columnar replay (:mod:`controller.replay_columns`) of a candump log with SimSync.
+
+    Returns what :func:`_result` needs, or None when the log is not one
+    for it (another format, no SimSync in its head, a frame the table
+    cannot hold): then the frame-by-frame replay reads it from the start.
+    """
+    from controller import frame_table
+
+    path = Path(args.log)
+    suffix, _ = _suffixes(path)
+    if suffix != ".log" or not path.is_file():
+        return None
+    log = LogRead(format="candump")
+    run = ReplayRun(stepping="simsync", engine="columnar")
+    t0 = time.perf_counter()
+    reader = _TableChunks(path, log)
+    parts = iter(reader)
+    out_file = None
+    try:
+        head: list = []
+        for part in parts:
+            head.append(part)
+            if log.count >= _HEAD_FRAMES:
+                break
+        if not log.count:
+            raise ReplayInputError(f"{path.name}: no CAN frame could be read"
+                                   + (f" ({log.skipped_lines} lines refused)"
+                                      if log.skipped_lines else ""))
+        started = _columnar_start(args, preset, contract, tol,
+                                  frame_table.FrameTable.concat([t for t, _ in head]),
+                                  run, reader.channel)
+        if started is None:
+            return None
+        stepper, core, comparator, epoch, epoch_source, Ts, ts_source = started
+        out_file = stepper.out
+        for table, index in itertools.chain(head, parts):
+            stepper.feed(table, index, final=False)
+        stepper.feed(frame_table.FrameTable.empty(), np.zeros(0, np.int64), final=True)
+    except frame_table.NotTabular:
+        return None
+    finally:
+        if out_file is not None:
+            out_file.close()
+    run.wall = time.perf_counter() - t0
+    if run.inputs == 0 and not run.n_recorded:
+        raise ReplayInputError(
+            f"{path.name}: none of its {log.count} frames is one the ECU receives or "
+            f"sends ({', '.join(f'{n} 0x{contract.frame_id(n):X}' for n in ECU_INPUTS)}, ...); "
+            "traffic of another drive needs --map and its DBC")
+    return log, run, core, comparator.result(), epoch, epoch_source, Ts, ts_source
+
+
+class _TableChunks:
+    """A candump log as (FrameTable, frame numbers) chunks, filling a :class:`LogRead`.
+
+    A read error (a truncated ``.gz``) raises ``NotTabular``, so that the
+    frame-by-frame replay reads the file and reports what it could read.
+    """
+
+    def __init__(self, path: Path, log: LogRead) -> None:
+        self.path = path
+        self.log = log
+        self.channel = None
+
+    def __iter__(self):
+        from controller import frame_table
+
+        log = self.log
+        lines = 0
+        last_ts = -math.inf
+        try:
+            for chunk in frame_table.iter_candump_chunks(self.path):
+                table, _, refused, n_lines = frame_table.scan_candump(chunk, lines)
+                if self.channel is None and len(table):
+                    self.channel = frame_table.first_channel(chunk)
+                lines += n_lines
+                log.skipped_lines += len(refused)
+                for number, text in refused:
+                    if len(log.bad_lines) < _QUOTED_LINES:
+                        log.bad_lines.append(f"line {number}: {text.strip()[:80]!r}")
+                if not len(table):
+                    continue
+                ts = table.timestamp
+                log.backwards += int(np.count_nonzero(ts[1:] < ts[:-1])) + int(ts[0] < last_ts)
+                last_ts = float(ts[-1])
+                first = log.count
+                log.count += len(table)
+                yield table, np.arange(first, log.count)
+        except (OSError, EOFError) as exc:  # a truncated or damaged .gz
+            # how much of a damaged stream is readable depends on how it is
+            # read: the frame-by-frame reader's answer is the reference
+            raise frame_table.NotTabular(f"read error: {exc}") from None
+
+
+def _columnar_start(args, preset, contract, tol, head, run, channel):
+    """Decide time base and period from the head; None when the log has no SimSync there."""
+    from controller.replay_columns import ColumnarStepper
+
+    sync_id = contract.frame_id("SimSync")
+    std = ~head.is_extended
+    is_sync = std & (head.arbitration_id == sync_id)
+    if not is_sync[:_HEAD_FRAMES].any():
+        return None
+    epoch, epoch_source = _epoch(args.epoch, float(head.timestamp[0]), True)
+    rows = np.flatnonzero(is_sync[:_HEAD_FRAMES] & (head.dlc[:_HEAD_FRAMES] >= 4))
+    inferred = None
+    if len(rows) >= 2:
+        k = head.data[rows, :4].astype(np.int64) @ (1 << (8 * np.arange(4)))
+        if k[-1] > k[0]:
+            ts = head.timestamp[rows]
+            inferred = round((float(ts[-1]) - float(ts[0])) / int(k[-1] - k[0]), 9)
+    Ts, ts_source = _period_choice(args, inferred, None)
+    core = _core(preset, contract, Ts)
+    comparator = Comparator(contract, tol, epoch)
+    out_file = None
+    if args.out:
+        out = Path(args.out)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            out_file = open(out / "replay.log", "w")
+        except OSError as exc:
+            raise ReplayInputError(f"cannot write {out / 'replay.log'}: "
+                                   f"{exc.strerror or exc}") from None
+    stepper = ColumnarStepper(core, contract, epoch, run, comparator, out_file,
+                              channel if channel is not None else "replay")
+    return stepper, core, comparator, epoch, epoch_source, Ts, ts_source
+
+
+def _result(args, preset, log: LogRead, run: ReplayRun, core, comparison: dict, mapping_info,
+            epoch: float, epoch_source: str, Ts: float, ts_source: str, startup: float,
+            replay0: float) -> dict[str, Any]:
+    """The replay's report (see :func:`main`)."""
     sim = run.periods * Ts
     wall = time.perf_counter() - replay0
     if log.damaged or run.tail_cut:
@@ -1152,7 +1338,8 @@ def run_replay(args) -> dict[str, Any]:
                   "skipped_lines": log.skipped_lines, "bad_lines": log.bad_lines,
                   "read_error": log.read_error, "backwards": log.backwards},
         "mapping": mapping_info,
-        "run": {"stepping": run.stepping, "periods": run.periods, "empty_steps": run.empty_steps,
+        "run": {"stepping": run.stepping, "engine": run.engine, "periods": run.periods,
+                "empty_steps": run.empty_steps,
                 "hello": run.hello, "tail_cut": run.tail_cut,
                 "not_stepped": run.not_stepped, "unknown_ids": run.unknown_ids,
                 "epoch": epoch, "epoch_source": epoch_source,

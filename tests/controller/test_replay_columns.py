@@ -1,0 +1,192 @@
+"""The columnar replay gives the frame-by-frame replay's report and replay.log, on clean and damaged logs.
+
+``drive-ecu replay LOG`` takes the columnar path for candump logs with
+SimSync; ``--stream`` forces the frame-by-frame one, whose behaviour the
+tests in test_replay.py pin against the log files. Here both run on the
+same logs, including every kind of damage those tests use, and must agree
+on everything but the timing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+from pathlib import Path
+
+import can
+import pytest
+
+from controller import frame_table, replay
+from dbc import load_contract
+
+REPO = Path(__file__).resolve().parents[2]
+DATA = REPO / "tests" / "data" / "replay"
+GOLDEN = DATA / "golden-short-noise.log.gz"
+CONTRACT = load_contract()
+
+
+def replay_both(log: Path, tmp: Path, extra: tuple[str, ...] = ()) -> tuple[dict, dict]:
+    """Reports of both engines (timing left out) after checking their replay.log files agree."""
+    results = []
+    for engine, flag in (("columnar", ()), ("stream", ("--stream",))):
+        out = tmp / engine
+        parser = argparse.ArgumentParser()
+        replay.add_arguments(parser)
+        code = replay.main(parser.parse_args([str(log), "--out", str(out), *extra, *flag]))
+        res = json.loads((out / "replay.json").read_text())
+        assert res["exit_status"] == code
+        for key in ("wall_time", "startup_time", "real_time_factor"):
+            res["run"].pop(key)
+        results.append(res)
+    assert (tmp / "columnar" / "replay.log").read_bytes() == \
+        (tmp / "stream" / "replay.log").read_bytes()
+    col, stream = results
+    assert col["run"].pop("engine") == "columnar"
+    assert stream["run"].pop("engine") == "frame-by-frame"
+    return col, stream
+
+
+def golden_lines() -> list[str]:
+    return gzip.decompress(GOLDEN.read_bytes()).decode().splitlines(keepends=True)
+
+
+def first_periods(n: int) -> list[str]:
+    """The golden log up to the ECU's answer to its n-th SimSync."""
+    out, syncs = [], 0
+    for line in golden_lines():
+        if syncs == n and " 100#" in line:
+            break
+        out.append(line)
+        syncs += " 7F0#" in line
+    return out
+
+
+def write(path: Path, lines: list[str]) -> Path:
+    path.write_text("".join(lines))
+    return path
+
+
+def _garbage(lines):
+    lines.insert(100, "this is not candump\n")
+    lines.insert(200, "(1000.1) virtual 100#ZZ\n")
+    lines.insert(300, "\x00\x01garbage\n")
+    return lines
+
+
+def _unknown(lines):
+    for i in (50, 60, 70):
+        lines.insert(i, f"{lines[i].split()[0]} virtual 123#0011 T\n")
+    return lines
+
+
+def _odd_frames(lines):
+    """Remote, error, extended and foreign frames among the inputs."""
+    ts = lines[500].split()[0]
+    lines[500:500] = [f"{ts} virtual 100#R T\n", f"{ts} virtual 20000080#0000000000000000 T\n",
+                      f"{ts} virtual 00000100#00 T\n", f"{ts} virtual 7F0#R T\n",
+                      f"{ts} virtual 100#0011 T\n", f"{ts} virtual 090#00 T\n"]
+    return lines
+
+
+def _lost(lines):
+    del lines[[i for i, ln in enumerate(lines) if " 090#" in ln][200]]
+    return lines
+
+
+def _backwards(lines):
+    lines[500] = "(999.000000) " + lines[500].split(" ", 1)[1]
+    return lines
+
+
+def _cut_tail(lines):
+    assert " 091#" in lines[-1]
+    return lines[:-1]
+
+
+def _plant_only(lines):
+    return [ln for ln in lines if not ln.rstrip().endswith(" R")]
+
+
+def _bad_crc_and_counters(lines):
+    """Flipped payload bits, a repeated and a skipped encoder frame, counter 15."""
+    enc = [i for i, ln in enumerate(lines) if " 100#" in ln]
+    i = enc[150]
+    ts, ch, frame, d = lines[i].split()
+    lines[i] = f"{ts} {ch} 100#{frame[4:6]}{frame[6:8]}FF{frame[10:]} {d}\n"  # CRC now wrong
+    lines[enc[160]] = lines[enc[159]].replace(lines[enc[159]].split()[0], lines[enc[160]].split()[0])
+    del lines[enc[170]]
+    j = [i for i, ln in enumerate(lines) if " 101#" in ln][180]
+    ts, ch, frame, d = lines[j].split()
+    lines[j] = f"{ts} {ch} 101#{frame[4:6]}{'F'}{frame[7:]} {d}\n"
+    return lines
+
+
+CASES = {
+    "clean": lambda: first_periods(400),
+    "garbage": lambda: _garbage(first_periods(400)),
+    "unknown-ids": lambda: _unknown(first_periods(400)),
+    "odd-frames": lambda: _odd_frames(first_periods(400)),
+    "lost-frame": lambda: _lost(first_periods(400)),
+    "backwards": lambda: _backwards(first_periods(400)),
+    "cut-tail": lambda: _cut_tail(first_periods(400)),
+    "plant-only": lambda: _plant_only(first_periods(400)),
+    "bad-crc-and-counters": lambda: _bad_crc_and_counters(first_periods(400)),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_both_engines_agree(tmp_path, case):
+    log = write(tmp_path / f"{case}.log", CASES[case]())
+    col, stream = replay_both(log, tmp_path)
+    assert col == stream
+    assert col["run"]["periods"] >= 399
+
+
+@pytest.mark.parametrize("case", ["clean", "odd-frames", "lost-frame", "cut-tail"])
+def test_both_engines_agree_across_small_chunks(tmp_path, monkeypatch, case):
+    """Chunks of a few kB: periods, carried inputs and pairs cross chunk boundaries."""
+    monkeypatch.setattr(frame_table, "CHUNK_BYTES", 3001)
+    log = write(tmp_path / f"{case}.log", CASES[case]())
+    col, stream = replay_both(log, tmp_path)
+    assert col == stream
+
+
+def test_golden_log_gz_and_a_tolerance(tmp_path):
+    col, stream = replay_both(GOLDEN, tmp_path, ("--tolerance", "EcuFdi=0"))
+    assert col == stream and col["status"] == "pass" and col["run"]["periods"] == 3800
+
+
+def _frame_faults_log(tmp: Path) -> Path:
+    from emulator import bench
+
+    out = tmp / "bench"
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    assert bench.main(parser.parse_args([
+        "--scenario", str(DATA / "frame-faults.toml"), "--out", str(out), "--rerun", "off",
+        "--quiet"])) == 0
+    return out / "bus.log"
+
+
+def test_frame_faults_and_a_reset_out_of_the_safe_state(tmp_path):
+    """Every frame fault kind, the safe state, then set-points with the reset bit edited in."""
+    log = _frame_faults_log(tmp_path)
+    col, stream = replay_both(log, tmp_path / "as-recorded")
+    assert col == stream and col["run"]["ecu_state"] == "SAFE_STATE"
+    assert sum(col["run"]["ecu_rejects"].values()) > 40
+    # the last 100 ms of set-points ask for a reset (an edge at the first)
+    tx = CONTRACT.transmitter("BenchSetpoint")
+    sp_id = CONTRACT.frame_id("BenchSetpoint")
+    edited = tmp_path / "reset.log"
+    with can.LogReader(str(log)) as reader, can.Logger(str(edited)) as writer:
+        for msg in reader:
+            if msg.arbitration_id == sp_id and msg.timestamp > 1000.9:
+                v = CONTRACT.decode(msg)
+                v["ResetSafeState"] = 1.0
+                msg = can.Message(timestamp=msg.timestamp, arbitration_id=sp_id,
+                                  is_extended_id=False, data=tx.pack_data(v), is_rx=msg.is_rx,
+                                  channel=msg.channel)
+            writer.on_message_received(msg)
+    col, stream = replay_both(edited, tmp_path / "edited")
+    assert col == stream and col["status"] == "fail"
