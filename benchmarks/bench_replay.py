@@ -1,23 +1,25 @@
-"""Replay speed for 1 kHz traffic, as a multiple of real time.
+"""Replay speed for 1 kHz traffic, as a multiple of real time: both replay engines, side by side.
 
-Run: ``python benchmarks/bench_replay.py [--log FILE] [--repeat 3]``. Without
-``--log`` the script first runs the bench on ``short-noise`` (3.8 s of
-lockstep traffic at Ts = 1 ms, about 20 000 frames) into a temporary folder
-and replays its ``bus.log``. Printed, best of ``--repeat`` runs, wall and CPU
-time of each phase and the real-time factor (simulated seconds per wall or
-CPU second):
+Run: ``python benchmarks/bench_replay.py [--scenario NAME | --log FILE] [--repeat 3]``.
+Without ``--log`` the script first runs the bench on ``--scenario`` (default
+``paper-test2``: 18.3 s of lockstep traffic at Ts = 1 ms, about 97 000
+frames) into a temporary folder and replays its ``bus.log``. Printed, best
+of ``--repeat`` runs, wall and CPU time and the real-time factor (simulated
+seconds per wall or CPU second) of:
 
-* read: python-can's candump reader over the file;
-* step: the stepping loop (``EcuCore.step`` per period plus the routing);
-* compare: recorded against replayed ECU frames;
-* replay total: read + step + compare (what ``drive-ecu replay`` costs
-  after its start-up: preset, contract and imports are timed apart);
-* drive-ecu replay: the command's streamed read, step and compare, without
-  and with ``--out`` (``replay.log``), start-up excluded (its CPU figure
-  subtracts the start-up's wall time, so it is approximate);
-* core alone: ``EcuCore.step`` over the same pre-split periods, the floor
-  the replay cannot go below (the core's cost is the core's, not the replay's).
+* ``drive-ecu replay`` as a user runs it, in this process after its
+  start-up (preset, contract, imports and the scanner's numba code are
+  timed apart): the columnar engine (the default for candump logs with
+  SimSync, :mod:`controller.replay_columns`) and the frame-by-frame one
+  (``--stream``), each without and with ``--out`` (``replay.log``);
+* the pieces: reading the log with python-can's candump reader (the
+  frame-by-frame engine's) and with the compiled scanner (the columnar
+  engine's); ``EcuCore.step`` over the pre-split periods (the frame-by-frame
+  engine's floor: frame checks, control law, packing); and
+  ``EcuCore.step_checked`` on each period's checked speed and currents (the
+  control law alone, the columnar engine's floor).
 
+The last line is the ratio of the two engines, measured in the same run.
 CPU time is the steadier number on a shared machine.
 """
 
@@ -37,13 +39,14 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 
-def _bench_log(folder: Path) -> Path:
-    """A fresh short-noise bench log, made in a child process so that the bench's
-    imports and threads do not count in this process's CPU time."""
+def _bench_log(folder: Path, scenario: str) -> Path:
+    """A fresh bench log, made in a child process so that the bench's imports and
+    threads do not count in this process's CPU time."""
     import subprocess
 
-    cmd = [sys.executable, "-m", "emulator", "bench", "--scenario", "short-noise",
+    cmd = [sys.executable, "-m", "emulator", "bench", "--scenario", scenario,
            "--out", str(folder), "--rerun", "off", "--quiet"]
+    print(f"bench_replay: making the log: {' '.join(cmd[1:])}", file=sys.stderr)
     if subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL).returncode != 0:
         raise SystemExit("bench_replay: the bench run failed: " + " ".join(cmd[1:]))
     return folder / "bus.log"
@@ -57,24 +60,28 @@ def _timed(fn):
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--log", type=Path, default=None, help="log to replay (default: a fresh "
-                        "short-noise bench log)")
+    parser.add_argument("--log", type=Path, default=None, help="candump log to replay "
+                        "(default: a fresh bench log of --scenario)")
+    parser.add_argument("--scenario", default="paper-test2")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--preset", default="default")
     args = parser.parse_args()
 
     tmp = tempfile.TemporaryDirectory()
-    log_path = args.log or _bench_log(Path(tmp.name))
+    log_path = args.log or _bench_log(Path(tmp.name), args.scenario)
 
-    w0, c0 = time.perf_counter(), time.process_time()
-    from controller import replay
+    import can
+
+    from controller import frame_table, replay
     from controller.core import EcuCore
     from controller.preset import load_preset
     from dbc import load_contract
 
     preset = load_preset(args.preset)
     contract = load_contract()
-    startup = (time.perf_counter() - w0, time.process_time() - c0)
+    frame_table.warm_up()
+    sync_id = contract.frame_id("SimSync")
+    ecu_ids = {contract.frame_id(n) for n in contract.sent_by("ECU")}
 
     best: dict[str, tuple[float, float]] = {}
 
@@ -83,70 +90,90 @@ def main() -> int:
         if old is None or cpu < old[1]:
             best[name] = (wall, cpu)
 
-    periods = 0
-    Ts = 1e-3
-    for _ in range(args.repeat):
-        log, w, c = _timed(lambda: replay.read_log(log_path))
-        keep("read", w, c)
-        sync_id = contract.frame_id("SimSync")
-        has_sync = any(m.arbitration_id == sync_id for m in log.frames)
-        epoch, _ = replay._epoch("auto", log.frames, has_sync)
-        Ts = replay._infer_period(log.frames, sync_id) or 1e-3
-        core = EcuCore(preset, contract, Ts)
-        run, w, c = _timed(lambda: replay.step_log(core, contract, log.frames, epoch, Ts))
-        keep("step", w, c)
-        periods = run.periods
-        tol = replay.Tolerances()
-        cmp_, w, c = _timed(lambda: replay.compare(run, contract, tol, epoch))
-        keep("compare", w, c)
-        if not cmp_["ok"]:
-            print("bench_replay: warning: the replay does not match the log "
-                  f"(first divergence {cmp_['first_divergence']})", file=sys.stderr)
+    frames = replay.read_log(log_path).frames
+    epoch, _ = replay._epoch("auto", frames[0].timestamp, True)
+    Ts = replay._infer_period(frames, sync_id) or 1e-3
+    batches, pending = [], []
+    for msg in frames:
+        if msg.arbitration_id == sync_id:
+            batches.append((round(msg.timestamp - epoch, 6), pending))
+            pending = []
+        elif msg.arbitration_id not in ecu_ids:
+            pending.append(msg)
+    periods = len(batches)
+    # the checked inputs of each period, as the ECU held them (for the control-law floor)
+    core = EcuCore(preset, contract, Ts)
+    held = []
+    for t, batch in batches:
+        core.step(t, batch)
+        held.append((t, core.speed_meas, core.i_abc))
 
-        # the floor: the core alone over the same periods, frames already split
-        ecu_ids = {contract.frame_id(n) for n in contract.sent_by("ECU")}
-        batches, pending = [], []
-        for msg in log.frames:
-            if msg.arbitration_id == sync_id:
-                batches.append((round(msg.timestamp - epoch, 6), pending))
-                pending = []
-            elif msg.arbitration_id not in ecu_ids:
-                pending.append(msg)
-        core = EcuCore(preset, contract, Ts)
-
-        def core_only():
-            step = core.step
-            for t, frames in batches:
-                step(t, frames)
-
-        _, w, c = _timed(core_only)
-        keep("core alone", w, c)
-
-        # the command as a user runs it: streamed read, step, compare (and replay.log)
-        for label, extra in (("drive-ecu replay", []),
-                             ("  with --out", ["--out", str(Path(tmp.name) / "replay")])):
-            parser = argparse.ArgumentParser()
-            replay.add_arguments(parser)
-            cli_args = parser.parse_args([str(log_path), "--preset", args.preset] + extra)
+    for i in range(args.repeat):
+        print(f"bench_replay: run {i + 1} of {args.repeat}", file=sys.stderr)
+        for label, extra in (("columnar", []), ("  with --out", ["--out"]),
+                             ("frame-by-frame", ["--stream"]),
+                             ("  with --out ", ["--stream", "--out"])):
+            argv = [str(log_path), "--preset", args.preset] + extra
+            if "--out" in extra:
+                argv.append(str(Path(tmp.name) / "replay"))
+            p = argparse.ArgumentParser()
+            replay.add_arguments(p)
             c0 = time.process_time()
-            result = replay.run_replay(cli_args)
+            result = replay.run_replay(p.parse_args(argv))
             c = time.process_time() - c0 - result["run"]["startup_time"]
+            if result["status"] != "pass":
+                print(f"bench_replay: warning: {label.strip()}: the replay does not match the "
+                      f"log ({result['comparison']['first_divergence']})", file=sys.stderr)
             keep(label, result["run"]["wall_time"], c)
 
-    total = tuple(sum(best[k][i] for k in ("read", "step", "compare")) for i in (0, 1))
-    best["replay total"] = total
+        def read_python_can():
+            with can.CanutilsLogReader(str(log_path)) as reader:
+                return sum(1 for _ in reader)
+
+        _, w, c = _timed(read_python_can)
+        keep("python-can", w, c)
+
+        def read_scanner():
+            return sum(len(frame_table.scan_candump(chunk)[0])
+                       for chunk in frame_table.iter_candump_chunks(log_path))
+
+        _, w, c = _timed(read_scanner)
+        keep("scanner", w, c)
+
+        core = EcuCore(preset, contract, Ts)
+
+        def step_all():
+            step = core.step
+            for t, batch in batches:
+                step(t, batch)
+
+        _, w, c = _timed(step_all)
+        keep("EcuCore.step", w, c)
+        core = EcuCore(preset, contract, Ts)
+
+        def control_law():
+            step = core.step_checked
+            for t, speed, currents in held:
+                step(t, speed, currents)
+
+        _, w, c = _timed(control_law)
+        keep("step_checked", w, c)
+
     sim = periods * Ts
-    print(f"bench_replay: {log_path.name}, {periods} periods ({sim:.2f} s of 1 kHz traffic), "
-          f"best of {args.repeat}")
-    print(f"  start-up (imports, preset, contract)  {startup[0]:6.3f} s wall  "
-          f"{startup[1]:6.3f} s CPU")
-    print(f"  {'phase':14s} {'wall s':>8s} {'CPU s':>8s} {'x real time (wall)':>19s} "
+    print(f"bench_replay: {log_path.name}, {periods} periods ({sim:.2f} s of 1 kHz traffic, "
+          f"{len(frames)} frames), preset {args.preset}, best of {args.repeat}")
+    print(f"  {'':30s} {'wall s':>8s} {'CPU s':>8s} {'x real time (wall)':>19s} "
           f"{'(CPU)':>8s} {'us/period (CPU)':>16s}")
-    for name in ("read", "step", "compare", "replay total", "drive-ecu replay", "  with --out",
-                 "core alone"):
-        w, c = best[name]
-        print(f"  {name:14s} {w:8.3f} {c:8.3f} {sim / w:19.1f} {sim / c:8.1f} "
+    rows = [("drive-ecu replay, columnar", "columnar"), ("  with --out", "  with --out"),
+            ("drive-ecu replay --stream", "frame-by-frame"), ("  with --out", "  with --out "),
+            ("read: python-can reader", "python-can"), ("read: compiled scanner", "scanner"),
+            ("EcuCore.step alone", "EcuCore.step"), ("EcuCore.step_checked alone", "step_checked")]
+    for title, key in rows:
+        w, c = best[key]
+        print(f"  {title:30s} {w:8.3f} {c:8.3f} {sim / w:19.1f} {sim / c:8.1f} "
               f"{c / periods * 1e6:16.1f}")
+    (wc, cc), (ws, cs) = best["columnar"], best["frame-by-frame"]
+    print(f"  columnar / frame-by-frame speed: {ws / wc:.1f}x (wall), {cs / cc:.1f}x (CPU)")
     tmp.cleanup()
     return 0
 

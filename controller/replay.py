@@ -8,6 +8,21 @@ Reading
     (garbage, a truncated last line) is skipped and counted and the reading
     goes on; other formats stop at the first error and keep what was read.
 
+Engines
+    A candump log (``.log``, ``.log.gz``) with SimSync in its first frames
+    and no ``--map`` is replayed in columns (:mod:`controller.replay_columns`):
+    it is read by a compiled scanner (:mod:`controller.frame_table`, which
+    hands every line outside the strict candump form to python-can's parser),
+    and the frame checks, the packing of the ECU's frames and the comparison
+    run over arrays, a chunk of the log at a time; the control law runs once
+    per period (``EcuCore.step_checked``). Everything else, and any log with
+    ``--stream``, goes frame by frame through ``EcuCore.step`` as described
+    below. Both give the same report and the same ``replay.log`` (the tests
+    run both on clean and damaged logs); the columnar engine is about 4.6
+    times faster (``benchmarks/bench_replay.py``). A log the table cannot
+    hold (a CAN FD frame, a carriage return inside a line, a read error in a
+    ``.gz``) falls back to the frame-by-frame engine from the start.
+
 Which frames go where
     Frames whose identifier the project DBC says the ECU sends (DriveCommand,
     DriveFrame, EcuStatus, EcuFdi, EcuDiagnostics) are the *recorded
@@ -49,7 +64,8 @@ Streaming
     The log is never held in memory: the first 2000 frames decide the time
     base, the control period and the stepping, and then every frame goes
     through the core, the comparison (frames are paired as they come) and
-    ``replay.log`` once.
+    ``replay.log`` once. The columnar engine holds one chunk at a time (4 MiB
+    of text, about 18 s of the bench's 1 kHz traffic).
 
 Time base (``--epoch auto``)
     The bench stamps lockstep logs with scenario time + 1000 s
