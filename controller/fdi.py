@@ -38,7 +38,6 @@ Two residuals ship:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np

@@ -516,11 +516,11 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
         for k in ("hy", "hu"):
             if k not in rs:
                 raise ctx.fail(f"fdi.residual.{k}", "missing")
-        hy = _tf(ctx, rs["hy"], "fdi.residual.hy")
-        hu = _tf(ctx, rs["hu"], "fdi.residual.hu")
+        # each part validated on its own; the stacked realisation is what runs
+        _tf(ctx, rs["hy"], "fdi.residual.hy")
+        _tf(ctx, rs["hu"], "fdi.residual.hu")
         residual = ContinuousLti.hstack_tf([(rs["hy"]["num"], rs["hy"]["den"]),
                                             (rs["hu"]["num"], rs["hu"]["den"])])
-        del hy, hu  # validated above; the stacked realisation is what runs
     else:
         residual = _ss(ctx, rs, "fdi.residual", 2)
     _check_stable(ctx, residual, "fdi.residual", allow_integrator=False)

@@ -1076,9 +1076,8 @@ def run_replay(args) -> dict[str, Any]:
     ReplayInputError
         Anything that makes the input unusable (exit status 2).
     """
-    from controller.core import EcuCore
     from controller.preset import PresetError, load_preset
-    from dbc import DbcError, load_contract
+    from dbc import load_contract
 
     wall0 = time.perf_counter()
     try:

@@ -27,7 +27,7 @@ from typing import NamedTuple
 
 import can
 
-from dbc import FrameStatus, WireContract
+from dbc import WireContract
 from emulator.fault_injection import FaultInjector
 from emulator.plant import DrivePlant, Measurements, TruthSample
 from emulator.power_stage import CurrentCommand
