@@ -16,7 +16,7 @@ seconds per wall or CPU second) of:
   frame-by-frame engine's) and with the compiled scanner (the columnar
   engine's); ``EcuCore.step`` over the pre-split periods (the frame-by-frame
   engine's floor: frame checks, control law, packing); and
-  ``EcuCore.step_checked`` on each period's checked speed and currents (the
+  ``EcuCore.step_checked`` on each period's checked encoder values and currents (the
   control law alone, the columnar engine's floor).
 
 The last line is the ratio of the two engines, measured in the same run.
@@ -106,7 +106,7 @@ def main() -> int:
     held = []
     for t, batch in batches:
         core.step(t, batch)
-        held.append((t, core.speed_meas, core.i_abc))
+        held.append((t, (core.speed_meas, core.position), core.i_abc))
 
     for i in range(args.repeat):
         print(f"bench_replay: run {i + 1} of {args.repeat}", file=sys.stderr)
@@ -153,8 +153,8 @@ def main() -> int:
 
         def control_law():
             step = core.step_checked
-            for t, speed, currents in held:
-                step(t, speed, currents)
+            for t, encoder, currents in held:
+                step(t, encoder, currents)
 
         _, w, c = _timed(control_law)
         keep("step_checked", w, c)

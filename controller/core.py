@@ -19,8 +19,10 @@ Order inside a period k (measurements sampled at t_k):
 
 1. check frames; update held values and watchdogs;
 2. state machine (INIT, MAGNETISING for t < 0, RUN, SAFE_STATE, DISABLED);
-3. Clarke/Park of the phase currents with the frame angle theta_k, current
-   model -> psi_rd, omega_frame_k, theta_{k+1};
+3. (``[foc] angle_source = "encoder_position"``: theta_k = p theta_m,k +
+   theta_slip,k from the position count); Clarke/Park of the phase currents
+   with the frame angle theta_k, current model -> psi_rd, omega_frame_k,
+   theta_{k+1};
 4. FDI residual from speed_k; switching law;
 5. flux PI -> i_sd_ref; K1 and K2 on the same error; torque limit (torque_max
    and the current circle); i_sq_ref = T_ref/(k_t psi_rd);
@@ -40,6 +42,7 @@ from controller.fdi import Fdi, load_torque_observer
 from controller.foc import (
     TWO_PI,
     CurrentModelFluxObserver,
+    EncoderAngle,
     FluxController,
     alphabeta_to_dq,
     clarke,
@@ -215,6 +218,11 @@ class EcuCore:
         self._current_max = lim.current_max
         self._psi_min = lim.psi_min
         self.flux_observer = CurrentModelFluxObserver(m, Ts, lim.psi_min)
+        fo = preset.foc
+        # Indirect FOC: the rotor angle from the position count, not the speed value.
+        self.encoder_angle = (EncoderAngle(fo.encoder_counts_per_rev, fo.encoder_counter_bits, Ts)
+                              if fo.angle_source == "encoder_position" else None)
+        self._pole_pairs = m.p
         self.flux_controller = FluxController(preset.flux, m, Ts)
         self.speed = SpeedControllerPair(
             DiscreteLti.from_continuous(preset.K1.sys, Ts, preset.method),
@@ -241,6 +249,7 @@ class EcuCore:
         self._reset_bit = False
 
         self.speed_meas = 0.0
+        self.position = 0.0
         self.i_abc = (0.0, 0.0, 0.0)
         self.torque_applied = 0.0
         self.torque_ref = 0.0
@@ -263,6 +272,7 @@ class EcuCore:
                 v = res.values
                 if name == "EncoderFeedback":
                     self.speed_meas = v["Speed"]
+                    self.position = v["Position"]
                     enc = True
                 elif name == "PhaseCurrents":
                     self.i_abc = (v["Ia"], v["Ib"], v["Ic"])
@@ -324,7 +334,7 @@ class EcuCore:
         sig, status_due = self._period(t, enc, cur, reset_edge)
         return EcuStepResult(self._frames(sig, status_due, self.k - 1), sig)
 
-    def step_checked(self, t: float, speed: float | None,
+    def step_checked(self, t: float, encoder: tuple[float, float] | None,
                      currents: tuple[float, float, float] | None,
                      setpoints: Sequence[tuple] = (), rejects: Sequence = ()
                      ) -> tuple[EcuSignals, bool]:
@@ -339,9 +349,10 @@ class EcuCore:
         ----------
         t : float
             Scenario time of the period start (s).
-        speed : float or None
-            EncoderFeedback_Speed of the period's last usable frame (rad/s);
-            None when the period had none (the held value is used).
+        encoder : (float, float) or None
+            EncoderFeedback Speed (rad/s) and Position (counts) of the
+            period's last usable frame; None when the period had none (the
+            held values are used).
         currents : (float, float, float) or None
             PhaseCurrents Ia, Ib, Ic of the last usable frame (A), or None.
         setpoints : sequence of tuple
@@ -359,9 +370,9 @@ class EcuCore:
         """
         for status in rejects:
             self._reject(status)
-        enc = speed is not None
+        enc = encoder is not None
         if enc:
-            self.speed_meas = speed
+            self.speed_meas, self.position = encoder
         cur = currents is not None
         if cur:
             self.i_abc = currents
@@ -386,8 +397,12 @@ class EcuCore:
         running = state is _RUN
         safe = state is _SAFE_STATE
 
-        # Field orientation from the measured (held) currents and speed.
+        # Field orientation from the measured (held) currents and speed, or
+        # from the position count in place of the integrated speed.
         obs = self.flux_observer
+        angle = self.encoder_angle
+        if angle is not None:
+            obs.align(self._pole_pairs * angle.update(self.position if enc else None))
         theta = obs.theta
         psi = obs.psi_rd
         i_alpha, i_beta = clarke(ia, ib, ic)
@@ -395,7 +410,7 @@ class EcuCore:
         # The decision of the previous period selects the orientation speed:
         # in sensor-fault mode the noisy measurement puts its noise into the
         # slip and hence into the torque (preset [foc], off by default).
-        omega_orient = speed_meas
+        omega_orient = speed_meas if angle is None else angle.rate
         if self._orient_by_observer:
             omega_hat = self.speed_observer.output_pair(speed_meas, self._obs_u_prev)
             if self.ftc.active == 2 and running:

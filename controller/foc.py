@@ -20,6 +20,19 @@ with ``psi_rq = 0``)::
 ``theta[k+1] = theta[k] + omega_frame[k] Ts``. The power stage rotates the
 reference with that same rate between frames, so the ECU's angle and the
 power stage's angle advance identically.
+
+Two sources of the rotor angle ``p theta_m`` inside the frame angle (preset
+``[foc] angle_source``):
+
+* ``"integrated_speed"`` (the paper's DR-FOC): the measured speed is
+  integrated, as above; noise on the speed value becomes a random walk of
+  the frame angle, pulled back only through the rotor time constant;
+* ``"encoder_position"`` (indirect FOC as an encoder-equipped drive builds
+  it): ``theta[k] = p theta_m[k] + theta_slip[k]`` with ``theta_m`` from the
+  encoder's position count (:class:`EncoderAngle`) and ``theta_slip`` the
+  integrated slip; the speed value then reaches the torque only through
+  the speed controller. The rate sent for the period is ``p`` times the
+  position rate of the last period plus the slip.
 """
 
 from __future__ import annotations
@@ -78,7 +91,7 @@ class CurrentModelFluxObserver:
     """
 
     __slots__ = ("_alpha", "_Lm", "_gain_slip", "_p", "_Ts", "_psi_min", "psi_rd", "theta",
-                 "omega_frame")
+                 "omega_frame", "theta_slip")
 
     def __init__(self, motor: MotorModel, Ts: float, psi_min: float) -> None:
         self._alpha = math.exp(-Ts / motor.Tr)
@@ -90,6 +103,18 @@ class CurrentModelFluxObserver:
         self.psi_rd = 0.0
         self.theta = 0.0
         self.omega_frame = 0.0
+        self.theta_slip = 0.0
+
+    def align(self, theta_rotor: float) -> None:
+        """Set the frame angle of this period from the rotor's electrical angle (rad).
+
+        ``theta = theta_rotor + theta_slip``: the indirect-FOC angle, called
+        before :meth:`update` in each period when the rotor angle is measured.
+        """
+        th = theta_rotor + self.theta_slip
+        if th >= TWO_PI or th < 0.0:
+            th = wrap_angle(th)
+        self.theta = th
 
     def update(self, i_sd: float, i_sq: float, omega_mech: float) -> float:
         """Advance one period; return the frame rate of this period (electrical rad/s).
@@ -107,6 +132,10 @@ class CurrentModelFluxObserver:
         if th >= TWO_PI or th < 0.0:
             th = wrap_angle(th)
         self.theta = th
+        ts = self.theta_slip + omega_slip * self._Ts
+        if ts >= TWO_PI or ts < 0.0:
+            ts = wrap_angle(ts)
+        self.theta_slip = ts
         self.omega_frame = omega_frame
         return omega_frame
 
@@ -115,6 +144,65 @@ class CurrentModelFluxObserver:
         self.psi_rd = 0.0
         self.theta = 0.0
         self.omega_frame = 0.0
+        self.theta_slip = 0.0
+
+
+class EncoderAngle:
+    """Rotor mechanical angle (rad) and rate (rad/s) from a wrapping encoder position count.
+
+    The count (``counts_per_rev`` per revolution, wrapping at
+    ``2**counter_bits``) is unwrapped by the shortest step, so up to half
+    the counter range may pass between two fresh samples. In a period
+    without a fresh sample the angle advances at the last rate, and the
+    next sample's step is spread over the periods it covers.
+
+    Parameters
+    ----------
+    counts_per_rev : int
+        Position counts per mechanical revolution (4 x lines for x4 decoding).
+    counter_bits : int
+        Width of the position counter (bit).
+    Ts : float
+        Control period (s).
+    """
+
+    __slots__ = ("_rad_per_count", "_modulus", "_half", "_Ts", "theta_m", "rate", "_last",
+                 "_periods")
+
+    def __init__(self, counts_per_rev: int, counter_bits: int, Ts: float) -> None:
+        self._rad_per_count = TWO_PI / counts_per_rev
+        self._modulus = 1 << counter_bits
+        self._half = 1 << (counter_bits - 1)
+        self._Ts = Ts
+        self.reset()
+
+    def update(self, count: float | None) -> float:
+        """Take this period's position count (None: no fresh sample); return ``theta_m`` (rad)."""
+        if count is None:
+            if self._last is not None:
+                self.theta_m += self.rate * self._Ts
+                self._periods += 1
+            return self.theta_m
+        c = int(count)
+        if self._last is None:
+            self.theta_m = c * self._rad_per_count
+            self.rate = 0.0
+        else:
+            step = (c - self._last + self._half) % self._modulus - self._half
+            covered = self._periods * self._Ts
+            # back to the sample's angle: the extrapolated periods are undone
+            self.theta_m += step * self._rad_per_count - self.rate * (covered - self._Ts)
+            self.rate = step * self._rad_per_count / covered
+        self._last = c
+        self._periods = 1
+        return self.theta_m
+
+    def reset(self) -> None:
+        """Forget the position: the next sample starts the angle afresh."""
+        self.theta_m = 0.0
+        self.rate = 0.0
+        self._last: int | None = None
+        self._periods = 1
 
 
 class FluxController:

@@ -43,9 +43,18 @@ all required, float::
     Kp  (A/Wb)   Ki (A/(Wb s))     # required, float >= 0
     feedforward? = true            # add psi_ref/Lm to i_sd_ref
 
-``[foc]`` (optional) — speed used by the current model for the frame angle::
+``[foc]`` (optional) — where the current model takes the rotor angle from::
 
-    orientation_speed? = "measured"   # "measured": the encoder speed always
+    angle_source? = "integrated_speed"  # "integrated_speed": the frame angle
+                                      # integrates the speed below (the paper's
+                                      # DR-FOC); "encoder_position": the rotor
+                                      # angle is the encoder's position count and
+                                      # only the slip is integrated (indirect FOC),
+                                      # so speed-value noise stays out of it
+    encoder_counts_per_rev? = 8192    # int >= 1, counts per revolution (x4 decoding)
+    encoder_counter_bits? = 16        # int 2..32, the position counter wraps there
+    orientation_speed? = "measured"   # with "integrated_speed" only:
+                                      # "measured": the encoder speed always
                                       # (the paper's DR-FOC); "observer_when_k2":
                                       # while K2 is active (sensor-fault mode) the
                                       # speed estimate of a load-torque observer
@@ -187,10 +196,20 @@ class FluxControllerSpec:
 
 @dataclass(frozen=True)
 class FocSpec:
-    """Orientation speed source ("measured" | "observer_when_k2") and observer bandwidth (rad/s)."""
+    """Rotor-angle source of the frame angle, the encoder counter, the orientation speed.
+
+    ``angle_source``: "integrated_speed" | "encoder_position";
+    ``encoder_counts_per_rev`` (counts/rev) and ``encoder_counter_bits`` (bit)
+    describe the position count; ``orientation_speed`` ("measured" |
+    "observer_when_k2") and ``observer_bandwidth`` (rad/s) apply to
+    "integrated_speed".
+    """
 
     orientation_speed: str = "measured"
     observer_bandwidth: float = 30.0
+    angle_source: str = "integrated_speed"
+    encoder_counts_per_rev: int = 8192
+    encoder_counter_bits: int = 16
 
 
 @dataclass(frozen=True)
@@ -493,10 +512,21 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
                               _float(ctx, f, "flux_controller", "Ki", nonneg=True),
                               _bool(ctx, f, "flux_controller", "feedforward", True))
 
-    fo = _table(ctx, data, "foc", {"orientation_speed", "observer_bandwidth"}, required=False)
+    fo = _table(ctx, data, "foc", {"orientation_speed", "observer_bandwidth", "angle_source",
+                                   "encoder_counts_per_rev", "encoder_counter_bits"},
+                required=False)
     foc = FocSpec(_str(ctx, fo, "foc", "orientation_speed", "measured",
                        ("measured", "observer_when_k2")),
-                  _float(ctx, fo, "foc", "observer_bandwidth", 30.0, positive=True))
+                  _float(ctx, fo, "foc", "observer_bandwidth", 30.0, positive=True),
+                  _str(ctx, fo, "foc", "angle_source", "integrated_speed",
+                       ("integrated_speed", "encoder_position")),
+                  _int(ctx, fo, "foc", "encoder_counts_per_rev", 8192, 1),
+                  _int(ctx, fo, "foc", "encoder_counter_bits", 16, 2))
+    if foc.encoder_counter_bits > 32:
+        raise ctx.fail("foc.encoder_counter_bits", f"must be <= 32, got {foc.encoder_counter_bits}")
+    if foc.angle_source == "encoder_position" and foc.orientation_speed != "measured":
+        raise ctx.fail("foc.orientation_speed", "applies to angle_source = "
+                       "\"integrated_speed\" only (the encoder angle integrates no speed)")
 
     lt = _table(ctx, data, "limits", {"torque_max", "current_max", "psi_min"})
     limits = Limits(_float(ctx, lt, "limits", "torque_max", positive=True),

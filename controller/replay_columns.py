@@ -185,7 +185,7 @@ class ColumnarStepper:
         run.unknown_ids += int(np.count_nonzero(~(std & np.isin(sub.arbitration_id,
                                                                 self._known_ids))))
         run.inputs += int(np.count_nonzero(std & np.isin(sub.arbitration_id, self._input_ids)))
-        speeds, currents, setpoints, rejects = self._check(sub, in_step, n)
+        encoders, currents, setpoints, rejects = self._check(sub, in_step, n)
         # --- the control law, once per SimSync
         epoch = self.epoch
         ts = table.timestamp[sync_rows]
@@ -197,7 +197,7 @@ class ColumnarStepper:
         dues = []
         diag = []
         for p in range(n):
-            sig, due = step(t_list[p], speeds[p], currents[p], setpoints.get(p, no),
+            sig, due = step(t_list[p], encoders[p], currents[p], setpoints.get(p, no),
                             rejects.get(p, no))
             sigs.append(sig)
             dues.append(due)
@@ -221,8 +221,8 @@ class ColumnarStepper:
     def _check(self, sub: FrameTable, step: np.ndarray, n: int):
         """What the receiver makes of the frames of *n* periods (*step*: each frame's period).
 
-        Returns the speed and the currents of each period's last usable
-        frame (None without one), the usable set-points per period (in
+        Returns the encoder speed and position and the currents of each
+        period's last usable frame (None without one), the usable set-points per period (in
         order), and the statuses of the dropped frames per period.
         """
         fs = self._status
@@ -232,7 +232,7 @@ class ColumnarStepper:
         drop_status = np.full(len(sub), fs.UNKNOWN_ID, object)
         drop_status[remerr] = fs.DECODE_ERROR
         dropped = np.ones(len(sub), bool)
-        speeds: list = [None] * n
+        encoders: list = [None] * n
         currents: list = [None] * n
         setpoints: dict[int, list] = {}
         for name, fid, cols in self._inputs:
@@ -264,8 +264,9 @@ class ColumnarStepper:
             last[:-1] = periods[1:] != periods[:-1]
             pick, periods = pick[last], periods[last]
             if name == "EncoderFeedback":
-                for p, v in zip(periods.tolist(), values["Speed"][pick].tolist()):
-                    speeds[p] = v
+                for p, v in zip(periods.tolist(), zip(values["Speed"][pick].tolist(),
+                                                      values["Position"][pick].tolist())):
+                    encoders[p] = v
             else:
                 for p, v in zip(periods.tolist(), zip(values["Ia"][pick].tolist(),
                                                       values["Ib"][pick].tolist(),
@@ -274,7 +275,7 @@ class ColumnarStepper:
         rejects: dict[int, list] = {}
         for i in np.flatnonzero(dropped).tolist():
             rejects.setdefault(int(step[i]), []).append(drop_status[i])
-        return speeds, currents, setpoints, rejects
+        return encoders, currents, setpoints, rejects
 
     def _sequence(self, name: str, step: np.ndarray, pre: np.ndarray, counter: np.ndarray,
                   in_range: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

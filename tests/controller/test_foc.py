@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from controller.foc import (
+    EncoderAngle,
     CurrentModelFluxObserver,
     FluxController,
     alphabeta_to_dq,
@@ -91,3 +92,56 @@ def test_current_circle_limits_q_current():
     assert t_max == pytest.approx(24.0)
     i_sq, _ = limit_torque_current(-3.0, 6.0, 1.0, 3.0, 10.0, 0.05)
     assert i_sq == pytest.approx(-1.0)
+
+
+# --------------------------------------------------------------------------- encoder angle
+
+
+def _counts(theta_m: float, counts_per_rev: int = 8192, bits: int = 16) -> int:
+    """The encoder's count of a rotor at theta_m (rad): whole counts, wrapping."""
+    return math.floor(theta_m * counts_per_rev / (2 * math.pi)) % (1 << bits)
+
+
+def test_encoder_angle_unwraps_the_counter_and_gives_the_rate():
+    ts = 1e-3
+    enc = EncoderAngle(8192, 16, ts)
+    omega = 157.0  # rad/s: the 16-bit counter (8 revolutions) wraps every 0.32 s
+    for k in range(1000):
+        theta_m = enc.update(_counts(omega * k * ts))
+        assert abs(theta_m - omega * k * ts) < 2 * math.pi / 8192
+    assert enc.rate == pytest.approx(omega, abs=2 * math.pi / 8192 / ts)
+    # backwards through zero as well
+    enc = EncoderAngle(8192, 16, ts)
+    for k in range(100):
+        theta_m = enc.update(_counts(-omega * k * ts))
+    assert abs(theta_m + omega * 99 * ts) < 2 * math.pi / 8192
+
+
+def test_encoder_angle_extrapolates_missing_samples_and_snaps_back():
+    ts = 1e-3
+    enc = EncoderAngle(8192, 16, ts)
+    delta = 2 * math.pi / 8192
+    enc.update(0)
+    enc.update(100)  # 100 counts a period
+    assert enc.rate == pytest.approx(100 * delta / ts)
+    for j in range(1, 4):  # three periods without a sample: the last rate carries on
+        assert enc.update(None) == pytest.approx((100 + 100 * j) * delta)
+    # the next sample (four periods after the last) sets the angle to its count exactly
+    # and the rate to the step over the four periods
+    assert enc.update(460) == pytest.approx(460 * delta, abs=1e-12)
+    assert enc.rate == pytest.approx(360 * delta / (4 * ts))
+    enc.reset()
+    assert enc.update(None) == 0.0 and enc.update(7) == pytest.approx(7 * delta)
+
+
+def test_aligned_frame_angle_is_rotor_angle_plus_integrated_slip():
+    m = load_preset("default").motor
+    obs = CurrentModelFluxObserver(m, 1e-3, 0.05)
+    obs.psi_rd = 0.9
+    slip = 0.0
+    for k in range(50):
+        obs.align(2.0 + 0.01 * k)
+        assert obs.theta == pytest.approx((2.0 + 0.01 * k + slip) % (2 * math.pi), abs=1e-12)
+        psi = obs.psi_rd
+        obs.update(5.0, 3.0, 0.0)
+        slip += m.Lm / m.Tr * 3.0 / psi * 1e-3

@@ -146,3 +146,22 @@ def test_default_is_the_designed_preset():
     assert default.fdi.threshold == designed.fdi.threshold
     assert default.ftc == designed.ftc and default.limits == designed.limits
     assert default.tracking_bandwidth == designed.tracking_bandwidth > 0
+    # the one difference: the frame angle's rotor angle (docs/findings.md §5)
+    assert designed.foc.angle_source == "integrated_speed"
+    assert default.foc.angle_source == "encoder_position"
+    assert (default.foc.encoder_counts_per_rev, default.foc.encoder_counter_bits) == (8192, 16)
+
+
+@pytest.mark.parametrize("foc, match", [
+    ('angle_source = "hall"', "foc.angle_source"),
+    ('angle_source = "encoder_position"\nencoder_counter_bits = 40', "foc.encoder_counter_bits"),
+    ('angle_source = "encoder_position"\nencoder_counts_per_rev = 0', "foc.encoder_counts_per_rev"),
+    ('angle_source = "encoder_position"\norientation_speed = "observer_when_k2"',
+     "foc.orientation_speed"),
+])
+def test_bad_foc_sections_are_refused(tmp_path, foc, match):
+    text = (PRESET_DIR / "designed.toml").read_text(encoding="utf-8")
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace("[limits]", f"[foc]\n{foc}\n\n[limits]", 1), encoding="utf-8")
+    with pytest.raises(PresetError, match=match):
+        load_preset(path)
