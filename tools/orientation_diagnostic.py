@@ -13,7 +13,7 @@ The true speed is passed by wrapping two methods for the duration of the
 run (``PlantNode.outgoing`` to see the plant, ``CurrentModelFluxObserver.update``
 to replace its speed argument); nothing in the package changes.
 
-Usage: .venv/bin/python tools/orientation_diagnostic.py [--preset default] [--seeds 2 3 4]
+Usage: .venv/bin/python tools/orientation_diagnostic.py [--preset designed] [--seeds 2 3 4]
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ def window(trace: dict, column: str, a: float, b: float) -> np.ndarray:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--preset", default="default")
+    ap.add_argument("--preset", default="designed")
     ap.add_argument("--seeds", type=int, nargs="+", default=[2, 3, 4])
     opts = ap.parse_args()
     text = (REPO / "emulator" / "scenarios" / "paper-test2.toml").read_text()

@@ -32,7 +32,8 @@ REPO = Path(__file__).resolve().parents[1]
 PRESETS = {
     "paper (K1 = eq. 23, K2 = eq. 22, paper residual)": "paper",
     "paper-swapped (K1 = eq. 23, K2 = eq. 22)": "paper-swapped",
-    "designed (D-K, = default)": "designed",
+    "designed (D-K; frame angle from the integrated speed)": "designed",
+    "default (designed; frame angle from the encoder position)": "default",
 }
 
 

@@ -108,16 +108,10 @@ def test_k2_one_hold_delay_after_the_alarm(test2):
     assert 11.99 <= switch <= 12.06
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "does not reproduce: under sigma = 10 rad/s sensor noise every K2 tried (paper eq. 22, "
-    "the designed K2, low-passed or rescaled K1) leaves more true-speed ripple than K1, "
-    "because the noise reaches the torque mainly through the field orientation (slip "
-    "from the measured speed), which a lower-bandwidth K2 rejects worse (with a true-speed "
-    "orientation the switch does reduce it: tests/bench/test_orientation_diagnostic.py); the orientation "
-    "cannot use a filtered, observed or reference speed instead: at rated load the slip "
-    "is 1.7/Tr, beyond the pull-out of a current-fed machine, and any orientation lag "
-    "destabilises the drive (see docs/findings.md)"))
 def test_switch_reduces_speed_ripple(test2, test2_no_switch):
+    """The paper's claim, on the motor's true speed. It holds with the default preset's
+    encoder-angle orientation; with the paper's integrated-speed orientation it does
+    not (tests/bench/test_orientation_diagnostic.py, docs/findings.md §5)."""
     ftc = read_trace(test2 / "trace.parquet")
     k1 = read_trace(test2_no_switch / "trace.parquet")
 

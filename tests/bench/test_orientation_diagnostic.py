@@ -45,15 +45,17 @@ def test_true_speed_orientation_lets_k2_reduce_the_ripple(tmp_path, monkeypatch)
     ftc.write_text(text)
     update, outgoing = foc.CurrentModelFluxObserver.update, plant_node.PlantNode.outgoing
 
-    measured = tool.run(ftc, "default", tmp_path / "measured")
+    # designed: the paper's orientation (the frame angle integrates the measured speed)
+    measured = tool.run(ftc, "designed", tmp_path / "measured")
     with tool.true_speed_orientation():
-        true = tool.run(ftc, "default", tmp_path / "true")
-        true_k1 = tool.run(k1_only, "default", tmp_path / "true-k1")
+        true = tool.run(ftc, "designed", tmp_path / "true")
+        true_k1 = tool.run(k1_only, "designed", tmp_path / "true-k1")
     # the wrapping is undone
     assert foc.CurrentModelFluxObserver.update is update
     assert plant_node.PlantNode.outgoing is outgoing
 
     assert _std(true, 12, 18) < 0.85 * _std(true, 10, 12)
     assert _std(true, 12, 18) < 0.85 * _std(true_k1, 12, 18)
-    # as built the switch does the opposite (the strict xfail in test_bench_paper_test2.py)
+    # with the measured speed in the orientation the switch does the opposite; the
+    # default preset's encoder angle keeps the noise out (test_bench_paper_test2.py)
     assert _std(measured, 12, 18) > _std(measured, 10, 12)

@@ -208,13 +208,13 @@ def test_disable_and_forced_controller(rig):
 def test_orientation_from_observer_only_in_k2(tmp_path):
     from controller.preset import PRESET_DIR
 
-    text = (PRESET_DIR / "default.toml").read_text(encoding="utf-8")
+    text = (PRESET_DIR / "designed.toml").read_text(encoding="utf-8")
     text = text.replace("[limits]", '[foc]\norientation_speed = "observer_when_k2"\n'
                                     'observer_bandwidth = 30.0\n\n[limits]')
     path = tmp_path / "obs.toml"
     path.write_text(text, encoding="utf-8")
     wc = load_contract()
-    plain = EcuCore(load_preset("default"), wc, TS)
+    plain = EcuCore(load_preset("designed"), wc, TS)
     obs = EcuCore(load_preset(path), wc, TS)
     fa, fb = Feeder(wc), Feeder(wc)
     for k in range(30):
@@ -273,3 +273,41 @@ def test_status_is_sent_in_the_period_a_decision_changes(rig):
             assert "EcuStatus" not in names
         previous = decision
     assert changes >= 1  # the run goes through MAGNETISING -> RUN at least
+
+
+def test_frame_angle_from_the_encoder_position_ignores_the_speed_value():
+    """angle_source = "encoder_position" (default): Theta = p theta_m + slip angle, whatever
+    the speed value says; the integrated-speed preset (designed) follows the speed value."""
+    import math
+
+    import numpy as np
+
+    wc = load_contract()
+    rng = np.random.default_rng(1)
+    p = load_preset("default").motor.p
+    runs = {}
+    for name in ("default", "designed"):
+        core = EcuCore(load_preset(name), wc, TS)
+        feeder = Feeder(wc)
+        omega = 100.0  # rad/s: the rotor the position counts describe
+        theta, rate = [], []
+        for k in range(300):
+            t = -0.3 + k * TS
+            count = math.floor(omega * k * TS * 8192 / (2 * math.pi)) % 65536
+            frames = [feeder.encoder(t, Position=count, Speed=omega + 30.0 * rng.standard_normal()),
+                      # no current: no slip, so the frame angle is the rotor's alone
+                      feeder.cur.pack({"Ia": 0.0, "Ib": 0.0, "Ic": 0.0}, timestamp=t)]
+            if k % 10 == 0:
+                frames.append(feeder.setpoints(t, Enable=0))
+            sig = core.step(t, frames).signals
+            theta.append(sig.theta)
+            rate.append(sig.omega_frame)
+        runs[name] = (np.array(theta), np.array(rate))
+    theta_e = (p * omega * np.arange(300) * TS) % (2 * math.pi)
+    theta, rate = runs["default"]
+    err = np.angle(np.exp(1j * (theta - theta_e)))
+    assert np.max(np.abs(err)) < p * 2 * math.pi / 8192 + 1e-9   # one encoder count
+    assert np.allclose(rate[2:], p * omega, atol=p * 2 * math.pi / 8192 / TS)
+    theta_int, _ = runs["designed"]
+    err_int = np.angle(np.exp(1j * (theta_int - theta_e)))
+    assert np.max(np.abs(err_int)) > 50 * np.max(np.abs(err))   # the noise walked the angle
