@@ -14,6 +14,9 @@ run (``PlantNode.outgoing`` to see the plant, ``CurrentModelFluxObserver.update`
 to replace its speed argument); nothing in the package changes.
 
 Usage: .venv/bin/python tools/orientation_diagnostic.py [--preset designed] [--seeds 2 3 4]
+
+With ``--preset default`` (frame angle from the encoder position) the "as
+built" rows are the seed sweep of docs/findings.md §5 for that preset.
 """
 
 from __future__ import annotations
@@ -78,7 +81,7 @@ def main() -> int:
     print(f"{'orientation':12} {'seed':>4} {'10-12 s':>8} {'12-18 s':>8} {'K1 only':>8} "
           f"{'mean err':>9}")
     with tempfile.TemporaryDirectory() as tmp:
-        for label in ("measured", "true"):
+        for label in ("as built", "true"):
             for seed in opts.seeds:
                 traces = {}
                 for mode in ("FTC", "FORCE_K1"):

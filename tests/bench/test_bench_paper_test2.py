@@ -123,6 +123,19 @@ def test_switch_reduces_speed_ripple(test2, test2_no_switch):
     assert std(ftc, 12.0, 18.0) < std(k1, 12.0, 18.0)
 
 
+def test_designed_controllers_meet_the_load_targets(test2):
+    """The μ-synthesis issue's bench targets, on the motor's true speed: dip under the rated
+    load step at most 300 rpm (the published eq. 23 dips about 860), mean error over
+    the last second before the J/fv change at most 1 rpm."""
+    tr = read_trace(test2 / "trace.parquet")
+    rpm = 60.0 / (2.0 * np.pi)
+    err = (tr["speed_ref"] - tr["speed_true"]) * rpm
+    after_step = (tr["t"] >= 1.0) & (tr["t"] < 3.0)
+    assert 100.0 < err[after_step].max() <= 300.0
+    before_change = (tr["t"] >= 5.0) & (tr["t"] < 6.0)
+    assert abs(err[before_change].mean()) <= 1.0
+
+
 def test_every_frame_decodes_with_cantools(test2):
     proc = subprocess.run(
         [sys.executable, "-m", "cantools", "decode", str(DBC)],
