@@ -1098,6 +1098,12 @@ def run_replay(args) -> dict[str, Any]:
 
         try:
             mapping = load_mapping(args.mapping)
+            if "position" not in mapping.roles and preset.foc.angle_source == "encoder_position":
+                raise MappingError(
+                    f"{Path(args.mapping).name} maps no [feedback.position], but preset "
+                    f"{preset.name!r} takes the frame angle from the encoder position "
+                    "([foc] angle_source); map the rotor angle, or use a preset whose frame "
+                    "angle integrates the speed (e.g. --preset designed)")
             dbc_path = Path(args.dbc) if args.dbc else mapping.dbc
             if dbc_path is None:
                 raise MappingError(f"{Path(args.mapping).name}: no 'dbc' key and no --dbc given")

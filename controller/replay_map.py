@@ -10,6 +10,8 @@ Roles (``?`` = optional)::
 
     [feedback.speed]      mechanical speed (rad/s)            -> EncoderFeedback.Speed
     [feedback.position]?  mechanical angle (rad)              -> EncoderFeedback.Position
+                          (required by presets whose frame angle is the encoder
+                          position, [foc] angle_source, such as default)
     [feedback.ia]         phase currents (A)                  -> PhaseCurrents.Ia/Ib/Ic
     [feedback.ib]
     [feedback.ic]?        absent: ic = -(ia + ib)

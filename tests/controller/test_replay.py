@@ -489,6 +489,19 @@ def test_mapping_naming_a_missing_signal_is_refused(tmp_path, capsys):
     assert "CurrentX" in err and "InverterFeedback" in err and "Traceback" not in err
 
 
+def test_mapping_without_position_needs_an_integrated_speed_preset(tmp_path, capsys):
+    """default takes the frame angle from the encoder position: a mapping must give it."""
+    text = OTHER_MAP.read_text().replace('dbc = "other_drive.dbc"', f'dbc = "{OTHER_DBC.as_posix()}"')
+    text = text[:text.index("[feedback.position]")] + text[text.index("[setpoints.speed_ref]"):]
+    mapping = tmp_path / "no-position.toml"
+    mapping.write_text(text)
+    log = tmp_path / "foreign.log"
+    log.write_text("(0.000000) can0 123#00 R\n")
+    assert run([str(log), "--map", str(mapping)]) == 2
+    err = capsys.readouterr().err
+    assert "[feedback.position]" in err and "--preset designed" in err and "Traceback" not in err
+
+
 def test_mapping_naming_a_missing_message_is_refused(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text(OTHER_MAP.read_text().replace('message = "RotorAngle"', 'message = "Resolver"'))
