@@ -55,6 +55,11 @@ from controller.speed_control import DiscreteLti, LtiRunner, SpeedControllerPair
 
 #: Messages the ECU receives; any other identifier is UNKNOWN_ID.
 RECEIVED = ("EncoderFeedback", "PhaseCurrents", "BenchSetpoint")
+#: The received messages whose silence in a period is a missing feedback
+#: (the watchdog's, and the alive-counter check's no-new-data periods).
+FEEDBACK = ("EncoderFeedback", "PhaseCurrents")
+#: Messages the ECU sends, in their order inside a period (DriveFrame closes it).
+SENT_ORDER = ("EcuStatus", "EcuFdi", "EcuDiagnostics", "DriveCommand", "DriveFrame")
 #: Largest DriveCommand_Theta the DBC encodes (65535 LSB); above it the angle wraps to 0.
 _THETA_LSB = 9.587379924285257e-05
 _THETA_WRAP = TWO_PI - 0.5 * _THETA_LSB
@@ -220,7 +225,12 @@ class EcuCore:
         self.flux_observer = CurrentModelFluxObserver(m, Ts, lim.psi_min)
         fo = preset.foc
         # Indirect FOC: the rotor angle from the position count, not the speed value.
-        self.encoder_angle = (EncoderAngle(fo.encoder_counts_per_rev, fo.encoder_counter_bits, Ts)
+        # The count on the wire wraps at the encoder's counter or at the DBC
+        # field's width, whichever is narrower.
+        wire = next(s for s in contract.message("EncoderFeedback").signals
+                    if s.name == "Position")
+        bits = min(fo.encoder_counter_bits, (wire.raw_max - wire.raw_min + 1).bit_length() - 1)
+        self.encoder_angle = (EncoderAngle(fo.encoder_counts_per_rev, bits, Ts)
                               if fo.angle_source == "encoder_position" else None)
         self._pole_pairs = m.p
         self.flux_controller = FluxController(preset.flux, m, Ts)
@@ -287,7 +297,7 @@ class EcuCore:
         # frame may make (AUTOSAR MaxDeltaCounter growth), so a dropout is
         # OK_SOME_LOST, not WRONG_SEQUENCE.
         if not enc:
-            rx.no_new_data("EncoderFeedback", 0.0)
+            rx.no_new_data("EncoderFeedback", 0.0)  # FEEDBACK
         if not cur:
             rx.no_new_data("PhaseCurrents", 0.0)
         return enc, cur, reset_edge
@@ -521,17 +531,26 @@ class EcuCore:
             "FluxRef": sig.flux_ref}, timestamp=t))
         return frames_out
 
+    def transmitter(self, name: str):
+        """The core's own ``dbc.Transmitter`` of *name* (one of :data:`SENT_ORDER`).
+
+        For a caller that packs the core's frames itself (the columnar
+        replay): the alive counters then continue the core's sequence.
+        """
+        return {"EcuStatus": self._tx_status, "EcuFdi": self._tx_fdi,
+                "EcuDiagnostics": self._tx_diag, "DriveCommand": self._tx_cmd,
+                "DriveFrame": self._tx_frame}[name]
+
     def hello(self, t: float) -> can.Message:
         """An EcuStatus frame of the present state, sent by a node when it starts listening.
 
         It uses the core's own EcuStatus transmitter, so the alive-counter
         sequence seen by the receivers stays continuous.
         """
-        lvl = 0.0
         return self._tx_status.pack({
             "ActiveController": int(self.ftc.active), "Alarm": 0.0,
             "State": int(self.safety.state), "SwitchReason": int(self.reason),
-            "FaultCode": int(self.safety.fault), "ResidualLevel": lvl,
+            "FaultCode": int(self.safety.fault), "ResidualLevel": 0.0,
             "E2EErrors": min(self.rejects.e2e_errors, 65535)}, timestamp=t)
 
     def _restart(self) -> None:

@@ -151,23 +151,27 @@ class EncoderAngle:
     """Rotor mechanical angle (rad) and rate (rad/s) from a wrapping encoder position count.
 
     The count (``counts_per_rev`` per revolution, wrapping at
-    ``2**counter_bits``) is unwrapped by the shortest step, so up to half
-    the counter range may pass between two fresh samples. In a period
-    without a fresh sample the angle advances at the last rate, and the
-    next sample's step is spread over the periods it covers.
+    ``2**counter_bits``) is unwrapped by the shortest step into an integer
+    count, so the angle at a sample is exact to the count however long the
+    run. Up to half the counter range may pass between two fresh samples:
+    with the shipped encoder (8192 counts, 16 bits, 4 revolutions) a
+    dropout longer than about 0.17 s at rated speed aliases the step and
+    puts a one-period spike into the rate. In a period without a fresh
+    sample the angle advances at the last rate, and the next sample's step
+    is spread over the periods it covers.
 
     Parameters
     ----------
     counts_per_rev : int
         Position counts per mechanical revolution (4 x lines for x4 decoding).
     counter_bits : int
-        Width of the position counter (bit).
+        Width of the position counter as it arrives (bit).
     Ts : float
         Control period (s).
     """
 
-    __slots__ = ("_rad_per_count", "_modulus", "_half", "_Ts", "theta_m", "rate", "_last",
-                 "_periods")
+    __slots__ = ("_rad_per_count", "_modulus", "_half", "_Ts", "theta_m", "rate", "_count",
+                 "_last", "_periods")
 
     def __init__(self, counts_per_rev: int, counter_bits: int, Ts: float) -> None:
         self._rad_per_count = TWO_PI / counts_per_rev
@@ -180,29 +184,30 @@ class EncoderAngle:
         """Take this period's position count (None: no fresh sample); return ``theta_m`` (rad)."""
         if count is None:
             if self._last is not None:
-                self.theta_m += self.rate * self._Ts
+                self.theta_m = (self._count * self._rad_per_count
+                                + self.rate * self._periods * self._Ts)
                 self._periods += 1
             return self.theta_m
         c = int(count)
         if self._last is None:
-            self.theta_m = c * self._rad_per_count
+            self._count = c
             self.rate = 0.0
         else:
             step = (c - self._last + self._half) % self._modulus - self._half
-            covered = self._periods * self._Ts
-            # back to the sample's angle: the extrapolated periods are undone
-            self.theta_m += step * self._rad_per_count - self.rate * (covered - self._Ts)
-            self.rate = step * self._rad_per_count / covered
+            self._count += step
+            self.rate = step * self._rad_per_count / (self._periods * self._Ts)
         self._last = c
         self._periods = 1
+        self.theta_m = self._count * self._rad_per_count
         return self.theta_m
 
     def reset(self) -> None:
         """Forget the position: the next sample starts the angle afresh."""
         self.theta_m = 0.0
         self.rate = 0.0
-        self._last: int | None = None
-        self._periods = 1
+        self._count = 0  # unwrapped count of the last sample
+        self._last: int | None = None  # the last sample as it came (wrapped)
+        self._periods = 1  # periods since the last sample, counting its own
 
 
 class FluxController:

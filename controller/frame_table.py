@@ -300,10 +300,14 @@ def scan_candump(chunk: bytes, first_line: int = 0):
         keep = np.ones(rows, bool)
         for r in np.flatnonzero(~strict):
             text = chunk[start[r]:end[r]].decode("utf-8", errors="replace")
-            if len(text.splitlines()) > 1:
+            if "\r" in text.removesuffix("\r"):
                 # python's text mode also ends a line at a lone CR, so the
                 # frame-by-frame reader sees several lines here
                 raise NotTabular(f"line {line_no[r]}: a carriage return inside the line")
+            if not text.strip():
+                # blank to python (Unicode spaces, separators): skipped, not refused
+                keep[r] = False
+                continue
             msg = _python_can_row(text)
             if msg is None:
                 keep[r] = False

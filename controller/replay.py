@@ -18,8 +18,8 @@ Engines
     per period (``EcuCore.step_checked``). Everything else, and any log with
     ``--stream``, goes frame by frame through ``EcuCore.step`` as described
     below. Both give the same report and the same ``replay.log`` (the tests
-    run both on clean and damaged logs); the columnar engine is about 4.6
-    times faster (``benchmarks/bench_replay.py``). A log the table cannot
+    run both on clean and damaged logs); the columnar engine is several
+    times faster (``benchmarks/bench_replay.py`` prints the ratio). A log the table cannot
     hold (a CAN FD frame, a carriage return inside a line, a read error in a
     ``.gz``) falls back to the frame-by-frame engine from the start.
 
@@ -106,8 +106,6 @@ import gc
 import itertools
 import json
 import math
-
-import numpy as np
 import sys
 import time
 from collections import deque
@@ -115,6 +113,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 #: Offset of lockstep bench-log timestamps from scenario time (s). The same
 #: value as emulator.trace.LOG_EPOCH (a test keeps them equal); not imported
@@ -1316,7 +1316,9 @@ def _columnar_start(args, preset, contract, tol, head, run, channel):
     if not is_sync[:_HEAD_FRAMES].any():
         return None
     epoch, epoch_source = _epoch(args.epoch, float(head.timestamp[0]), True)
-    rows = np.flatnonzero(is_sync[:_HEAD_FRAMES] & (head.dlc[:_HEAD_FRAMES] >= 4))
+    # SimSync data frames with their period index (as _infer_period reads them)
+    data_frame = ~head.is_remote & ~head.is_error
+    rows = np.flatnonzero((is_sync & data_frame & (head.dlc >= 4))[:_HEAD_FRAMES])
     inferred = None
     if len(rows) >= 2:
         k = head.data[rows, :4].astype(np.int64) @ (1 << (8 * np.arange(4)))

@@ -39,16 +39,21 @@ import numpy as np
 from controller.frame_table import DATA_WIDTH, FrameTable
 from dbc.e2e import COUNTER_MAX, P01CheckState, P01Status
 
-#: order of the ECU's frames inside a period (controller.core: EcuStatus,
-#: EcuFdi, EcuDiagnostics, then the command pair)
-_RANK = {"EcuStatus": 0, "EcuFdi": 1, "EcuDiagnostics": 2, "DriveCommand": 3, "DriveFrame": 4}
-_STATUS_EVERY = 10
-_DIAGNOSTICS_EVERY = 100
-# checks before the alive-counter sequence, in the receiver's order of precedence
+from controller.core import (
+    DIAGNOSTICS_EVERY,
+    FEEDBACK,
+    RECEIVED,
+    SENT_ORDER,
+    STATUS_EVERY,
+    EcuSignals,
+)
+
+#: place of each ECU message inside a period
+_RANK = {name: i for i, name in enumerate(SENT_ORDER)}
+# Outcome of the checks before the alive-counter sequence (codes only; the
+# receiver's precedence comes from the order _check writes them in).
 _PASS, _COUNTER_15, _WRONG_CRC, _WRONG_LENGTH = -1, 3, 2, 1
 _MODULUS = COUNTER_MAX + 1
-#: messages whose silence in a period the receiver is told of (EcuCore._receive)
-_FEEDBACK = ("EncoderFeedback", "PhaseCurrents")
 #: BenchSetpoint signals as EcuCore.step_checked takes them
 _SETPOINT = ("SpeedRef", "FluxRef", "Enable", "ControllerMode", "FdiEnable", "ResetSafeState")
 
@@ -91,10 +96,10 @@ class ColumnarStepper:
         self._known_ids = np.array(sorted(fid(n) for n in contract.message_names))
         self._status_id = fid("EcuStatus")
         self._closing_id = fid("DriveFrame")
-        from controller.core import RECEIVED
-
         self._inputs = tuple((name, fid(name), contract.columns(name)) for name in RECEIVED)
         self._input_ids = np.array(sorted(fid(n) for n in RECEIVED))
+        # The alive-counter states live here, not in the core's receiver
+        # (which this engine never calls; it keeps its initial state).
         max_delta = core.preset.safety.max_delta_counter
         self._p01 = {name: P01CheckState(max_delta) for name in RECEIVED
                      if contract.is_protected(name)}
@@ -104,9 +109,7 @@ class ColumnarStepper:
             P01Status.OK_SOME_LOST: FrameStatus.OK_SOME_LOST,
             P01Status.REPEATED: FrameStatus.REPEATED,
             P01Status.WRONG_SEQUENCE: FrameStatus.WRONG_SEQUENCE}
-        self._tx = {name: getattr(core, attr) for name, attr in (
-            ("EcuStatus", "_tx_status"), ("EcuFdi", "_tx_fdi"), ("EcuDiagnostics", "_tx_diag"),
-            ("DriveCommand", "_tx_cmd"), ("DriveFrame", "_tx_frame"))}
+        self._tx = {name: core.transmitter(name) for name in SENT_ORDER}
         self._fid = {n: fid(n) for n in self._ecu.values()}
         self._length = {n: contract.message(n).length for n in self._ecu.values()}
         self._hello = None  # (log stamp, frame) of the start-up EcuStatus, until emitted
@@ -160,6 +163,7 @@ class ColumnarStepper:
         n = len(sync_rows)
         # --- recorded ECU frames, and the start-up EcuStatus
         rec_rows = np.flatnonzero(ecu & now)
+        hello_row = None
         if p0 == 0 and len(rec_rows) and not run.hello and not run.n_recorded:
             first = rec_rows[0]
             if csync[first] == 0 and table.arbitration_id[first] == self._status_id:
@@ -168,6 +172,7 @@ class ColumnarStepper:
                 run.hello = True
                 run.n_replayed += 1
                 self._hello = (hello.timestamp + self.epoch, hello)
+                hello_row = int(first)
         rec_keys = p0 + csync[rec_rows] - 1
         run.n_recorded += len(rec_rows)
         # the recorded ECU closes each period with DriveFrame
@@ -177,14 +182,15 @@ class ColumnarStepper:
         else:
             self._answered = self._answered or bool(
                 np.any(table.arbitration_id[rec_rows] == self._closing_id))
-        # --- inputs of the stepped periods
-        in_rows = np.flatnonzero(inp & now & (csync < n))
+        # --- inputs: counted all (as read), checked for the stepped periods
+        seen = np.flatnonzero(inp & now)
+        std = ~table.is_extended[seen]
+        aid = table.arbitration_id[seen]
+        run.unknown_ids += int(np.count_nonzero(~(std & np.isin(aid, self._known_ids))))
+        run.inputs += int(np.count_nonzero(std & np.isin(aid, self._input_ids)))
+        in_rows = seen[csync[seen] < n]
         in_step = csync[in_rows]
         sub = table.take(in_rows)
-        std = ~sub.is_extended
-        run.unknown_ids += int(np.count_nonzero(~(std & np.isin(sub.arbitration_id,
-                                                                self._known_ids))))
-        run.inputs += int(np.count_nonzero(std & np.isin(sub.arbitration_id, self._input_ids)))
         encoders, currents, setpoints, rejects = self._check(sub, in_step, n)
         # --- the control law, once per SimSync
         epoch = self.epoch
@@ -201,7 +207,7 @@ class ColumnarStepper:
                             rejects.get(p, no))
             sigs.append(sig)
             dues.append(due)
-            if (k0 + p) % _DIAGNOSTICS_EVERY == 0:
+            if (k0 + p) % DIAGNOSTICS_EVERY == 0:
                 r = core.rejects
                 diag.append((r.wrong_crc, r.repeated, r.wrong_sequence, r.wrong_length,
                              r.unknown_id, r.out_of_range + r.decode_error))
@@ -214,7 +220,7 @@ class ColumnarStepper:
         out = self._pack(sigs, np.array(dues, bool), diag, k0, n)
         hello, self._hello = self._hello, None
         frames = self._emit(out, np.asarray(t_list, dtype=np.float64) + epoch, p0, hello)
-        self._compare(table, index, rec_rows, rec_keys, frames, p0 + n - 1, final)
+        self._compare(table, index, rec_rows, rec_keys, sync_rows, p0, frames, hello_row, final)
 
     # ------------------------------------------------------------------ checks
 
@@ -296,7 +302,7 @@ class ColumnarStepper:
         """
         fs = self._status
         state = self._p01[name]
-        feedback = name in _FEEDBACK
+        feedback = name in FEEDBACK
         m = len(step)
         if m and np.all(pre == _PASS) and np.all(in_range) and (
                 not feedback or (m == n and np.array_equal(step, np.arange(n)))):
@@ -351,8 +357,6 @@ class ColumnarStepper:
         are the core's, so the alive counters continue across chunks and
         after the start-up EcuStatus.
         """
-        from controller.core import EcuSignals
-
         out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         if not n:
             return out
@@ -367,12 +371,12 @@ class ColumnarStepper:
             "State": col["state"][rows], "SwitchReason": col["switch_reason"][rows],
             "FaultCode": col["fault_code"][rows], "ResidualLevel": level[rows],
             "E2EErrors": np.minimum(col["e2e_errors"][rows], 65535.0)}, len(rows)))
-        rows = np.flatnonzero(k % _STATUS_EVERY == 0)
+        rows = np.flatnonzero(k % STATUS_EVERY == 0)
         out["EcuFdi"] = (rows, self._tx["EcuFdi"].pack_columns({
             "Residual": np.clip(col["residual"][rows], -32.768, 32.767),
             "ResidualLevel": level[rows],
             "Threshold": np.clip(col["threshold"][rows], 0.0, 65.535)}, len(rows)))
-        rows = np.flatnonzero(k % _DIAGNOSTICS_EVERY == 0)
+        rows = np.flatnonzero(k % DIAGNOSTICS_EVERY == 0)
         d = np.minimum(np.array(diag, dtype=np.float64).reshape(-1, 6), 255.0)
         out["EcuDiagnostics"] = (rows, self._tx["EcuDiagnostics"].pack_columns(dict(zip(
             ("WrongCrc", "Repeated", "WrongSequence", "WrongLength", "UnknownId",
@@ -386,11 +390,11 @@ class ColumnarStepper:
         return out
 
     def _ordered(self, out: dict, ts: np.ndarray, p0: int, hello):
-        """All replayed frames in sending order: (log stamps, ids, payloads, keys, names)."""
+        """All replayed frames of the chunk in sending order (:class:`_Frames`)."""
         parts = []
         for name, (rows, data) in out.items():
             parts.append((rows, np.full(len(rows), _RANK[name]), name, data))
-        stamps, ids, datas, keys, names, lengths = [], [], [], [], [], []
+        stamps, ids, datas, keys, lengths = [], [], [], [], []
         if hello is not None:
             stamp, msg = hello
             stamps.append(np.array([stamp]))
@@ -398,7 +402,6 @@ class ColumnarStepper:
             datas.append(_padded(np.frombuffer(bytes(msg.data), np.uint8).reshape(1, -1)))
             lengths.append(np.array([len(msg.data)]))
             keys.append(np.array([-1]))
-            names.append(np.array(["EcuStatus"], object))
         if parts:
             rows = np.concatenate([p[0] for p in parts])
             rank = np.concatenate([p[1] for p in parts])
@@ -406,17 +409,15 @@ class ColumnarStepper:
             fids = np.concatenate([np.full(len(p[0]), self._fid[p[2]]) for p in parts])
             data = np.concatenate([_padded(p[3]) for p in parts])
             width = np.concatenate([np.full(len(p[0]), p[3].shape[1]) for p in parts])
-            nm = np.concatenate([np.full(len(p[0]), p[2], object) for p in parts])
             stamps.append(ts[rows[order]])
             ids.append(fids[order])
             datas.append(data[order])
             keys.append(p0 + rows[order])
-            names.append(nm[order])
             lengths.append(width[order])
         if not stamps:
             return None
         return _Frames(np.concatenate(stamps), np.concatenate(ids), np.concatenate(datas),
-                       np.concatenate(lengths), np.concatenate(keys), np.concatenate(names))
+                       np.concatenate(lengths), np.concatenate(keys))
 
     def _write(self, frames) -> None:
         """replay.log lines, as python-can's ``CanutilsLogWriter`` writes them."""
@@ -443,7 +444,8 @@ class ColumnarStepper:
     # ------------------------------------------------------------------ comparison
 
     def _compare(self, table: FrameTable, index: np.ndarray, rec_rows: np.ndarray,
-                 rec_keys: np.ndarray, frames, last_key: int, final: bool) -> None:
+                 rec_keys: np.ndarray, sync_rows: np.ndarray, p0: int, frames,
+                 hello_row: int | None, final: bool) -> None:
         """Recorded against replayed frames of the chunk: as arrays, or one by one if any differ."""
         cmp_ = self.comparator
         run = self.run
@@ -457,12 +459,12 @@ class ColumnarStepper:
         same = cmp_.idle() and not run.tail_cut
         counts = {}
         for fid, name in self._ecu.items():
-            r = rec_rows[rec_ids == fid]
-            p = frames.ids == fid
-            counts[name] = len(r)
             if not same:
                 break
+            r = rec_rows[rec_ids == fid]
+            p = frames.ids == fid
             width = self._length[name]
+            counts[name] = len(r)
             same = (len(r) == int(np.count_nonzero(p))
                     and np.array_equal(rec_keys[rec_ids == fid], frames.keys[p])
                     and bool(np.all(table.dlc[r] == width))
@@ -471,19 +473,48 @@ class ColumnarStepper:
             for name, n in counts.items():
                 cmp_.matched(name, n)
             return
+        self._compare_frame_by_frame(table, index, rec_rows, rec_keys, sync_rows, p0, frames,
+                                     hello_row, final)
+
+    def _compare_frame_by_frame(self, table, index, rec_rows, rec_keys, sync_rows, p0, frames,
+                                hello_row, final) -> None:
+        """The Comparator fed in the frame-by-frame engine's order (replay._step_on_sync).
+
+        At each SimSync the periods before it are complete and the period's
+        replayed frames follow; recorded frames come as they stand in the
+        log; the start-up EcuStatus is answered just before its recorded
+        frame. The same order of calls gives the same report, down to which
+        of two equally early differences is the first divergence.
+        """
         import can
 
-        for row, key in zip(rec_rows.tolist(), rec_keys.tolist()):
-            cmp_.recorded(int(index[row]), table.message(row), key)
+        cmp_ = self.comparator
+        replayed: dict[int, list] = {}
         for ts, fid, data, n, key in zip(frames.stamps.tolist(), frames.ids.tolist(),
                                          frames.data, frames.lengths.tolist(),
                                          frames.keys.tolist()):
-            cmp_.replayed(ts, can.Message(timestamp=ts, arbitration_id=fid, is_extended_id=False,
-                                          dlc=n, data=data[:n].tobytes()), key)
+            msg = can.Message(timestamp=ts, arbitration_id=fid, is_extended_id=False, dlc=n,
+                              data=data[:n].tobytes())
+            replayed.setdefault(key, []).append((ts, msg))
+        keys = dict(zip(rec_rows.tolist(), rec_keys.tolist()))
+        period = dict(zip(sync_rows.tolist(), range(p0, p0 + len(sync_rows))))
+        for row in sorted(keys.keys() | period.keys()):
+            k = period.get(row)
+            if k is not None:
+                if k:
+                    cmp_.complete(k - 1)
+                for ts, msg in replayed.get(k, ()):
+                    cmp_.replayed(ts, msg, k)
+                continue
+            if row == hello_row:
+                for ts, msg in replayed.get(-1, ()):
+                    cmp_.replayed(ts, msg, -1)
+            cmp_.recorded(int(index[row]), table.message(row), keys[row])
+        run = self.run
         if run.tail_cut:
             cmp_.drop(run.tail_key)
-        elif not final:
-            cmp_.complete(last_key)
+        elif not final and len(sync_rows):
+            cmp_.complete(p0 + len(sync_rows) - 1)
 
 
 class _Frames(NamedTuple):
@@ -494,13 +525,11 @@ class _Frames(NamedTuple):
     data: np.ndarray  # (n, 8), zero beyond the length
     lengths: np.ndarray
     keys: np.ndarray  # pairing key: the period, -1 for the start-up EcuStatus
-    names: np.ndarray
 
     @classmethod
     def empty(cls) -> "_Frames":
         z = np.zeros(0, np.int64)
-        return cls(np.zeros(0), z, np.zeros((0, DATA_WIDTH), np.uint8), z, z,
-                   np.zeros(0, object))
+        return cls(np.zeros(0), z, np.zeros((0, DATA_WIDTH), np.uint8), z, z)
 
 
 def _padded(data: np.ndarray) -> np.ndarray:

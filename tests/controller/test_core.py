@@ -275,6 +275,45 @@ def test_status_is_sent_in_the_period_a_decision_changes(rig):
     assert changes >= 1  # the run goes through MAGNETISING -> RUN at least
 
 
+def _angle_errors(preset, omega: float = 150.0, n: int = 800):
+    """Frame angle minus p theta_m over n periods of a rotor at omega (rad/s), no current."""
+    import math
+
+    import numpy as np
+
+    wc = load_contract()
+    core = EcuCore(preset, wc, TS)
+    feeder = Feeder(wc)
+    p = preset.motor.p
+    err, rate = [], []
+    for k in range(n):
+        t = -0.3 + k * TS
+        count = math.floor(omega * k * TS * 8192 / (2 * math.pi)) % 65536  # the wire's 16 bits
+        frames = [feeder.encoder(t, Position=count, Speed=omega),
+                  feeder.cur.pack({"Ia": 0.0, "Ib": 0.0, "Ic": 0.0}, timestamp=t)]
+        sig = core.step(t, frames).signals
+        err.append(np.angle(np.exp(1j * (sig.theta - p * omega * k * TS))))
+        rate.append(sig.omega_frame - p * omega)
+    return np.abs(np.array(err)), np.abs(np.array(rate[2:]))
+
+
+def test_encoder_counter_wider_than_the_wire_wraps_at_the_wire(tmp_path):
+    """A 24-bit encoder counter arrives as the DBC's 16-bit Position: unwrapped at 2**16."""
+    import math
+
+    from controller.preset import PRESET_DIR
+
+    text = (PRESET_DIR / "designed.toml").read_text(encoding="utf-8")
+    path = tmp_path / "wide.toml"
+    path.write_text(text.replace("[limits]", '[foc]\nangle_source = "encoder_position"\n'
+                                 'encoder_counter_bits = 24\n\n[limits]', 1), encoding="utf-8")
+    # 150 rad/s for 0.8 s: 19 revolutions, the 16-bit count wraps twice
+    angle, rate = _angle_errors(load_preset(path))
+    count = 2 * math.pi / 8192
+    assert angle.max() < 2 * count + 1e-9
+    assert rate.max() < 2 * count / TS  # no spike where the count wraps
+
+
 def test_frame_angle_from_the_encoder_position_ignores_the_speed_value():
     """angle_source = "encoder_position" (default): Theta = p theta_m + slip angle, whatever
     the speed value says; the integrated-speed preset (designed) follows the speed value."""

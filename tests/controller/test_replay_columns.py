@@ -122,6 +122,33 @@ def _bad_crc_and_counters(lines):
     return lines
 
 
+def _tail_unknown(lines):
+    """An unknown identifier after the last SimSync: counted, though not stepped."""
+    return lines + [f"{lines[-1].split()[0]} virtual 123#00 T\n"]
+
+
+def _unicode_blank_lines(lines):
+    """Lines python-can strips to nothing (a no-break space, a file separator)."""
+    lines.insert(100, "\u00a0\n")
+    lines.insert(200, "\x1c\n")
+    return lines
+
+
+def _remote_simsync_first(lines):
+    """A remote SimSync before the first: no period index, so not used to infer Ts."""
+    return ["(999.690000) virtual 7F0#R4 T\n"] + lines
+
+
+def _lost_answer(lines):
+    """The whole recorded answer of one period lost: which unpaired frame is first."""
+    syncs = [i for i, ln in enumerate(lines) if " 7F0#" in ln]
+    j = s = syncs[20]
+    while lines[j + 1].rstrip().endswith(" R"):
+        j += 1
+    del lines[s + 1:j + 1]
+    return lines
+
+
 CASES = {
     "clean": lambda: first_periods(400),
     "garbage": lambda: _garbage(first_periods(400)),
@@ -132,6 +159,10 @@ CASES = {
     "cut-tail": lambda: _cut_tail(first_periods(400)),
     "plant-only": lambda: _plant_only(first_periods(400)),
     "bad-crc-and-counters": lambda: _bad_crc_and_counters(first_periods(400)),
+    "tail-unknown": lambda: _tail_unknown(first_periods(400)),
+    "unicode-blank-lines": lambda: _unicode_blank_lines(first_periods(400)),
+    "remote-simsync-first": lambda: _remote_simsync_first(first_periods(400)),
+    "lost-answer": lambda: _lost_answer(first_periods(400)),
 }
 
 
@@ -143,7 +174,8 @@ def test_both_engines_agree(tmp_path, case):
     assert col["run"]["periods"] >= 399
 
 
-@pytest.mark.parametrize("case", ["clean", "odd-frames", "lost-frame", "cut-tail"])
+@pytest.mark.parametrize("case", ["clean", "odd-frames", "lost-frame", "cut-tail",
+                                  "lost-answer"])
 def test_both_engines_agree_across_small_chunks(tmp_path, monkeypatch, case):
     """Chunks of a few kB: periods, carried inputs and pairs cross chunk boundaries."""
     monkeypatch.setattr(frame_table, "CHUNK_BYTES", 3001)
