@@ -79,6 +79,12 @@ Time base (``--epoch auto``)
     absolute start time. ``replay.log`` is written on the input's time base
     (``t + epoch``).
 
+Plot
+    With ``--out``, ``replay.png`` (:mod:`controller.replay_plot`) shows the
+    recorded and the replayed DriveCommand, DriveFrame and active controller
+    over time and their difference, with the first divergence marked; it is
+    drawn when the replay fails, and with ``--plot`` also when it passes.
+
 Comparison and exit status
     Per ECU message: recorded and replayed frame counts, which must pair
     (one to one per period on SimSync logs, in order otherwise), the
@@ -960,6 +966,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", default=None,
                         help="folder for replay.log (the ECU's frames, candump) and replay.json")
     parser.add_argument("--json", default=None, help="also write the JSON result to FILE")
+    parser.add_argument("--plot", action="store_true",
+                        help="with --out: also draw replay.png when the replay passes (it is "
+                             "drawn whenever it fails): recorded and replayed ECU outputs over "
+                             "time, the first divergence marked")
     parser.add_argument("--tolerance", action="append", default=[], metavar="SPEC",
                         help="VALUE | MSG=VALUE | MSG.SIGNAL=VALUE | MSG=exact (physical units; "
                              "repeatable; default: DriveCommand, DriveFrame bit for bit, "
@@ -1391,6 +1401,8 @@ def main(args) -> int:
         if args.json:
             _dump({"status": "bad-input", "exit_status": 2, "error": str(exc)}, Path(args.json))
         return 2
+    if args.out and (args.plot or result["status"] == "fail"):
+        result.setdefault("outputs", {})["plot"] = _plot(args, result)
     text = json.dumps(_finite(result), indent=2, allow_nan=False, default=str)
     targets = ([Path(args.out) / "replay.json"] if args.out else []) + \
               ([Path(args.json)] if args.json else [])
@@ -1404,6 +1416,22 @@ def main(args) -> int:
     for line in summary_lines(result):
         print(line)
     return result["exit_status"]
+
+
+def _plot(args, result: dict) -> str | None:
+    """Draw replay.png into --out; its name, or None (with a warning) if it cannot be drawn."""
+    from controller.replay_plot import write_replay_plot
+    from dbc import load_contract
+
+    out = Path(args.out)
+    try:
+        write_replay_plot(out / "replay.png", Path(args.log), out / "replay.log", load_contract(),
+                          result["run"]["epoch"], result["comparison"]["first_divergence"])
+    except Exception as exc:  # a plot must not cost the report (odd log, no display libs)
+        print(f"drive-ecu replay: warning: no replay.png: {type(exc).__name__}: {exc}",
+              file=sys.stderr)
+        return None
+    return "replay.png"
 
 
 def _finite(value: Any) -> Any:

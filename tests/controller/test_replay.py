@@ -702,3 +702,35 @@ def test_json_file_has_the_summary_content(tmp_path, short_log):
     assert set(res["comparison"]["messages"]) == {"DriveCommand", "DriveFrame", "EcuStatus",
                                                   "EcuFdi", "EcuDiagnostics"}
     assert not (tmp_path / "replay.log").exists()  # no --out: no log written
+
+
+# --------------------------------------------------------------------------- plot
+
+
+def test_replay_png_when_it_fails_or_is_asked_for(tmp_path, short_log):
+    lines = candump_lines(short_log)
+    out = tmp_path / "pass"
+    assert run([str(short_log), "--out", str(out)]) == 0
+    assert not (out / "replay.png").exists() and "plot" not in result_of(out)["outputs"]
+    assert run([str(short_log), "--out", str(out), "--plot"]) == 0
+    assert (out / "replay.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert result_of(out)["outputs"]["plot"] == "replay.png"
+    del lines[[i for i, ln in enumerate(lines) if " 090#" in ln][200]]  # a lost recorded frame
+    path = tmp_path / "lost.log"
+    path.write_text("".join(lines))
+    out = tmp_path / "fail"
+    assert run([str(path), "--out", str(out)]) == 1
+    assert (out / "replay.png").stat().st_size > 10_000
+
+
+def test_plotted_series_are_the_logs_frames_decoded_by_cantools(contract):
+    from controller.replay_plot import ecu_series
+
+    series = ecu_series(GOLDEN, contract, 1000.0)
+    db = cantools.database.load_file(str(DRIVE_DBC))
+    frames = frames_of(GOLDEN, contract.frame_id("DriveCommand"))
+    t, values = series["DriveCommand"]
+    assert len(t) == len(frames) == 3800
+    expected = [db.decode_message(m.arbitration_id, m.data)["DriveCommand_IsqRef"] for m in frames]
+    assert np.allclose(values["IsqRef"], expected, rtol=0, atol=1e-9)
+    assert np.allclose(t, [m.timestamp - 1000.0 for m in frames])
