@@ -397,64 +397,43 @@ class Motor:
         if self.method == "exact":
             self._step_exact(v_s, load_torque, h)
             return
-        a_r = self._a_r
-        b_r = self._b_r
-        k_r = self._k_r
-        g = self._inv_sls
-        r_s = self._r_s
-        p = self._p
-        k_t = self._k_t
-        inv_j = self._inv_j
-        f_v = self._f_v
+        f = self._derivatives
         i0 = self.i_s
         f0 = self.psi_r
         w0 = self.omega_m
-        # Stage 1
-        df1 = complex(-a_r, p * w0) * f0 + b_r * i0
-        di1 = (v_s - r_s * i0 - k_r * df1) * g
-        dw1 = (k_t * (f0.real * i0.imag - f0.imag * i0.real) - f_v * w0 - load_torque) * inv_j
+        di1, df1, dw1 = f(i0, f0, w0, v_s, load_torque)
         if self.method == "rk2":
             # Heun's method (explicit trapezoid).
-            i1 = i0 + h * di1
-            f1 = f0 + h * df1
             w1 = w0 + h * dw1
-            df2 = complex(-a_r, p * w1) * f1 + b_r * i1
-            di2 = (v_s - r_s * i1 - k_r * df2) * g
-            dw2 = (k_t * (f1.real * i1.imag - f1.imag * i1.real) - f_v * w1 - load_torque) * inv_j
+            di2, df2, dw2 = f(i0 + h * di1, f0 + h * df1, w1, v_s, load_torque)
             hh = 0.5 * h
             self.i_s = i0 + hh * (di1 + di2)
             self.psi_r = f0 + hh * (df1 + df2)
             self.omega_m = w0 + hh * (dw1 + dw2)
             self.theta_m += hh * (w0 + w1)
             return
+        # classical RK4
         hh = 0.5 * h
-        # Stage 2
-        i1 = i0 + hh * di1
-        f1 = f0 + hh * df1
         w1 = w0 + hh * dw1
-        df2 = complex(-a_r, p * w1) * f1 + b_r * i1
-        di2 = (v_s - r_s * i1 - k_r * df2) * g
-        dw2 = (k_t * (f1.real * i1.imag - f1.imag * i1.real) - f_v * w1 - load_torque) * inv_j
-        # Stage 3
-        i2 = i0 + hh * di2
-        f2 = f0 + hh * df2
+        di2, df2, dw2 = f(i0 + hh * di1, f0 + hh * df1, w1, v_s, load_torque)
         w2 = w0 + hh * dw2
-        df3 = complex(-a_r, p * w2) * f2 + b_r * i2
-        di3 = (v_s - r_s * i2 - k_r * df3) * g
-        dw3 = (k_t * (f2.real * i2.imag - f2.imag * i2.real) - f_v * w2 - load_torque) * inv_j
-        # Stage 4
-        i3 = i0 + h * di3
-        f3 = f0 + h * df3
+        di3, df3, dw3 = f(i0 + hh * di2, f0 + hh * df2, w2, v_s, load_torque)
         w3 = w0 + h * dw3
-        df4 = complex(-a_r, p * w3) * f3 + b_r * i3
-        di4 = (v_s - r_s * i3 - k_r * df4) * g
-        dw4 = (k_t * (f3.real * i3.imag - f3.imag * i3.real) - f_v * w3 - load_torque) * inv_j
+        di4, df4, dw4 = f(i0 + h * di3, f0 + h * df3, w3, v_s, load_torque)
         h6 = h / 6.0
         self.i_s = i0 + h6 * (di1 + 2.0 * (di2 + di3) + di4)
         self.psi_r = f0 + h6 * (df1 + 2.0 * (df2 + df3) + df4)
         self.omega_m = w0 + h6 * (dw1 + 2.0 * (dw2 + dw3) + dw4)
         self.theta_m += h6 * (w0 + 2.0 * (w1 + w2) + w3)
 
+    def _derivatives(self, i_s: complex, psi_r: complex, omega_m: float, v_s: complex,
+                     load_torque: float) -> tuple[complex, complex, float]:
+        """``(di_s/dt, dpsi_r/dt, domega_m/dt)`` of the model at a state (the RK stages' f)."""
+        dpsi = complex(-self._a_r, self._p * omega_m) * psi_r + self._b_r * i_s
+        di = (v_s - self._r_s * i_s - self._k_r * dpsi) * self._inv_sls
+        dw = (self._k_t * (psi_r.real * i_s.imag - psi_r.imag * i_s.real) - self._f_v * omega_m
+              - load_torque) * self._inv_j
+        return di, dpsi, dw
 
     def _step_exact(self, v_s: complex, load_torque: float, h: float) -> None:
         """One ``"exact"`` step; the speed for the map is predicted from the present acceleration."""
