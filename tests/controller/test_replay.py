@@ -195,16 +195,9 @@ def test_period_rule_with_jittered_periods(tmp_path, bench_log):
     assert res["run"]["periods"] == 3800 and res["run"]["empty_steps"] == 0
 
 
-def test_frame_faults_of_every_kind_are_replayed_bit_for_bit(tmp_path):
+def test_frame_faults_of_every_kind_are_replayed_bit_for_bit(tmp_path, frame_faults_run):
     """Dropouts, bit flips, wrong lengths, a foreign id, counter faults, delays, a timeout."""
-    from emulator import bench
-
-    out = tmp_path / "bench"
-    parser = argparse.ArgumentParser()
-    bench.add_arguments(parser)
-    assert bench.main(parser.parse_args([
-        "--scenario", str(DATA / "frame-faults.toml"), "--out", str(out), "--rerun", "off",
-        "--quiet"])) == 0
+    out = frame_faults_run
     live = json.loads((out / "report.json").read_text())
     assert run([str(out / "bus.log"), "--out", str(tmp_path / "replay")]) == 0
     res = result_of(tmp_path / "replay")

@@ -189,21 +189,9 @@ def test_golden_log_gz_and_a_tolerance(tmp_path):
     assert col == stream and col["status"] == "pass" and col["run"]["periods"] == 3800
 
 
-def _frame_faults_log(tmp: Path) -> Path:
-    from emulator import bench
-
-    out = tmp / "bench"
-    parser = argparse.ArgumentParser()
-    bench.add_arguments(parser)
-    assert bench.main(parser.parse_args([
-        "--scenario", str(DATA / "frame-faults.toml"), "--out", str(out), "--rerun", "off",
-        "--quiet"])) == 0
-    return out / "bus.log"
-
-
-def test_frame_faults_and_a_reset_out_of_the_safe_state(tmp_path):
+def test_frame_faults_and_a_reset_out_of_the_safe_state(tmp_path, frame_faults_run):
     """Every frame fault kind, the safe state, then set-points with the reset bit edited in."""
-    log = _frame_faults_log(tmp_path)
+    log = frame_faults_run / "bus.log"
     col, stream = replay_both(log, tmp_path / "as-recorded")
     assert col == stream and col["run"]["ecu_state"] == "SAFE_STATE"
     assert sum(col["run"]["ecu_rejects"].values()) > 40
