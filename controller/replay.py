@@ -187,6 +187,18 @@ class LogRead:
         """True if part of the file could not be read."""
         return self.skipped_lines > 0 or self.read_error is not None
 
+    def refused(self, number: int, text: str) -> None:
+        """Count a line the parser refused (skipped), quoting the first few."""
+        self.skipped_lines += 1
+        if len(self.bad_lines) < _QUOTED_LINES:
+            self.bad_lines.append(f"line {number}: {text.strip()[:80]!r}")
+
+    def nothing_read(self, name: str) -> "ReplayInputError":
+        """The error of a log *name* in which no frame could be read."""
+        return ReplayInputError(f"{name}: no CAN frame could be read"
+                                + (f" ({self.skipped_lines} lines refused)"
+                                   if self.skipped_lines else ""))
+
 
 class _Lines:
     """A text stream as the candump reader iterates it, remembering the current line.
@@ -303,9 +315,7 @@ def _counted(frames, stats: LogRead, name: str):
             raise ReplayInputError(f"{name}: cannot read: {exc}") from None
         stats.read_error = f"{type(exc).__name__}: {exc} (after {stats.count} frames)"
     if not stats.count:
-        raise ReplayInputError(f"{name}: no CAN frame could be read"
-                               + (f" ({stats.skipped_lines} lines refused)"
-                                  if stats.skipped_lines else ""))
+        raise stats.nothing_read(name)
 
 
 def _candump_frames(stream, stats: LogRead):
@@ -320,9 +330,7 @@ def _candump_frames(stream, stats: LogRead):
             except (OSError, EOFError):
                 raise
             except Exception:  # the reader's parser raises ValueError/IndexError on junk
-                stats.skipped_lines += 1
-                if len(stats.bad_lines) < _QUOTED_LINES:
-                    stats.bad_lines.append(f"line {lines.number}: {lines.text.strip()[:80]!r}")
+                stats.refused(lines.number, lines.text)
 
 
 def _reader_frames(reader, stats: LogRead):
@@ -994,6 +1002,12 @@ def _infer_period(frames, sync_id: int) -> float | None:
             if first is None:
                 first = (k, msg.timestamp)
             last = (k, msg.timestamp)
+    return _period_between(first, last)
+
+
+def _period_between(first: tuple[int, float] | None,
+                    last: tuple[int, float] | None) -> float | None:
+    """Ts from two SimSyncs' (period index, timestamp); None unless the index grew."""
     if first is None or last[0] <= first[0]:
         return None
     return round((last[1] - first[1]) / (last[0] - first[0]), 9)
@@ -1159,17 +1173,9 @@ def run_replay(args) -> dict[str, Any]:
     Ts, ts_source = _period_choice(args, has_sync and _infer_period(head, sync_id), mapping)
     core = _core(preset, contract, Ts)
     comparator = Comparator(contract, tol, epoch) if translator is None else None
-    writer = None
-    if args.out:
-        import can
+    import can
 
-        out = Path(args.out)
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-            writer = can.Logger(str(out / "replay.log"))
-        except (OSError, ValueError) as exc:
-            raise ReplayInputError(f"cannot write {out / 'replay.log'}: "
-                                   f"{getattr(exc, 'strerror', None) or exc}") from None
+    writer = _out_file(args, lambda path: can.Logger(str(path)))
     channel = head[0].channel if head[0].channel is not None else "replay"
     try:
         run = step_log(core, contract, itertools.chain(head, stream), epoch, Ts,
@@ -1183,10 +1189,7 @@ def run_replay(args) -> dict[str, Any]:
         raise ReplayInputError(f"{Path(args.log).name}: none of its {log.count} frames is a "
                                f"message the mapping names ({', '.join(wanted)})")
     if translator is None and run.inputs == 0 and not run.n_recorded:
-        raise ReplayInputError(
-            f"{Path(args.log).name}: none of its {log.count} frames is one the ECU receives or "
-            f"sends ({', '.join(f'{n} 0x{contract.frame_id(n):X}' for n in ECU_INPUTS)}, ...); "
-            "traffic of another drive needs --map and its DBC")
+        raise _nothing_for_the_ecu(Path(args.log).name, log.count, contract)
     comparison = comparator.result() if comparator is not None else {
         "compared": False, "ok": True, "tolerance": tol.describe(contract.sent_by("ECU")),
         "messages": {}, "first_divergence": None}
@@ -1196,6 +1199,26 @@ def run_replay(args) -> dict[str, Any]:
                         "clamped": translator.clamped}
     return _result(args, preset, log, run, core, comparison, mapping_info, epoch, epoch_source,
                    Ts, ts_source, startup, replay0)
+
+
+def _nothing_for_the_ecu(name: str, count: int, contract) -> ReplayInputError:
+    return ReplayInputError(
+        f"{name}: none of its {count} frames is one the ECU receives or sends "
+        f"({', '.join(f'{n} 0x{contract.frame_id(n):X}' for n in ECU_INPUTS)}, ...); "
+        "traffic of another drive needs --map and its DBC")
+
+
+def _out_file(args, opener):
+    """*opener* (a path -> writer) on ``--out``/replay.log, the folder made first; None without --out."""
+    if not args.out:
+        return None
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        return opener(out / "replay.log")
+    except (OSError, ValueError) as exc:
+        raise ReplayInputError(f"cannot write {out / 'replay.log'}: "
+                               f"{getattr(exc, 'strerror', None) or exc}") from None
 
 
 def _period_choice(args, inferred: float | None, mapping) -> tuple[float, str]:
@@ -1247,9 +1270,7 @@ def _replay_columnar(args, preset, contract, tol: Tolerances):
             if log.count >= _HEAD_FRAMES:
                 break
         if not log.count:
-            raise ReplayInputError(f"{path.name}: no CAN frame could be read"
-                                   + (f" ({log.skipped_lines} lines refused)"
-                                      if log.skipped_lines else ""))
+            raise log.nothing_read(path.name)
         started = _columnar_start(args, preset, contract, tol,
                                   frame_table.FrameTable.concat([t for t, _ in head]),
                                   run, reader.channel)
@@ -1267,10 +1288,7 @@ def _replay_columnar(args, preset, contract, tol: Tolerances):
             out_file.close()
     run.wall = time.perf_counter() - t0
     if run.inputs == 0 and not run.n_recorded:
-        raise ReplayInputError(
-            f"{path.name}: none of its {log.count} frames is one the ECU receives or "
-            f"sends ({', '.join(f'{n} 0x{contract.frame_id(n):X}' for n in ECU_INPUTS)}, ...); "
-            "traffic of another drive needs --map and its DBC")
+        raise _nothing_for_the_ecu(path.name, log.count, contract)
     return log, run, core, comparator.result(), epoch, epoch_source, Ts, ts_source
 
 
@@ -1298,10 +1316,8 @@ class _TableChunks:
                 if self.channel is None and len(table):
                     self.channel = frame_table.first_channel(chunk)
                 lines += n_lines
-                log.skipped_lines += len(refused)
                 for number, text in refused:
-                    if len(log.bad_lines) < _QUOTED_LINES:
-                        log.bad_lines.append(f"line {number}: {text.strip()[:80]!r}")
+                    log.refused(number, text)
                 if not len(table):
                     continue
                 ts = table.timestamp
@@ -1329,24 +1345,12 @@ def _columnar_start(args, preset, contract, tol, head, run, channel):
     # SimSync data frames with their period index (as _infer_period reads them)
     data_frame = ~head.is_remote & ~head.is_error
     rows = np.flatnonzero((is_sync & data_frame & (head.dlc >= 4))[:_HEAD_FRAMES])
-    inferred = None
-    if len(rows) >= 2:
-        k = head.data[rows, :4].astype(np.int64) @ (1 << (8 * np.arange(4)))
-        if k[-1] > k[0]:
-            ts = head.timestamp[rows]
-            inferred = round((float(ts[-1]) - float(ts[0])) / int(k[-1] - k[0]), 9)
-    Ts, ts_source = _period_choice(args, inferred, None)
+    ends = [(int.from_bytes(head.data[r, :4].tobytes(), "little"), float(head.timestamp[r]))
+            for r in rows[[0, -1]]] if len(rows) else [None, None]
+    Ts, ts_source = _period_choice(args, _period_between(*ends), None)
     core = _core(preset, contract, Ts)
     comparator = Comparator(contract, tol, epoch)
-    out_file = None
-    if args.out:
-        out = Path(args.out)
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-            out_file = open(out / "replay.log", "w")
-        except OSError as exc:
-            raise ReplayInputError(f"cannot write {out / 'replay.log'}: "
-                                   f"{exc.strerror or exc}") from None
+    out_file = _out_file(args, lambda path: open(path, "w"))
     stepper = ColumnarStepper(core, contract, epoch, run, comparator, out_file,
                               channel if channel is not None else "replay")
     return stepper, core, comparator, epoch, epoch_source, Ts, ts_source

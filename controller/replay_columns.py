@@ -37,7 +37,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from controller.frame_table import DATA_WIDTH, FrameTable
-from dbc.e2e import COUNTER_MAX, P01CheckState, P01Status
+from dbc.contract import FRAME_STATUS_OF_P01
+from dbc.e2e import COUNTER_MAX, P01CheckState
 
 from controller.core import (
     DIAGNOSTICS_EVERY,
@@ -104,15 +105,9 @@ class ColumnarStepper:
         self._p01 = {name: P01CheckState(max_delta) for name in RECEIVED
                      if contract.is_protected(name)}
         self._status = FrameStatus
-        self._p01_status = {
-            P01Status.INITIAL: FrameStatus.OK, P01Status.OK: FrameStatus.OK,
-            P01Status.OK_SOME_LOST: FrameStatus.OK_SOME_LOST,
-            P01Status.REPEATED: FrameStatus.REPEATED,
-            P01Status.WRONG_SEQUENCE: FrameStatus.WRONG_SEQUENCE}
         self._tx = {name: core.transmitter(name) for name in SENT_ORDER}
-        self._fid = {n: fid(n) for n in self._ecu.values()}
+        self._fid = {n: i for i, n in self._ecu.items()}
         self._length = {n: contract.message(n).length for n in self._ecu.values()}
-        self._hello = None  # (log stamp, frame) of the start-up EcuStatus, until emitted
         self._carry: FrameTable | None = None
         self._carry_index = np.zeros(0, np.int64)
         self._answered = True
@@ -163,15 +158,15 @@ class ColumnarStepper:
         n = len(sync_rows)
         # --- recorded ECU frames, and the start-up EcuStatus
         rec_rows = np.flatnonzero(ecu & now)
-        hello_row = None
+        hello = hello_row = None
         if p0 == 0 and len(rec_rows) and not run.hello and not run.n_recorded:
             first = rec_rows[0]
             if csync[first] == 0 and table.arbitration_id[first] == self._status_id:
                 t = round(float(table.timestamp[first]) - self.epoch, 6)
-                hello = core.hello(t)
+                frame = core.hello(t)
                 run.hello = True
                 run.n_replayed += 1
-                self._hello = (hello.timestamp + self.epoch, hello)
+                hello = (frame.timestamp + self.epoch, frame)
                 hello_row = int(first)
         rec_keys = p0 + csync[rec_rows] - 1
         run.n_recorded += len(rec_rows)
@@ -218,7 +213,6 @@ class ColumnarStepper:
         run.periods += n
         # --- the ECU's frames, packed per message
         out = self._pack(sigs, np.array(dues, bool), diag, k0, n)
-        hello, self._hello = self._hello, None
         frames = self._emit(out, np.asarray(t_list, dtype=np.float64) + epoch, p0, hello)
         self._compare(table, index, rec_rows, rec_keys, sync_rows, p0, frames, hello_row, final)
 
@@ -317,7 +311,7 @@ class ColumnarStepper:
         ok, ok_lost = fs.OK, fs.OK_SOME_LOST
         prechecked = {_WRONG_LENGTH: fs.WRONG_LENGTH, _WRONG_CRC: fs.WRONG_CRC,
                       _COUNTER_15: fs.OUT_OF_RANGE}
-        to_status = self._p01_status
+        to_status = FRAME_STATUS_OF_P01
         pre_l, cnt_l, rng_l, step_l = pre.tolist(), counter.tolist(), in_range.tolist(), \
             step.tolist()
 

@@ -90,7 +90,8 @@ _OUT_OF_RANGE = FrameStatus.OUT_OF_RANGE
 # The alive-counter bits (8..11) of a protected payload read as one
 # little-endian int, cleared by this mask before the counter is written.
 _NOT_COUNTER = ~0xF00
-_P01_TO_STATUS = {
+#: The receiver's FrameStatus for each Profile 1 sequence verdict.
+FRAME_STATUS_OF_P01 = {
     P01Status.INITIAL: FrameStatus.OK,
     P01Status.OK: FrameStatus.OK,
     P01Status.OK_SOME_LOST: FrameStatus.OK_SOME_LOST,
@@ -818,7 +819,7 @@ class Receiver:
                     return self._result(name, _OUT_OF_RANGE, ts,
                                         f"alive counter {counter} (valid 0..14)")
                 p01, delta = state.update(counter)
-                status = _P01_TO_STATUS[p01]
+                status = FRAME_STATUS_OF_P01[p01]
                 if status is not _OK:
                     if status is _OK_SOME_LOST:
                         detail = f"counter {counter}: {delta - 1} frame(s) lost"
