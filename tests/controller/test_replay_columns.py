@@ -149,26 +149,27 @@ def _lost_answer(lines):
     return lines
 
 
+#: each case edits the golden log's first 400 periods
 CASES = {
-    "clean": lambda: first_periods(400),
-    "garbage": lambda: _garbage(first_periods(400)),
-    "unknown-ids": lambda: _unknown(first_periods(400)),
-    "odd-frames": lambda: _odd_frames(first_periods(400)),
-    "lost-frame": lambda: _lost(first_periods(400)),
-    "backwards": lambda: _backwards(first_periods(400)),
-    "cut-tail": lambda: _cut_tail(first_periods(400)),
-    "plant-only": lambda: _plant_only(first_periods(400)),
-    "bad-crc-and-counters": lambda: _bad_crc_and_counters(first_periods(400)),
-    "tail-unknown": lambda: _tail_unknown(first_periods(400)),
-    "unicode-blank-lines": lambda: _unicode_blank_lines(first_periods(400)),
-    "remote-simsync-first": lambda: _remote_simsync_first(first_periods(400)),
-    "lost-answer": lambda: _lost_answer(first_periods(400)),
+    "clean": lambda lines: lines,
+    "garbage": _garbage,
+    "unknown-ids": _unknown,
+    "odd-frames": _odd_frames,
+    "lost-frame": _lost,
+    "backwards": _backwards,
+    "cut-tail": _cut_tail,
+    "plant-only": _plant_only,
+    "bad-crc-and-counters": _bad_crc_and_counters,
+    "tail-unknown": _tail_unknown,
+    "unicode-blank-lines": _unicode_blank_lines,
+    "remote-simsync-first": _remote_simsync_first,
+    "lost-answer": _lost_answer,
 }
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_both_engines_agree(tmp_path, case):
-    log = write(tmp_path / f"{case}.log", CASES[case]())
+    log = write(tmp_path / f"{case}.log", CASES[case](first_periods(400)))
     col, stream = replay_both(log, tmp_path)
     assert col == stream
     assert col["run"]["periods"] >= 399
@@ -179,7 +180,7 @@ def test_both_engines_agree(tmp_path, case):
 def test_both_engines_agree_across_small_chunks(tmp_path, monkeypatch, case):
     """Chunks of a few kB: periods, carried inputs and pairs cross chunk boundaries."""
     monkeypatch.setattr(frame_table, "CHUNK_BYTES", 3001)
-    log = write(tmp_path / f"{case}.log", CASES[case]())
+    log = write(tmp_path / f"{case}.log", CASES[case](first_periods(400)))
     col, stream = replay_both(log, tmp_path)
     assert col == stream
 
