@@ -1,15 +1,20 @@
-# The two commands of the README. Both bootstrap .venv on first use.
+# The two commands of the README. Both bootstrap .venv on first use, with the
+# exact versions of requirements.lock (refresh it with `make lock`).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+LOCK := requirements.lock
 
-.PHONY: bench test test-vcan clean
+.PHONY: bench test test-vcan lock clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
+	@echo "setting up $(VENV): about 60 packages from $(LOCK) (1-3 minutes on first use)"
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -r $(LOCK)
+	$(BIN)/python -m pip install --quiet --no-deps -e .
+	$(BIN)/python -m pip check
 	touch $(STAMP)
 
 bench: $(STAMP)
@@ -20,6 +25,17 @@ test: $(STAMP)
 
 test-vcan: $(STAMP)
 	bash tools/run-with-vcan.sh $(BIN)/python -m pytest -q -m vcan tests/bench/test_vcan.py tests/bench/test_vcan_bench.py
+
+# Re-resolve every dependency from pyproject.toml's ranges in a scratch
+# environment and write the exact versions to requirements.lock.
+lock:
+	rm -rf $(VENV)-lock
+	$(PYTHON) -m venv $(VENV)-lock
+	$(VENV)-lock/bin/python -m pip install --quiet --upgrade pip
+	$(VENV)-lock/bin/python -m pip install --quiet '.[test]'
+	{ sed -n '1,3p' $(LOCK); $(VENV)-lock/bin/python -m pip freeze --exclude-editable | grep -v '^drive-hil-bench'; } > $(LOCK).new
+	mv $(LOCK).new $(LOCK)
+	rm -rf $(VENV)-lock build
 
 clean:
 	rm -rf $(VENV) runs

@@ -31,15 +31,30 @@ def test_hankel_error_is_next_singular_value(seed, k):
     assert err[0] == pytest.approx(sv[k], rel=1e-5)
 
 
-def test_hankel_singular_values_match_gramians():
-    from scipy.linalg import solve_continuous_lyapunov
+def test_hankel_singular_values_match_slicot():
+    """Against SLICOT AB09AD (square-root balancing in Fortran), an independent code.
 
-    G = _stable_random(5, 7)
-    A, B, C = (np.asarray(x) for x in (G.A, G.B, G.C))
+    The eigenvalues of the Gramian product P Q are not a fair reference: they
+    lose relative accuracy on the small values (1e-8 on the smallest here).
+    Both codes compute sigma_i as singular values of a product of Gramian
+    factors Lq' Lp, and singular values move by at most the norm of the
+    perturbation (Weyl), about eps * ||Lq|| * ||Lp|| = eps * sqrt(||P|| ||Q||):
+    the tolerance is a few hundred of those, absolute.
+    """
+    from scipy.linalg import solve_continuous_lyapunov
+    from slycot import ab09ad
+
+    n = 5
+    G = _stable_random(n, 7)
+    A, B, C = (np.asarray(x, float) for x in (G.A, G.B, G.C))
+    *_, ref = ab09ad("C", "B", "N", n, 1, 1, A.copy(), B.copy(), C.copy(), nr=n, tol=0.0)
     P = solve_continuous_lyapunov(A, -B @ B.T)
     Q = solve_continuous_lyapunov(A.T, -C.T @ C)
-    ref = np.sort(np.sqrt(np.abs(np.linalg.eigvals(P @ Q))))[::-1]
-    assert hankel_singular_values(G) == pytest.approx(ref, rel=1e-8)
+    scale = np.finfo(float).eps * np.sqrt(np.linalg.norm(P, 2) * np.linalg.norm(Q, 2))
+    got = hankel_singular_values(G)
+    assert np.max(np.abs(got - np.sort(ref)[::-1])) <= 500 * n * scale
+    # the test can fail: a Gramian off by a few per cent shows
+    assert np.max(np.abs(1.02 * got - np.sort(ref)[::-1])) > 500 * n * scale
 
 
 def test_linf_error_within_glover_bounds_and_balred_comparison():
