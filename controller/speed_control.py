@@ -9,6 +9,14 @@ stable design stays stable at any ``Ts``, and its gain/phase error is small
 well below the Nyquist frequency (pi/Ts = 3142 rad/s at 1 ms), far above the
 speed-loop crossover (a few tens of rad/s). ZOH is offered for comparison.
 
+The conversions (transfer function to state space, Tustin, the tracking
+observer's gain) are written here with numpy alone, as the same sequence of
+operations as ``scipy.signal.tf2ss``, ``cont2discrete(..., "bilinear")`` and
+the single-output case of ``place_poles``: ``drive-ecu run`` builds them at
+start-up, and importing ``scipy.signal`` costs 2-5 s on a host and about a
+minute in a slow guest, longer than the bench waits for the ECU. The tests
+hold them to scipy bit for bit on every shipped preset and on random systems.
+
 The per-period step uses plain Python floats over precomputed tuples: at
 third order this is a few microseconds, much cheaper than numpy's per-call
 overhead for 3x3 products.
@@ -83,12 +91,30 @@ class ContinuousLti:
 
     @classmethod
     def from_tf(cls, num: Sequence[float], den: Sequence[float]) -> "ContinuousLti":
-        """SISO realisation of ``num(s)/den(s)`` (descending powers of s, proper)."""
-        import scipy.signal
+        """SISO realisation of ``num(s)/den(s)`` (descending powers of s, proper).
 
+        The controllable canonical form of ``scipy.signal.tf2ss``: companion
+        matrix of the monic denominator, ``C = b[1:] - b[0] a[1:]``,
+        ``D = b[0]`` with ``b`` the numerator padded to the denominator's
+        length. A static gain keeps scipy's one zero state.
+        """
         num_a = np.atleast_1d(np.asarray(num, dtype=float))
-        den_a = np.atleast_1d(np.asarray(den, dtype=float))
-        A, B, C, D = scipy.signal.tf2ss(num_a, den_a)
+        den_a = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
+        if den_a.size == 0:
+            raise ValueError("the denominator is zero")
+        num_a = num_a / den_a[0]
+        den_a = den_a / den_a[0]
+        num_a = np.trim_zeros(num_a, "f") if np.any(num_a) else num_a[-1:]
+        K, M = len(den_a), len(num_a)
+        if M > K:
+            raise ValueError("improper transfer function: deg(num) > deg(den)")
+        b = np.concatenate([np.zeros(K - M), num_a])[None, :]
+        D = np.atleast_2d(b[:, 0]).reshape(1, 1)
+        if K == 1:
+            return cls.from_ss(np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), D)
+        A = np.r_[-np.array([den_a[1:]]), np.eye(K - 2, K - 1)]
+        B = np.eye(K - 1, 1)
+        C = b[:, 1:] - np.outer(b[:, 0], den_a[1:])
         return cls.from_ss(A, B, C, D)
 
     @classmethod
@@ -161,14 +187,34 @@ class DiscreteLti:
     @classmethod
     def from_continuous(cls, sys: ContinuousLti, Ts: float,
                         method: Discretisation = Discretisation.TUSTIN) -> "DiscreteLti":
-        """Discretise ``sys`` at ``Ts`` (s) with ``method``."""
-        import scipy.signal
+        """Discretise ``sys`` at ``Ts`` (s) with ``method``.
 
+        Tustin is the generalised bilinear transform with alpha = 1/2, as
+        ``scipy.signal.cont2discrete`` computes it:
+        ``Ad = (I - A Ts/2)^-1 (I + A Ts/2)``, ``Bd = (I - A Ts/2)^-1 B Ts``,
+        ``Cd = C (I - A Ts/2)^-1``, ``Dd = D + C Bd / 2``. ZOH takes the
+        exponential of ``[[A, B], [0, 0]] Ts`` (scipy.linalg, imported only
+        then: no shipped preset uses it).
+        """
         A, B, C, D = sys.arrays()
         if A.size == 0:
             return cls((), (), (), _as_matrix(D), float(Ts), method)
-        name = "bilinear" if method is Discretisation.TUSTIN else "zoh"
-        Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete((A, B, C, D), Ts, method=name)
+        n, m = B.shape
+        if method is Discretisation.TUSTIN:
+            alpha = 0.5
+            ima = np.eye(n) - alpha * Ts * A
+            Ad = np.linalg.solve(ima, np.eye(n) + (1.0 - alpha) * Ts * A)
+            Bd = np.linalg.solve(ima, Ts * B)
+            Cd = np.linalg.solve(ima.T, C.T).T
+            Dd = D + alpha * (C @ Bd)
+        else:
+            from scipy.linalg import expm
+
+            em = np.zeros((n + m, n + m))
+            em[:n, :n] = A * Ts
+            em[:n, n:] = B * Ts
+            ms = expm(em)
+            Ad, Bd, Cd, Dd = ms[:n, :n], ms[:n, n:], C, D
         return cls(_as_matrix(Ad), _as_matrix(Bd), _as_matrix(Cd), _as_matrix(Dd), float(Ts), method)
 
 
@@ -475,16 +521,30 @@ def tracking_gain(sys: DiscreteLti, bandwidth: float) -> tuple[float, ...]:
 
     Places the eigenvalues of ``Ad - L Cd`` at ``exp(-w Ts)``, w = bandwidth
     (rad/s) times 1, 1.5, 2, ...; one per controller state.
-    """
-    import numpy as np
-    import scipy.signal
 
+    By duality this places the poles of ``A' - C' L'``, a single-input
+    problem, with the Kautsky-Nichols-Van Dooren construction that
+    ``scipy.signal.place_poles`` runs for one input (no iteration: with one
+    input the gain is unique): one eigenvector per pole from the null space
+    of ``U1' (A' - p I)``, then ``K`` from ``X diag(p) X^-1 = A' + B K``.
+    Ackermann's formula gives the same gain in exact arithmetic but loses
+    six digits here (the observability matrix of K2 has cond ~1e11).
+    """
     A = np.array(sys.Ad, dtype=float)
     C = np.array(sys.Cd, dtype=float)
     n = A.shape[0]
     if n == 0:
         return ()
     poles = np.exp(-bandwidth * sys.Ts * (1.0 + 0.5 * np.arange(n)))
-    # observer gain by duality: place the poles of A^T - C^T L^T
-    L = scipy.signal.place_poles(A.T, C.T, poles).gain_matrix.T
-    return tuple(float(v) for v in L[:, 0])
+    At, Bt = A.T, C.T
+    u, z = np.linalg.qr(Bt, mode="complete")
+    u0, u1, z = u[:, :1], u[:, 1:], z[:1, :]
+    vectors = []
+    for p in poles:
+        Q, _ = np.linalg.qr((u1.T @ (At - p * np.eye(n))).T, mode="complete")
+        v = np.sum(Q[:, n - 1:], axis=1)[:, np.newaxis]
+        vectors.append(v / np.linalg.norm(v))
+    X = np.hstack(vectors)
+    closed = np.linalg.solve(X.T, np.diag(poles) @ X.T).T
+    L = np.linalg.solve(z, u0.T @ (closed - At))
+    return tuple(float(-v) for v in L[0, :])

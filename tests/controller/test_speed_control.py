@@ -14,6 +14,7 @@ from controller.speed_control import (
     LtiRunner,
     SpeedController,
     SpeedControllerPair,
+    tracking_gain,
 )
 
 TS = 1e-3
@@ -143,3 +144,113 @@ def test_unrolled_runner_paths_are_bit_identical_to_the_generic_loop(n, m):
         generic.x = [x + g * u[0] for x, g in zip(generic.x, gain)]
         assert fast.x == generic.x
         assert fused.x == generic.x
+
+
+# --- the numpy conversions against scipy.signal (the ECU's start-up imports no scipy)
+
+
+def _preset_tfs():
+    import tomllib
+    from pathlib import Path
+
+    found = []
+
+    def walk(node):
+        if isinstance(node, dict):
+            if "num" in node and "den" in node:
+                found.append((node["num"], node["den"]))
+            for v in node.values():
+                walk(v)
+
+    for f in sorted(Path(__file__).resolve().parents[2].joinpath("controller", "presets").glob("*.toml")):
+        walk(tomllib.loads(f.read_text()))
+    return found
+
+
+def _random_tfs(count=40, seed=3):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        n = int(rng.integers(1, 5))
+        out.append((list(rng.standard_normal(int(rng.integers(1, n + 2)))),
+                    [float(rng.uniform(0.5, 2.0))] + list(rng.standard_normal(n))))
+    return out
+
+
+EDGE_TFS = [([0.0], [1.0, 2.0]), ([0.0, 0.0, 1.0], [1.0, 2.0, 3.0]), ([2.0], [0.0, 1.0, 2.0]),
+            ([3.0], [2.0]), ([1.0, 2.0, 3.0], [4.0, 5.0, 6.0])]
+
+
+@pytest.mark.parametrize("num, den", _preset_tfs() + _random_tfs() + EDGE_TFS)
+def test_realisation_and_tustin_equal_scipy_bit_for_bit(num, den):
+    """Same operations as scipy.signal's tf2ss and bilinear cont2discrete, so equal to the bit
+    (both call LAPACK's gesv on the same matrices; a different sequence would show here)."""
+    import warnings
+
+    import scipy.signal
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # scipy's BadCoefficients on leading zeros
+        ref = scipy.signal.tf2ss(num, den)
+    sys = ContinuousLti.from_tf(num, den)
+    for got, want in zip(sys.arrays(), ref):
+        np.testing.assert_array_equal(got, np.atleast_2d(want))
+    d = DiscreteLti.from_continuous(sys, 1e-3, Discretisation.TUSTIN)
+    ref_d = scipy.signal.cont2discrete(ref, 1e-3, method="bilinear")[:4]
+    for got, want in zip((d.Ad, d.Bd, d.Cd, d.Dd), ref_d):
+        np.testing.assert_array_equal(np.array(got), want)
+
+
+@pytest.mark.parametrize("num, den", _random_tfs(10, seed=5))
+def test_zoh_matches_scipy(num, den):
+    import scipy.signal
+
+    sys = ContinuousLti.from_tf(num, den)
+    d = DiscreteLti.from_continuous(sys, 1e-3, Discretisation.ZOH)
+    ref = scipy.signal.cont2discrete(tuple(sys.arrays()), 1e-3, method="zoh")[:4]
+    for got, want in zip((d.Ad, d.Bd, d.Cd, d.Dd), ref):
+        np.testing.assert_allclose(np.array(got), want, rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("name", ["default", "designed", "paper", "paper-swapped"])
+@pytest.mark.parametrize("which", ["K1", "K2"])
+def test_tracking_gain_places_the_poles_and_equals_scipy(name, which):
+    """The gain against scipy.signal.place_poles, and its poles against the request.
+
+    The pole check is independent of both codes, and stated as a backward
+    error, which needs no eigenvalue conditioning (K2's eigenvector matrix has
+    cond ~4e9, so eig() of the closed loop moves its poles by 1e-5): each
+    requested pole p is an exact eigenvalue of a matrix within
+    100 n eps ||M|| of M = Ad - L Cd, i.e. sigma_min(p I - M) <= 100 n eps ||M||.
+    """
+    import scipy.signal
+
+    preset = load_preset(name)
+    d = DiscreteLti.from_continuous(getattr(preset, which).sys, 1e-3, preset.method)
+    bw = 20.0
+    L = np.array(tracking_gain(d, bw))
+    A, C = np.array(d.Ad), np.array(d.Cd)
+    n = A.shape[0]
+    want = np.exp(-bw * 1e-3 * (1.0 + 0.5 * np.arange(n)))
+    ref = scipy.signal.place_poles(A.T, C.T, want).gain_matrix.T[:, 0]
+    np.testing.assert_allclose(L, ref, rtol=1e-14, atol=0.0)
+    M = A - np.outer(L, C[0])
+    bound = 100 * n * np.finfo(float).eps * np.linalg.norm(M, 2)
+    for p in want:
+        assert np.linalg.svd(p * np.eye(n) - M, compute_uv=False)[-1] <= bound
+
+
+def test_ecu_start_up_imports_no_scipy():
+    """``drive-ecu run`` builds the core from a preset without scipy (a start-up cost of
+    seconds on a host and a minute in a slow guest). Checked in a fresh interpreter."""
+    import subprocess
+    import sys
+
+    code = ("import sys; import controller.node, controller.core, controller.preset, dbc;"
+            "from controller.core import EcuCore; from controller.preset import load_preset;"
+            "EcuCore(load_preset('default'), dbc.load_contract(), 1e-3);"
+            "heavy = sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('scipy', 'control', 'matplotlib', 'slycot', 'pyarrow', 'rerun'));"
+            "print(' '.join(heavy))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
