@@ -222,6 +222,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", help="also record the bus to this file (any python-can format)")
     parser.add_argument("--timeout", type=float, default=2.0,
                         help="lockstep: seconds to wait for the ECU's answer of a period")
+    parser.add_argument("--startup-timeout", type=float, default=120.0, metavar="S",
+                        help="seconds to wait for an ECU process's start-up frame (default 120; "
+                             "an emulated guest may need several minutes)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
@@ -338,10 +341,11 @@ def main(args: argparse.Namespace) -> int:
             clock[0] = time.perf_counter()
             if lockstep:
                 run_lockstep(node, emu_bus, on_period=on_period, on_frame=frame_log,
-                             timeout=args.timeout, should_stop=should_stop)
+                             timeout=args.timeout, startup_timeout=args.startup_timeout,
+                             should_stop=should_stop)
             else:
                 run_realtime(node, emu_bus, on_period=on_period, on_frame=frame_log,
-                             should_stop=should_stop, startup_timeout=60.0)
+                             should_stop=should_stop, startup_timeout=args.startup_timeout)
         if state.error is None and stopping["flag"]:
             state.error = "stopped by SIGTERM"
     except LockstepTimeout as exc:

@@ -43,6 +43,10 @@ class LockstepTimeout(TimeoutError):
     """The ECU did not answer within the configured time."""
 
 
+class EcuStartupTimeout(LockstepTimeout):
+    """The ECU did not send its start-up frame within the start-up wait."""
+
+
 @dataclass
 class CommandStats:
     """What the plant node saw of the ECU's command frames.
@@ -246,7 +250,8 @@ def run_lockstep(
         already delivered to *on_period*.
     """
     if ecu_service is None:
-        _wait_for_ecu(bus, startup_timeout, on_frame, node.t)
+        if not _wait_for_ecu(bus, startup_timeout, on_frame, node.t, should_stop):
+            return
     while not node.done:
         if should_stop is not None and should_stop():
             return
@@ -282,17 +287,34 @@ def run_lockstep(
 
 
 def _wait_for_ecu(bus: can.BusABC, timeout: float, on_frame: FrameSink | None,
-                  t: float | None) -> None:
+                  t: float | None, should_stop: Callable[[], bool] | None = None) -> bool:
     """Block until the ECU process shows up on the bus (its first EcuStatus).
 
     The frame goes to *on_frame* with time *t*, or with its own (wall-clock)
-    timestamp when *t* is None (realtime).
+    timestamp when *t* is None (realtime). *should_stop* is polled about
+    twice a second, so that an ECU process that dies while starting ends the
+    wait at once; False is returned then.
+
+    Raises
+    ------
+    EcuStartupTimeout
+        Nothing from the ECU within *timeout* seconds.
     """
-    msg = bus.recv(timeout=timeout)
-    if msg is None:
-        raise LockstepTimeout(f"no frame from the ECU within {timeout:g} s of the start")
+    deadline = time.monotonic() + timeout
+    while True:
+        if should_stop is not None and should_stop():
+            return False
+        remaining = deadline - time.monotonic()
+        if remaining <= 0.0:
+            raise EcuStartupTimeout(
+                f"the ECU sent no start-up frame within {timeout:g} s of the start "
+                "(--startup-timeout); on a slow machine or in an emulated guest give it longer")
+        msg = bus.recv(timeout=min(remaining, 0.5))
+        if msg is not None:
+            break
     if on_frame is not None:
         on_frame(msg, msg.timestamp if t is None else t, True)
+    return True
 
 
 def run_realtime(
@@ -323,7 +345,8 @@ def run_realtime(
     """
     Ts = node.scenario.control_period
     if startup_timeout is not None:
-        _wait_for_ecu(bus, startup_timeout, on_frame, None)
+        if not _wait_for_ecu(bus, startup_timeout, on_frame, None, should_stop):
+            return
     next_start = time.monotonic()
     while not node.done:
         if should_stop is not None and should_stop():

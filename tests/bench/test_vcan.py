@@ -29,7 +29,7 @@ pytestmark = pytest.mark.vcan
 CHANNEL = os.environ.get("VCAN_CHANNEL", "vcan0")
 REPO_ROOT = Path(__file__).resolve().parents[2]
 #: Generous: Python in the TCG guest is slow, and the guest shares its CPU.
-NODE_TIMEOUT_S = float(os.environ.get("VCAN_NODE_TIMEOUT", "120"))
+NODE_TIMEOUT_S = float(os.environ.get("VCAN_NODE_TIMEOUT", "600"))
 
 
 # ----------------------------------------------------------------- fixtures

@@ -8,7 +8,9 @@ E2E and counters, that the alarm and the switch to K2 show in EcuStatus, and
 that both processes logged into the one Rerun recording; and, once in
 realtime, that the run completes on the wall clock with the ECU answering.
 Python in the guest is several times slower and a frame round trip takes
-milliseconds: nothing here is timed.
+milliseconds: nothing here is timed. The ECU child's start-up wait is long
+(STARTUP_TIMEOUT_S) so that a slow or busy machine cannot fail a run; a
+broken start-up still fails it, with the bench's own message.
 """
 
 from __future__ import annotations
@@ -25,6 +27,10 @@ import pytest
 pytestmark = pytest.mark.vcan
 
 CHANNEL = os.environ.get("VCAN_CHANNEL", "vcan0")
+#: The ECU child took 83 s to build its core in the guest before it stopped
+#: importing scipy and about a tenth of that after; two guests on two cores
+#: and a slower CPU stay far inside this.
+STARTUP_TIMEOUT_S = os.environ.get("VCAN_STARTUP_TIMEOUT", "900")
 
 
 def _bench_over_vcan(tmp_path_factory, name: str, *options: str):
@@ -34,7 +40,8 @@ def _bench_over_vcan(tmp_path_factory, name: str, *options: str):
     out = tmp_path_factory.mktemp(name)
     proc = subprocess.run(
         [sys.executable, "-m", "emulator", "bench", "--scenario", "short-noise",
-         "--bus", f"socketcan:{CHANNEL}", "--out", str(out), *options, "--quiet"],
+         "--bus", f"socketcan:{CHANNEL}", "--out", str(out), "--startup-timeout", STARTUP_TIMEOUT_S,
+         *options, "--quiet"],
         capture_output=True, text=True, timeout=1800,
     )
     print(proc.stdout)
@@ -133,11 +140,16 @@ def test_realtime_two_processes_run_on_the_wall_clock(vcan_realtime_run):
     assert 0 <= cmd["late"] <= report["run"]["periods"]
     wc = load_contract()
     feedback_id, command_id = wc.frame_id("EncoderFeedback"), wc.frame_id("DriveCommand")
+    status_id = wc.frame_id("EcuStatus")
     first = {}
     with can.LogReader(str(out / "bus.log")) as reader:
         for msg in reader:
             first.setdefault(msg.arbitration_id, msg.timestamp)
     assert first[feedback_id] > 1e9  # wall-clock seconds, not scenario time plus the lockstep epoch
-    # the plant started its clock on the ECU's start-up frame: the first command
-    # follows the first feedback by a round trip, not by the ECU's start-up time
-    assert first[command_id] - first[feedback_id] < 1.0
+    # the plant started its clock on the ECU's start-up frame (its first
+    # EcuStatus), so its first feedback comes after it; without the wait the
+    # feedback would lead it by the ECU's start-up time (seconds)
+    assert first[status_id] <= first[feedback_id]
+    # and the ECU answers the first feedback (a round trip is ~3 ms in the
+    # guest; the bound only says "not after seconds of start-up")
+    assert first[command_id] - first[feedback_id] < 10.0

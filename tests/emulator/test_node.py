@@ -57,7 +57,7 @@ def test_no_ecu_at_all_exits_1_and_keeps_the_trace(tmp_path):
         capture_output=True, text=True, timeout=120,
     )
     assert proc.returncode == 1
-    assert "no frame from the ECU within 0.2 s" in proc.stderr
+    assert "the ECU sent no start-up frame within 0.2 s" in proc.stderr
     assert "Traceback" not in proc.stderr
     assert trace.exists()
     assert len(read_trace(trace)["t"]) == 0
@@ -176,7 +176,7 @@ def test_realtime_waits_for_the_ecu_before_its_clock_starts():
     try:
         # nobody there: a clear timeout, no period run
         t0 = time.monotonic()
-        with pytest.raises(LockstepTimeout, match="no frame from the ECU within 0.2 s"):
+        with pytest.raises(LockstepTimeout, match="the ECU sent no start-up frame within 0.2 s"):
             run_realtime(node, emu, startup_timeout=0.2)
         assert time.monotonic() - t0 >= 0.2 and node.k == 0
         # the ECU shows up after 0.3 s: the first period starts after its frame
@@ -270,3 +270,25 @@ def test_realtime_schedule_and_overrun_count(monkeypatch, work_periods):
         assert np.allclose(np.diff(starts[1:]), Ts, rtol=0, atol=1e-9)
     else:
         assert node.stats.overruns == periods
+
+
+def test_start_up_wait_ends_when_the_ecu_process_is_gone():
+    """An ECU child that dies while starting ends the wait at once (no 30 s timeout, no period
+    run); should_stop is what the bench polls for the child's exit status."""
+    from emulator.node import run_lockstep
+
+    contract = load_contract()
+    scenario = load_scenario("short-noise", contract)
+    emu = LockstepVirtualBus(channel="startup-gone")
+    node = PlantNode(scenario, contract)
+    polls = []
+
+    def child_gone() -> bool:
+        polls.append(1)
+        return len(polls) > 2
+
+    try:
+        run_lockstep(node, emu, startup_timeout=30.0, should_stop=child_gone)
+    finally:
+        emu.shutdown()
+    assert node.k == 0 and len(polls) == 3
