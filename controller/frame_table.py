@@ -178,7 +178,9 @@ def _scan(buf, ts_digits, ts_decimals, ids, ext, dlc, data, strict, line_no, lin
             digits = 0
             decimals = -1
             while ok and i < stop and buf[i] != 41:
-                c = buf[i]
+                # int(): in CPython (numba missing or disabled) a uint8 byte
+                # would keep the sum in uint8 and wrap; compiled it is a no-op
+                c = int(buf[i])
                 if 48 <= c <= 57:
                     m = m * 10 + (c - 48)
                     digits += 1
@@ -206,7 +208,7 @@ def _scan(buf, ts_digits, ts_decimals, ids, ext, dlc, data, strict, line_no, lin
             ident = 0
             nid = 0
             while ok and i < stop and buf[i] != 35:
-                h = _hex(buf[i])
+                h = _hex(int(buf[i]))
                 if h < 0:
                     ok = False
                 ident = ident * 16 + h
@@ -221,8 +223,8 @@ def _scan(buf, ts_digits, ts_decimals, ids, ext, dlc, data, strict, line_no, lin
                 if nbytes >= 8 or i + 1 >= stop:
                     ok = False
                     break
-                hi = _hex(buf[i])
-                lo = _hex(buf[i + 1])
+                hi = _hex(int(buf[i]))
+                lo = _hex(int(buf[i + 1]))
                 if hi < 0 or lo < 0:
                     ok = False
                     break

@@ -133,3 +133,25 @@ def test_chunks_end_at_line_ends(tmp_path):
 def test_first_channel_is_python_cans():
     assert frame_table.first_channel(b"junk\n(1.0) 3 100#00\n") == 3
     assert frame_table.first_channel(b"(1.0) vcan0 100#00\n") == "vcan0"
+
+
+def test_python_source_of_the_scanner_equals_the_compiled_kernel(monkeypatch):
+    """Where numba is missing or disabled the kernel's Python source runs: same rows.
+
+    Found by fuzz/fuzz_candump.py on its seed corpus: in CPython a byte read
+    from the buffer is a numpy uint8, and ``m * 10 + (c - 48)`` stayed uint8,
+    so every timestamp and identifier wrapped (999.7 s read as 3.2e-05 s).
+    """
+    kernel = frame_table._scan
+    if not hasattr(kernel, "py_func"):
+        pytest.skip("numba is not installed: the Python source is the only kernel")
+    chunk = gzip.decompress(GOLDEN.read_bytes())[:200_000]
+    chunk = chunk[:chunk.rindex(b"\n") + 1] + ("\n".join(ODD_LINES) + "\n").encode()
+    compiled = scan_candump(chunk)
+    monkeypatch.setattr(frame_table, "_scan", kernel.py_func)
+    source = scan_candump(chunk)
+    for name in ("timestamp", "arbitration_id", "is_extended", "is_remote", "is_error", "dlc", "data"):
+        np.testing.assert_array_equal(getattr(source[0], name), getattr(compiled[0], name), err_msg=name)
+    np.testing.assert_array_equal(source[1], compiled[1])
+    assert source[2:] == compiled[2:]
+    assert len(compiled[0]) > 1000
