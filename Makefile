@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := requirements.lock
 
-.PHONY: bench test test-vcan lock clean
+.PHONY: bench test test-vcan fuzz lock clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	@echo "setting up $(VENV): about 60 packages from $(LOCK) (1-3 minutes on first use)"
@@ -25,6 +25,14 @@ test: $(STAMP)
 
 test-vcan: $(STAMP)
 	bash tools/run-with-vcan.sh $(BIN)/python -m pytest -q -m vcan tests/bench/test_vcan.py tests/bench/test_vcan_bench.py
+
+# Coverage-guided fuzzing (fuzz/README.md): FUZZ_SECONDS per harness, then
+# FUZZ_FRAMES mutated frames through the uninstrumented ECU core.
+FUZZ_SECONDS ?= 120
+FUZZ_FRAMES ?= 1000000
+fuzz: $(STAMP)
+	$(BIN)/python -m pip install --quiet -r requirements-fuzz.lock
+	bash tools/fuzz.sh $(FUZZ_SECONDS) $(FUZZ_FRAMES)
 
 # Re-resolve every dependency from pyproject.toml's ranges in a scratch
 # environment and write the exact versions to requirements.lock.
