@@ -13,9 +13,12 @@ node and drives an ECU:
 Outputs (``--out``, default ``runs/<scenario>-<time>/``): ``bus.log`` (every
 frame, candump format, written as the run goes), ``trace.parquet`` (one row per
 control period), ``report.json`` / ``report.md`` with PNG plots, ``run.rrd``
-when Rerun saves to a file. Whatever happens (the child exits, a node times
-out, Ctrl-C) the bench writes what it has and says what happened; the exit
-status is 0 only when the run completed.
+when Rerun saves to a file, ``verdicts.json`` with the scenario's
+``[[expect]]`` requirements checked (``--junit FILE``: also as JUnit XML).
+Whatever happens (the child exits, a node times out, Ctrl-C) the bench
+writes what it has and says what happened. Exit status: 0 when the run
+completed and every requirement passed, 1 when it stopped early or a
+requirement failed, 2 for bad input (refused before the run).
 """
 
 from __future__ import annotations
@@ -226,6 +229,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds to wait for an ECU process's start-up frame (default 120; "
                              "an emulated guest may need several minutes)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--junit", metavar="FILE",
+                        help="also write the scenario's requirement verdicts as JUnit XML")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -407,6 +412,11 @@ def main(args: argparse.Namespace) -> int:
     }
     files = write_report(out, cols, events, meta)
     print(kpi_table(_load_json(files.json)), file=sys.stdout)
+    from emulator.verdict_report import write_verdicts
+
+    # the scenario's [[expect]] requirements: a failed one makes the exit status 1
+    verdicts_passed = write_verdicts(out, scenario.expect, _load_json(files.json), cols,
+                                     getattr(args, "junit", None), scenario.name, sys.stdout)
     print(f"bench: {state.status}: {len(truth_rows)} periods ({sim:.2f} s simulated) "
           f"in {wall:.1f} s wall, real-time factor {meta['real_time_factor'] or 0:.1f}x", file=err)
     print(f"bench: wrote {out}/ (bus.log, trace.parquet, report.md, report.json"
@@ -414,7 +424,7 @@ def main(args: argparse.Namespace) -> int:
     if state.error:
         print(f"bench: stopped early: {state.error}", file=err)
         return 1
-    return 0
+    return 0 if verdicts_passed else 1
 
 
 def _rerun_block(plant_log, ecu_log, truth_rows: list[tuple], ecu_rows: list | None) -> None:

@@ -58,6 +58,10 @@ Schema (every key; anything else is refused)::
     stop = 18.0                   # s, optional: default to the end of the run
     sigma = 10.0                  # rad/s
 
+    [[expect]]                    # requirements the bench checks; any number
+    check = "detection_latency <= 0.050"   # grammar: dbc.verdicts; KPIs: emulator.verdicts
+    comment = "..."               # optional
+
 Factors in ``[[parameter_changes]]`` are relative to the nominal values of
 ``[motor]``, not to the previous change, so that "J + 20 % at 6 s" reads the
 same whatever came before.
@@ -339,6 +343,9 @@ class Scenario:
         In time order.
     faults : tuple of Fault
         In file order (the order fixes their seeds).
+    expect : tuple of emulator.verdicts.Requirement
+        The ``[[expect]]`` requirements the bench checks after the run, in
+        file order (grammar: :mod:`dbc.verdicts`).
     """
 
     name: str
@@ -356,6 +363,7 @@ class Scenario:
     load: tuple[LoadPart, ...] = ()
     parameter_changes: tuple[ParameterChange, ...] = ()
     faults: tuple[Fault, ...] = ()
+    expect: tuple[Any, ...] = ()
 
     @property
     def period_count(self) -> int:
@@ -736,6 +744,7 @@ class _Parser:
         for i, n in enumerate(names):
             if n in names[:i]:
                 raise self.error(f"faults[{i}].name", f"{n!r} is used by another fault")
+        expect = self.expect(doc.pop("expect", []))
         self.no_leftovers(doc, "", _TOP_KEYS)
         return Scenario(
             name=name,
@@ -753,7 +762,17 @@ class _Parser:
             load=load,
             parameter_changes=changes,
             faults=faults,
+            expect=expect,
         )
+
+    def expect(self, tables: Any) -> tuple[Any, ...]:
+        """The ``[[expect]]`` tables, checked against the bench's KPIs before any run."""
+        from emulator.verdicts import RequirementError, parse_expect
+
+        try:
+            return parse_expect(tables, self.file, (-self.premagnetisation, self.duration))
+        except RequirementError as exc:
+            raise ScenarioError(str(exc)) from None
 
     def params(self, value: Any, prefix: str, module: str, cls_name: str) -> Any:
         """Build the physics dataclass *cls_name* from its table, by field name."""
@@ -1077,7 +1096,7 @@ REQUIRED = _MISSING
 _TOP_KEYS = (
     "name", "description", "duration", "control_period", "premagnetisation", "seed",
     "motor", "power_stage", "encoder", "current_sensor", "setpoints", "load",
-    "parameter_changes", "faults",
+    "parameter_changes", "faults", "expect",
 )
 
 
