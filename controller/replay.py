@@ -96,7 +96,8 @@ Comparison and exit status
     divergence (earliest recorded frame out of tolerance, or the first
     frame one side has and the other has not) is reported with its time,
     message, signal and both values. Exit status: 0 within tolerance (or
-    nothing recorded to compare), 1 out of tolerance, 2 on a bad input
+    nothing recorded to compare), 1 out of tolerance or a failed ``--expect``
+    requirement (:mod:`controller.replay_expect`), 2 on a bad input
     (no file, unknown format, nothing readable, bad mapping/preset/option,
     or a damaged log: skipped lines, a read error, or a SimSync log that
     ends inside the ECU's answer to its last SimSync, whose unpaired frames
@@ -989,6 +990,11 @@ def add_arguments(parser) -> None:
                         help="read and step the log one frame at a time even where the "
                              "columnar replay applies (candump logs with SimSync, no --map); "
                              "the results are the same, the columnar path is faster")
+    parser.add_argument("--expect", default=None, metavar="FILE",
+                        help="TOML file of [[expect]] requirements on the replay's KPIs "
+                        "(controller/replay_expect.py); a failed one exits 1")
+    parser.add_argument("--junit", default=None, metavar="FILE",
+                        help="with --expect: also write the verdicts as JUnit XML")
     parser.add_argument("--period", type=float, default=None,
                         help="control period Ts (s); default: from the SimSync timestamps, "
                              "the mapping, or 1 ms")
@@ -1085,7 +1091,10 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
     else:
         lines.append("replay: the log holds no frames of this ECU; nothing compared")
     rtf = run["real_time_factor"]
-    lines.append(f"replay: {result['status'].upper()} (exit {result['exit_status']}); "
+    ver = result.get("verdicts")
+    req = (f", {ver['failed']} of {ver['total']} requirements failed"
+           if ver and not ver["passed"] else "")
+    lines.append(f"replay: {result['status'].upper()}{req} (exit {result['exit_status']}); "
                  f"{run['simulated_time']:.3f} s of traffic replayed in {run['wall_time']:.2f} s"
                  + (f" ({rtf:.0f}x real time)" if rtf else "")
                  + f" after {run['startup_time']:.2f} s start-up")
@@ -1396,15 +1405,23 @@ def _result(args, preset, log: LogRead, run: ReplayRun, core, comparison: dict, 
 
 
 def main(args) -> int:
-    """Replay, print the summary, write the outputs; 0 pass, 1 fail, 2 bad input."""
+    """Replay, print the summary, write the outputs; 0 pass, 1 fail, 2 bad input.
+
+    With ``--expect FILE`` the file's requirements are checked against the
+    result (:mod:`controller.replay_expect`): a failed one makes a passing
+    replay exit 1, and the verdicts go into the JSON (``verdicts``) and,
+    with ``--junit``, into a JUnit XML file.
+    """
     err = sys.stderr
     try:
+        requirements = _requirements(args)
         result = run_replay(args)
     except ReplayInputError as exc:
         print(f"drive-ecu replay: {exc}", file=err)
         if args.json:
             _dump({"status": "bad-input", "exit_status": 2, "error": str(exc)}, Path(args.json))
         return 2
+    verdicts = _check(requirements, result)
     if args.out and (args.plot or result["status"] == "fail"):
         result.setdefault("outputs", {})["plot"] = _plot(args, result)
     text = json.dumps(_finite(result), indent=2, allow_nan=False, default=str)
@@ -1419,7 +1436,45 @@ def main(args) -> int:
         return 2
     for line in summary_lines(result):
         print(line)
+    if verdicts is not None:
+        from dbc.verdicts import junit_xml, verdicts_table
+
+        print(verdicts_table(verdicts))
+        if args.junit:
+            try:
+                Path(args.junit).write_text(junit_xml(verdicts, f"replay {Path(args.log).name}"))
+            except OSError as exc:
+                print(f"drive-ecu replay: cannot write {exc.filename}: {exc.strerror}", file=err)
+                return 2
     return result["exit_status"]
+
+
+def _requirements(args) -> tuple | None:
+    """The ``--expect`` file's requirements (None without one), read before the replay."""
+    if getattr(args, "junit", None) and not getattr(args, "expect", None):
+        raise ReplayInputError("--junit needs --expect (the requirements to report)")
+    if not getattr(args, "expect", None):
+        return None
+    from controller.replay_expect import ExpectFileError, load_expect
+
+    try:
+        return load_expect(args.expect)
+    except ExpectFileError as exc:
+        raise ReplayInputError(str(exc)) from None
+
+
+def _check(requirements: tuple | None, result: dict[str, Any]) -> list | None:
+    """Evaluate the requirements on *result*; a failed one turns exit 0 into 1 (2 stays)."""
+    if requirements is None:
+        return None
+    from controller.replay_expect import REPLAY_KPIS
+    from dbc.verdicts import evaluate, verdicts_to_json
+
+    verdicts = evaluate(requirements, REPLAY_KPIS, result, {})
+    result["verdicts"] = verdicts_to_json(verdicts)
+    if not result["verdicts"]["passed"] and result["exit_status"] == 0:
+        result["exit_status"] = 1
+    return verdicts
 
 
 def _plot(args, result: dict) -> str | None:

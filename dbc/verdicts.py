@@ -79,6 +79,7 @@ __all__ = [
     "Requirement",
     "RequirementError",
     "Verdict",
+    "catalogue_markdown",
     "evaluate",
     "junit_xml",
     "parse_check",
@@ -762,3 +763,17 @@ def junit_xml(verdicts: Sequence[Verdict], suite_name: str) -> str:
         ET.SubElement(case, "system-out").text = out
     ET.indent(root)
     return ET.tostring(root, encoding="unicode", xml_declaration=True) + "\n"
+
+
+def catalogue_markdown(catalogue: KpiCatalogue) -> str:
+    """The catalogue's KPIs (and its ``never`` columns, if any) as markdown tables."""
+    lines = ["| KPI | unit | meaning |", "|---|---|---|"]
+    for k in catalogue.kpis:
+        name = f"{k.name}(t0, t1)" if k.windowed else k.name
+        lines.append(f"| `{name}` | {k.unit or '-'} | {k.meaning} |")
+    if catalogue.columns:
+        lines += ["", "| column (`never`) | unit | meaning | value names |", "|---|---|---|---|"]
+        for c in catalogue.columns:
+            names = ", ".join(f"{n} = {v:g}" for n, v in c.names.items()) or "-"
+            lines.append(f"| `{c.name}` | {c.unit or '-'} | {c.meaning} | {names} |")
+    return "\n".join(lines)

@@ -35,6 +35,7 @@ import numpy as np
 from dbc.verdicts import (
     ColumnSpec,
     KpiCatalogue,
+    catalogue_markdown,
     KpiRef,
     KpiSpec,
     Requirement,
@@ -346,12 +347,4 @@ def evaluate(requirements: Sequence[Requirement], report: Mapping[str, Any],
 
 def kpi_doc_table() -> str:
     """:data:`KPIS` and :data:`COLUMNS` as markdown tables (for docs/verdicts.md)."""
-    lines = ["| KPI | unit | meaning |", "|---|---|---|"]
-    for k in KPIS:
-        name = f"{k.name}(t0, t1)" if k.windowed else k.name
-        lines.append(f"| `{name}` | {k.unit or '-'} | {k.meaning} |")
-    lines += ["", "| column (`never`) | unit | meaning | value names |", "|---|---|---|---|"]
-    for c in COLUMNS:
-        names = ", ".join(f"{n} = {v:g}" for n, v in c.names.items()) or "-"
-        lines.append(f"| `{c.name}` | {c.unit or '-'} | {c.meaning} | {names} |")
-    return "\n".join(lines)
+    return catalogue_markdown(BENCH_KPIS)

@@ -44,9 +44,15 @@ def run(scenario: str, preset: str, out: Path) -> tuple[dict, dict]:
                               "--rerun", "off", "--quiet"])
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
         status = bench.main(args)
-    if status != 0:
+    report_path = out / "report.json"
+    report = json.loads(report_path.read_text()) if report_path.exists() else None
+    # exit 1 from a completed run is a failed [[expect]] requirement: the paper's
+    # claims do not all hold on every preset (docs/findings.md), and the KPIs
+    # are what this table is for
+    completed = report is not None and report["run"]["status"] == "completed"
+    if status != 0 and not (status == 1 and completed):
         raise SystemExit(f"bench {scenario} / {preset} failed with status {status}")
-    return json.loads((out / "report.json").read_text()), read_trace(out / "trace.parquet")
+    return report, read_trace(out / "trace.parquet")
 
 
 def window_std(trace: dict, column: str, a: float, b: float) -> float:

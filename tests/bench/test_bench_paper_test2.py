@@ -72,6 +72,8 @@ def test2_no_switch(tmp_path_factory) -> Path:
     text = (SCENARIOS / "paper-test2.toml").read_text()
     text, n = re.subn(r'controller_mode\s*=\s*"FTC"', 'controller_mode = "FORCE_K1"', text)
     assert n == 1
+    # Test 2's requirements are about the switch, which this variant turns off
+    text = text[: text.index("[[expect]]")]
     path = out / "paper-test2-no-switch.toml"
     path.write_text(text)
     assert run_bench(out, str(path)) == 0
@@ -167,10 +169,26 @@ def test_rerun_recording_has_both_plots_and_events(test2):
     assert "residual/level" in rec.scalars and "controller/active" in rec.scalars
 
 
-def test_paper_preset_run_completes_and_reports(tmp_path):
-    assert run_bench(tmp_path, "paper-test2", preset="paper") == 0
+def test_default_preset_meets_every_shipped_requirement(test2):
+    import json
+
+    doc = json.loads((test2 / "verdicts.json").read_text())
+    assert doc["total"] == 9
+    assert [v["requirement"]["check"] for v in doc["verdicts"] if not v["passed"]] == []
+
+
+def test_paper_preset_run_completes_and_fails_the_claims_the_findings_refute(tmp_path):
+    """Exit 1 by design: the run completes, and the paper preset misses the claims
+    docs/findings.md says it misses (a false alarm from the literal residual, finding 3;
+    a dip and a steady error far above the targets, finding 2)."""
+    assert run_bench(tmp_path, "paper-test2", preset="paper") == 1
     import json
 
     report = json.loads((tmp_path / "report.json").read_text())
     assert "detection" in report
     assert report["run"]["status"] == "completed"
+    doc = json.loads((tmp_path / "verdicts.json").read_text())
+    failed = {v["requirement"]["check"] for v in doc["verdicts"] if not v["passed"]}
+    assert {"false_alarms == 0", "load_dip_rpm <= 300",
+            "speed_error_mean_rpm(5, 6) <= 1"} <= failed
+    assert report["detection"]["false_alarms"] >= 1 and report["load_step"]["dip_rpm"] > 300
