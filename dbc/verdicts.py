@@ -59,6 +59,7 @@ ordering operator, a string against a numeric KPI: each raises
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import operator
@@ -360,7 +361,10 @@ class _Reader:
         tok = self.take()
         if tok.kind != "number":
             raise _Refusal(f"expected a number, found {tok.text!r}")
-        return sign * float(tok.text)
+        value = float(tok.text)
+        if not math.isfinite(value):
+            raise _Refusal(f"{tok.text} is not a finite number")
+        return sign * value
 
     def window(self) -> tuple[float, float]:
         self.expect("(", "'(' of a window (t0, t1)")
@@ -447,6 +451,8 @@ class _Reader:
             value = self.literal()
             self.check_literal(lspec.name, lspec.kind, op, value)
         tol = self.tolerance(op)
+        if tol and lspec.kind != "number":
+            raise _Refusal(f"{left.name} is text: a tolerance needs numbers")
         return Requirement(kpi=left.name, op=op, value=value, tolerance=tol, window=left.window,
                            expr=self.text, minus=minus)
 
@@ -546,7 +552,7 @@ def parse_expect(tables: Any, file: str, catalogue: KpiCatalogue,
             req = parse_check(check, catalogue, span)
         except RequirementError as exc:
             raise RequirementError(f"{where}.check: {exc}") from None
-        out.append(Requirement(**{**req.__dict__, "comment": comment}))
+        out.append(dataclasses.replace(req, comment=comment))
     return tuple(out)
 
 

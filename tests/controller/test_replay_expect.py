@@ -66,3 +66,11 @@ def test_a_bad_requirement_file_is_refused_before_the_replay(tmp_path, capsys):
     assert "none.toml: no such requirement file" in capsys.readouterr().err
     assert run("--junit", tmp_path / "j.xml") == 2
     assert "--junit needs --expect" in capsys.readouterr().err
+
+
+def test_docs_list_every_replay_kpi():
+    from controller.replay_expect import REPLAY_KPIS
+    from dbc.verdicts import catalogue_markdown
+
+    page = (Path(__file__).resolve().parents[2] / "docs" / "verdicts.md").read_text()
+    assert catalogue_markdown(REPLAY_KPIS) in page

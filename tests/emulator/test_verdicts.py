@@ -103,10 +103,12 @@ def test_a_scenario_without_requirements_has_none(tmp_path):
     ("speed_std_rpm(1, 60) < 1", "outside the run [-0.3, 3.5] s"),
     ('false_alarms == "none"', "false_alarms is a number"),
     ('run_status < "x"', "only == and != apply"),
+    ('run_status == "completed" ± 1', "a tolerance needs numbers"),
     ('never state == "SAFE"', "'SAFE' is not a value of state"),
     ("never speed_true > 1", "unknown trace column 'speed_true'"),
     ("false_alarms == 0 extra", "unexpected 'extra'"),
     ("", "empty check"),
+    ("load_dip_rpm <= 1e999", "1e999 is not a finite number"),
 ])
 def test_bad_requirements_are_refused_in_one_line_naming_file_and_table(tmp_path, check, words):
     text = refusal(tmp_path, "false_alarms == 0", check)
