@@ -1,5 +1,8 @@
 """The wire contract: drive.dbc, frame packing/unpacking with E2E protection, bus specs.
 
+Beside it, the test contract both nodes check runs against: :mod:`dbc.verdicts`
+(``[[expect]]`` requirements, their verdicts, JUnit XML).
+
 >>> from dbc import load_contract, FrameStatus
 >>> wc = load_contract()
 >>> tx = wc.transmitter("EncoderFeedback")
