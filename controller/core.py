@@ -17,7 +17,9 @@ replays all drive this same object; it has no clock and no I/O of its own.
 
 Order inside a period k (measurements sampled at t_k):
 
-1. check frames; update held values and watchdogs;
+1. check frames (at most :data:`MAX_FRAMES_PER_PERIOD`, the newest; the rest
+   counted as ``overflow``); plausibility of the period's last usable
+   feedback (:class:`PlausibilityCounts`); update held values and watchdogs;
 2. state machine (INIT, MAGNETISING for t < 0, RUN, SAFE_STATE, DISABLED);
 3. (``[foc] angle_source = "encoder_position"``: theta_k = p theta_m,k +
    theta_slip,k from the position count); Clarke/Park of the phase currents
@@ -66,6 +68,14 @@ _THETA_WRAP = TWO_PI - 0.5 * _THETA_LSB
 
 STATUS_EVERY = 10
 DIAGNOSTICS_EVERY = 100
+#: Frames checked per period. A period's own traffic is 3 frames (EncoderFeedback,
+#: PhaseCurrents, every 10th period BenchSetpoint); beyond this the oldest are
+#: dropped unchecked and counted (RejectCounts.overflow), so that a flood costs
+#: a bounded time per period (benchmarks/bench_ecu_core.py: 1000 junk frames).
+MAX_FRAMES_PER_PERIOD = 16
+#: Position counts of quantisation allowed in the encoder plausibility checks:
+#: each of the two counts compared is quantised to one count.
+_POSITION_QUANTUM_COUNTS = 2.0
 
 
 class EcuSignals(NamedTuple):
@@ -156,12 +166,56 @@ class RejectCounts:
     unknown_id: int = 0
     out_of_range: int = 0
     decode_error: int = 0
+    fd_frame: int = 0
+    #: frames beyond MAX_FRAMES_PER_PERIOD in a period, dropped unchecked
+    overflow: int = 0
 
     @property
     def e2e_errors(self) -> int:
-        """Frames of received messages dropped by E2E, length or range checks (not unknown ids)."""
+        """Frames of received messages dropped by E2E, length, range or frame-type checks.
+
+        Unknown identifiers and the flood overflow are not in it.
+        """
         return (self.wrong_crc + self.repeated + self.wrong_sequence + self.wrong_length
-                + self.out_of_range + self.decode_error)
+                + self.out_of_range + self.decode_error + self.fd_frame)
+
+
+@dataclass
+class PlausibilityCounts:
+    """Feedback frames that passed E2E but not the ECU's own plausibility checks.
+
+    Checks on the period's last usable frame of each feedback message
+    (docs/safety.md gives the bounds and the measured detection rates):
+
+    current_sum : int
+        ``|i_a + i_b + i_c| > safety.current_sum_tolerance`` (a star-connected
+        machine without neutral: the sum is zero up to the sensors' error).
+        The frame is dropped: the watchdog counts it as a missing frame, so a
+        persistent violation ends in CURRENT_TIMEOUT after the same
+        ``feedback_timeout_periods`` as an E2E error.
+    position_jump : int
+        The position count moved further than ``speed_max`` allows over the
+        periods since the last accepted count (plus quantisation). Dropped,
+        and ends in ENCODER_TIMEOUT like an E2E error when it persists.
+        Independent of the speed value, so a speed-sensor fault never trips
+        it. A frame that agrees with the previous period's refused one (a
+        real discontinuity, confirmed twice) is taken as the new reference.
+    position_speed : int
+        Count only: the position change disagrees with the reported speed by
+        more than quantisation and acceleration allow. A noisy or biased
+        speed value (the paper's sensor fault) trips it, and that fault is
+        the FDI's to handle, so it does not feed the safe state.
+    speed_change : int
+        Count only: the speed changed more than ``2 torque_max / J`` over
+        the elapsed periods allows (load torque taken as at most the drive's
+        torque, J the motor's own inertia, the smallest any load gives).
+        The paper's speed noise trips it too, hence count only.
+    """
+
+    current_sum: int = 0
+    position_jump: int = 0
+    position_speed: int = 0
+    speed_change: int = 0
 
 
 def _sat(v: float, lo: float, hi: float) -> float:
@@ -213,8 +267,10 @@ class EcuCore:
             FrameStatus.OUT_OF_RANGE: "out_of_range",
             FrameStatus.DECODE_ERROR: "decode_error",
         }
+        self._count_attr[FrameStatus.FD_FRAME] = "fd_frame"
         self.rejects = RejectCounts()
         self._e2e_errors = 0
+        self.plausibility = PlausibilityCounts()
 
         m = preset.motor
         self._k_t = m.torque_per_flux_current
@@ -232,6 +288,21 @@ class EcuCore:
         bits = min(fo.encoder_counter_bits, (wire.raw_max - wire.raw_min + 1).bit_length() - 1)
         self.encoder_angle = (EncoderAngle(fo.encoder_counts_per_rev, bits, Ts)
                               if fo.angle_source == "encoder_position" else None)
+        # plausibility bounds (PlausibilityCounts)
+        sp = preset.safety
+        self._current_sum_tol = sp.current_sum_tolerance
+        self._pos_wrap = 1 << bits
+        self._counts_per_rad = fo.encoder_counts_per_rev / TWO_PI
+        self._speed_max = sp.speed_max
+        self._accel_max = 2.0 * lim.torque_max / m.J  # rad/s^2, load <= torque_max
+        # rad/s: the Speed field's LSB (the value on the wire is quantised to it)
+        self._speed_quantum = next(sig.scale for sig in contract.message("EncoderFeedback").signals
+                                   if sig.name == "Speed")
+        self._enc_age = 0          # periods since the last accepted encoder frame
+        self._last_pos: float | None = None
+        self._last_speed = 0.0
+        # the count of the previous period's frame refused as a jump
+        self._jump_candidate: float | None = None
         self._pole_pairs = m.p
         self.flux_controller = FluxController(preset.flux, m, Ts)
         self.speed = SpeedControllerPair(
@@ -270,7 +341,13 @@ class EcuCore:
     # ------------------------------------------------------------------ frames
 
     def _receive(self, frames: Sequence[can.Message]) -> tuple[bool, bool, bool]:
-        enc = cur = False
+        n = len(frames)
+        if n > MAX_FRAMES_PER_PERIOD:
+            # Bounded work: the newest frames are kept (the period's feedback
+            # is sent last before SimSync), the older ones dropped unchecked.
+            self.rejects.overflow += n - MAX_FRAMES_PER_PERIOD
+            frames = frames[n - MAX_FRAMES_PER_PERIOD:]
+        encoder = currents = None
         reset_edge = False
         rx = self._rx
         ok, ok_some_lost = self._status_ok
@@ -281,12 +358,9 @@ class EcuCore:
                 name = res.name
                 v = res.values
                 if name == "EncoderFeedback":
-                    self.speed_meas = v["Speed"]
-                    self.position = v["Position"]
-                    enc = True
+                    encoder = (v["Speed"], v["Position"])
                 elif name == "PhaseCurrents":
-                    self.i_abc = (v["Ia"], v["Ib"], v["Ic"])
-                    cur = True
+                    currents = (v["Ia"], v["Ib"], v["Ic"])
                 else:  # BenchSetpoint
                     reset_edge |= self._apply_setpoint(
                         v["SpeedRef"], v["FluxRef"], v["Enable"], v["ControllerMode"],
@@ -295,12 +369,80 @@ class EcuCore:
                 self._reject(status)
         # A period without a usable frame widens the counter jump the next
         # frame may make (AUTOSAR MaxDeltaCounter growth), so a dropout is
-        # OK_SOME_LOST, not WRONG_SEQUENCE.
-        if not enc:
+        # OK_SOME_LOST, not WRONG_SEQUENCE. (An implausible frame did arrive
+        # in sequence: its counter was consumed.)
+        if encoder is None:
             rx.no_new_data("EncoderFeedback", 0.0)  # FEEDBACK
-        if not cur:
+        if currents is None:
             rx.no_new_data("PhaseCurrents", 0.0)
+        enc, cur = self._take_feedback(encoder, currents)
         return enc, cur, reset_edge
+
+    def _take_feedback(self, encoder: tuple[float, float] | None,
+                       currents: tuple[float, float, float] | None) -> tuple[bool, bool]:
+        """Plausibility of the period's last E2E-valid feedback; hold what passes.
+
+        Returns whether a plausible EncoderFeedback / PhaseCurrents was taken
+        (the watchdogs' "usable frame this period"). See
+        :class:`PlausibilityCounts` for the checks.
+        """
+        p = self.plausibility
+        cur = False
+        if currents is not None:
+            ia, ib, ic = currents
+            if abs(ia + ib + ic) > self._current_sum_tol:
+                p.current_sum += 1
+            else:
+                self.i_abc = currents
+                cur = True
+        enc = False
+        self._enc_age += 1
+        if encoder is not None:
+            speed, pos = encoder
+            last = self._last_pos
+            age = self._enc_age
+            if last is None:
+                enc = True
+            else:
+                wrap = self._pos_wrap
+                half = wrap >> 1
+                moved = (pos - last + half) % wrap - half  # counts, signed
+                span = age * self.Ts
+                cpr = self._counts_per_rad
+                bound = self._speed_max * span * cpr + _POSITION_QUANTUM_COUNTS
+                cand = self._jump_candidate
+                self._jump_candidate = None
+                if bound < half and abs(moved) > bound and not (
+                        cand is not None
+                        and abs((pos - cand + half) % wrap - half)
+                        <= self._speed_max * self.Ts * cpr + _POSITION_QUANTUM_COUNTS):
+                    # A jump. A single corrupt frame leaves the reference alone;
+                    # a real discontinuity (the count re-zeroed) is confirmed
+                    # by the next frame agreeing with the jumped one, and then
+                    # taken: one period held, not a safe state.
+                    p.position_jump += 1
+                    self._jump_candidate = pos
+                else:
+                    if cand is not None and abs(moved) > bound:
+                        moved = (pos - cand + half) % wrap - half
+                        span = self.Ts
+                    enc = True
+                    last_speed = self._last_speed
+                    expected = 0.5 * (speed + last_speed) * span * cpr
+                    slack = (_POSITION_QUANTUM_COUNTS
+                             + 0.5 * self._accel_max * span * span * cpr
+                             + self._speed_quantum * span * cpr)
+                    if abs(moved - expected) > slack:
+                        p.position_speed += 1
+                    if abs(speed - last_speed) > self._accel_max * span + 2.0 * self._speed_quantum:
+                        p.speed_change += 1
+            if enc:
+                self.speed_meas = speed
+                self.position = pos
+                self._last_pos = pos
+                self._last_speed = speed
+                self._enc_age = 0
+        return enc, cur
 
     def _apply_setpoint(self, speed_ref: float, flux_ref: float, enable: float, mode: float,
                         fdi_enable: float, reset: float) -> bool:
@@ -380,12 +522,7 @@ class EcuCore:
         """
         for status in rejects:
             self._reject(status)
-        enc = encoder is not None
-        if enc:
-            self.speed_meas, self.position = encoder
-        cur = currents is not None
-        if cur:
-            self.i_abc = currents
+        enc, cur = self._take_feedback(encoder, currents)
         reset_edge = False
         for v in setpoints:
             reset_edge |= self._apply_setpoint(*v)

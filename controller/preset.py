@@ -112,6 +112,8 @@ discretised with ``fdi.method``.
     current_trip? = 30.0 (A)       # any |i_a|, |i_b|, |i_c| above -> OVERCURRENT
     torque_ramp_rate? = 500.0 (N m/s)  # safe state: torque ref ramped to 0
     max_delta_counter? = 1         # int >= 1, E2E Profile 1 alive-counter delta
+    current_sum_tolerance? = 0.5 (A)  # |i_a + i_b + i_c| above -> PhaseCurrents frame
+                                   # implausible, dropped like an E2E error (docs/safety.md)
 
 ``[defaults]`` — set-points used until the first BenchSetpoint arrives::
 
@@ -260,6 +262,8 @@ class SafetySpec:
     current_trip: float = 30.0
     torque_ramp_rate: float = 500.0
     max_delta_counter: int = 1
+    #: A: largest |i_a + i_b + i_c| of a plausible PhaseCurrents frame (docs/safety.md)
+    current_sum_tolerance: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -570,13 +574,15 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
                   _float(ctx, ft, "ftc", "clear_time", positive=True) if "clear_time" in ft else None)
 
     sf = _table(ctx, data, "safety", {"feedback_timeout_periods", "speed_max", "current_trip",
-                                      "torque_ramp_rate", "max_delta_counter"}, required=False)
+                                      "torque_ramp_rate", "max_delta_counter",
+                                      "current_sum_tolerance"}, required=False)
     safety = SafetySpec(
         _int(ctx, sf, "safety", "feedback_timeout_periods", 5, 1),
         _float(ctx, sf, "safety", "speed_max", 250.0, positive=True),
         _float(ctx, sf, "safety", "current_trip", 30.0, positive=True),
         _float(ctx, sf, "safety", "torque_ramp_rate", 500.0, positive=True),
-        _int(ctx, sf, "safety", "max_delta_counter", 1, 1))
+        _int(ctx, sf, "safety", "max_delta_counter", 1, 1),
+        _float(ctx, sf, "safety", "current_sum_tolerance", 0.5, positive=True))
 
     df = _table(ctx, data, "defaults", {"enable", "speed_ref", "flux_ref", "controller_mode",
                                         "fdi_enable"}, required=False)

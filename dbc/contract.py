@@ -73,6 +73,9 @@ class FrameStatus(enum.Enum):
     UNKNOWN_ID = "unknown_id"
     OUT_OF_RANGE = "out_of_range"
     DECODE_ERROR = "decode_error"
+    #: a CAN FD frame: every drive message is classic CAN (an FD frame on a
+    #: classic identifier is another transmitter, or a misconfigured one)
+    FD_FRAME = "fd_frame"
 
     # Members are singletons, so identity hashing is correct; Enum's own
     # __hash__ is Python code and showed up in the per-frame profile.
@@ -779,7 +782,7 @@ class Receiver:
     def check(self, msg: can.Message) -> CheckResult:
         """Classify and decode one received frame.
 
-        Order of the checks: identifier, frame type, length, CRC, counter
+        Order of the checks: frame type (error, remote, CAN FD), identifier, length, CRC, counter
         value (15 is OUT_OF_RANGE and leaves the state alone), counter
         sequence (updates the state), then the signal ranges.  A frame that
         passes E2E but has a signal outside its DBC [min, max] or outside
@@ -790,6 +793,9 @@ class Receiver:
             if msg.is_error_frame or msg.is_remote_frame:
                 name = self.name_of_msg(msg)
                 return self._result(name, FrameStatus.DECODE_ERROR, ts, "error or remote frame")
+            if msg.is_fd:
+                return self._result(self.name_of_msg(msg), FrameStatus.FD_FRAME, ts,
+                                    "CAN FD frame; the drive's messages are classic CAN")
             entry = self._by_id.get(
                 msg.arbitration_id | (0x8000_0000 if msg.is_extended_id else 0))
             if entry is None:
@@ -827,7 +833,7 @@ class Receiver:
                         return self._result(name, status, ts, f"counter {counter} repeated")
                     elif status is _WRONG_SEQUENCE:
                         return self._result(name, status, ts,
-                                            f"counter {counter} jumped by {delta} (resynchronised)")
+                                            f"counter {counter} jumped by {delta} (not taken as the new reference)")
                 elif p01 is P01Status.INITIAL:
                     detail = "initial"
             values = {}

@@ -186,9 +186,14 @@ class P01CheckState:
     - delta 0: ``REPEATED`` (state kept);
     - delta 1: ``OK``;
     - 2 <= delta <= allowed: ``OK_SOME_LOST``;
-    - delta > allowed: ``WRONG_SEQUENCE``, and the received counter becomes
-      the new reference, so the next consecutive frame is ``OK`` again
-      (resynchronisation, as AUTOSAR's ``SyncCounter`` with init 0).
+    - delta > allowed: ``WRONG_SEQUENCE``, state kept (no resynchronisation):
+      the reference stays the last accepted frame, so a CRC-passing frame
+      with a wrong counter (a collision, a replay, a foreign sender) cannot
+      make the next genuine frame look out of sequence. This is AUTOSAR
+      E2E_P01Check (R4.0.3): on WRONGSEQUENCE LastValidCounter is not updated.
+      A sender that really restarted its counter is taken again once the
+      jump falls inside ``allowed`` or wraps round (at most 14 frames later,
+      the periods in between being missing data for the watchdog).
 
     ``allowed`` is ``max_delta_counter`` plus one for every period reported
     through :meth:`no_new_data` since the last accepted frame (at most 14),
@@ -232,13 +237,13 @@ class P01CheckState:
         allowed = self.max_delta_counter + self.missed_periods
         if allowed > COUNTER_MAX:
             allowed = COUNTER_MAX
+        if delta > allowed:
+            return _WRONG_SEQUENCE, delta
         self.last_counter = counter
         self.missed_periods = 0
         if delta == 1:
             return _OK, 1
-        if delta <= allowed:
-            return _OK_SOME_LOST, delta
-        return _WRONG_SEQUENCE, delta
+        return _OK_SOME_LOST, delta
 
     def no_new_data(self) -> P01Status:
         """Record one period in which no frame of this message arrived."""

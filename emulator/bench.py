@@ -16,9 +16,11 @@ control period), ``report.json`` / ``report.md`` with PNG plots, ``run.rrd``
 when Rerun saves to a file, ``verdicts.json`` with the scenario's
 ``[[expect]]`` requirements checked (``--junit FILE``: also as JUnit XML).
 Whatever happens (the child exits, a node times out, Ctrl-C) the bench
-writes what it has and says what happened. Exit status: 0 when the run
-completed and every requirement passed, 1 when it stopped early or a
-requirement failed, 2 for bad input (refused before the run).
+writes what it has and says what happened. Exit status (:data:`EXIT_CODES`):
+0 when the run completed and every requirement passed, 1 when it stopped
+early or a requirement failed, 2 for bad input (refused before the run), 3
+when the run was invalid (foreign frames on the drive's identifiers), 4 when
+the ECU died during the run, 5 when the run ended before period 0.
 """
 
 from __future__ import annotations
@@ -49,6 +51,54 @@ RERUN_ECU_COLUMNS = (
 )
 
 SETTLE_RERUN_EVERY = 1000  # periods per Rerun batch and progress line (1 s at 1 ms)
+
+#: exit status of ``drive-emulator bench`` by outcome (README, "Exit codes"); the
+#: report's ``run.status`` is ``completed``, ``invalid`` or ``incomplete``
+EXIT_CODES = {
+    "completed": 0,
+    "incomplete": 1,     # stopped early: the plant timed out waiting, SIGTERM, Ctrl-C
+    "requirement_failed": 1,  # completed, but a scenario [[expect]] requirement failed
+    "invalid": 3,        # ran to the end, but someone else was on the drive's identifiers
+    "ecu_exited": 4,     # incomplete: the ECU process exited (or was killed) during the run
+    "no_period": 5,      # incomplete: the run ended before period 0 completed
+}
+
+
+def run_outcome(error: str | None, done: bool, corrupted: bool, periods: int,
+                ecu_exited: bool = False) -> tuple[str, int]:
+    """The run's status and the bench's exit status.
+
+    ``completed`` (0) only when the run went to the end on a clean bus.
+
+    Parameters
+    ----------
+    error : str or None
+        Why the run stopped early, if it did.
+    done : bool
+        The plant ran every period of the scenario.
+    corrupted : bool
+        The plant saw frames that were not the ECU's commands on the drive's
+        identifiers (:attr:`emulator.node.CommandStats.corrupted`): the result
+        may be someone else's, so the run is ``invalid``, never ``completed``.
+    periods : int
+        Periods simulated.
+    ecu_exited : bool
+        The ECU child process exited before the bench stopped it.
+
+    Returns
+    -------
+    status : str
+        ``completed``, ``invalid`` or ``incomplete``.
+    exit_code : int
+        From :data:`EXIT_CODES`.
+    """
+    if error is None and done:
+        return ("invalid", EXIT_CODES["invalid"]) if corrupted else ("completed", 0)
+    if periods == 0:
+        return "incomplete", EXIT_CODES["no_period"]
+    if ecu_exited:
+        return "incomplete", EXIT_CODES["ecu_exited"]
+    return "incomplete", EXIT_CODES["incomplete"]
 
 
 @dataclass
@@ -130,12 +180,18 @@ class LockstepVirtualBus(VirtualBus):
             ), block=True, timeout=timeout)
 
 
+class EcuFailure(RuntimeError):
+    """The in-process ECU raised: the in-process counterpart of the ECU process dying."""
+
+
 class InProcessEcu:
     """The ECU core behind its own bus end, serviced by the bench between periods.
 
     It does what ``drive-ecu run --mode lockstep`` does in its own process:
     collect frames, step on SimSync, send the answer (the core puts the
     command pair last, so that DriveFrame closes the period on the wire).
+    An exception from the core is raised as :class:`EcuFailure`, so that the
+    bench reports it like an ECU process that died.
     """
 
     def __init__(self, core: Any, bus: can.BusABC, contract: Any) -> None:
@@ -150,7 +206,11 @@ class InProcessEcu:
             if msg.arbitration_id != self._sync_id:
                 self._pending.append(msg)
                 continue
-            result = self.core.step(msg.timestamp, self._pending)
+            try:
+                result = self.core.step(msg.timestamp, self._pending)
+            except Exception as exc:
+                raise EcuFailure(f"the ECU core raised {type(exc).__name__}: {exc} in period "
+                                 f"{len(self.signals)}") from exc
             self._pending = []
             for f in result.frames:
                 self.bus.send(f)
@@ -231,6 +291,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--junit", metavar="FILE",
                         help="also write the scenario's requirement verdicts as JUnit XML")
+    parser.epilog = ("exit status: 0 completed and every requirement passed; 1 incomplete "
+                     "(stopped early: the report says why) or a requirement failed; 2 bad input; "
+                     "3 invalid (ran to the end, but foreign or out-of-period frames were on the "
+                     "drive's identifiers: counts in report.json, emulator_commands); "
+                     "4 incomplete, the ECU process exited during the run; "
+                     "5 incomplete, the run ended before period 0")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -310,11 +376,15 @@ def main(args: argparse.Namespace) -> int:
                 _rerun_block(rerun, ecu_rerun, truth_rows[-SETTLE_RERUN_EVERY:],
                              ecu.signals[-SETTLE_RERUN_EVERY:] if ecu else None)
 
+    ecu_exited = False
+
     def should_stop() -> bool:
+        nonlocal ecu_exited
         if stopping["flag"]:
             return True
         if ecu_proc is not None and ecu_proc.poll() is not None:
             state.error = f"the ECU process exited with status {ecu_proc.returncode}"
+            ecu_exited = True
             return True
         return False
 
@@ -355,12 +425,20 @@ def main(args: argparse.Namespace) -> int:
             state.error = "stopped by SIGTERM"
     except LockstepTimeout as exc:
         state.error = str(exc)
+    except EcuFailure as exc:
+        state.error = str(exc)
+        ecu_exited = True
     except KeyboardInterrupt:
         state.error = "interrupted (Ctrl-C)"
     finally:
         signal.signal(signal.SIGTERM, previous_sigterm)
         frame_log.close()
         if ecu_proc is not None:
+            if ecu_proc.poll() is not None and not stopping["flag"]:
+                # it died on its own (the plant may have noticed only as a timeout)
+                if not ecu_exited and state.error is not None:
+                    state.error += f"; the ECU process had exited with status {ecu_proc.returncode}"
+                ecu_exited = True
             _stop_child(ecu_proc, err)
             if ecu_proc.returncode != 0 and state.error is None:
                 state.error = f"the ECU process exited with status {ecu_proc.returncode}"
@@ -368,7 +446,8 @@ def main(args: argparse.Namespace) -> int:
             if b is not None:
                 b.shutdown()
     wall = time.perf_counter() - clock[0]
-    state.status = "completed" if state.error is None and node.done else "incomplete"
+    state.status, exit_code = run_outcome(state.error, node.done, node.stats.corrupted,
+                                          len(truth_rows), ecu_exited)
 
     # --- outputs: whatever the run got to ---------------------------------
     if ecu is not None:
@@ -402,9 +481,7 @@ def main(args: argparse.Namespace) -> int:
         "frames_logged": frame_log.count,
         "e2e_errors": _rejects(core),
         "ecu_process_status": None if ecu_proc is None else ecu_proc.returncode,
-        "emulator_commands": {"received": node.stats.received, "rejected": node.stats.rejected,
-                              "held": node.stats.held, "late": node.stats.late,
-                              "overruns": node.stats.overruns},
+        "emulator_commands": node.stats.as_dict(),
         "bus_load": {label: bus_load(contract, rate, scenario.control_period).drive_load
                      for label, rate in (("500k", 500e3), ("1M", 1e6))},
         "limits": _limit_counts(cols),
@@ -423,8 +500,15 @@ def main(args: argparse.Namespace) -> int:
           f"{', run.rrd' if sink.startswith('save:') else ''})", file=err)
     if state.error:
         print(f"bench: stopped early: {state.error}", file=err)
-        return 1
-    return 0 if verdicts_passed else 1
+    if state.status == "invalid":
+        st = node.stats
+        print(f"bench: invalid: frames on the drive's identifiers that are not the ECU's "
+              f"commands of the period (rejected {st.rejected or 0}, out of period "
+              f"{st.out_of_period}, on the plant's own identifiers {st.foreign_own_id})",
+              file=err)
+    if exit_code != 0:
+        return exit_code
+    return 0 if verdicts_passed else EXIT_CODES["requirement_failed"]
 
 
 def _rerun_block(plant_log, ecu_log, truth_rows: list[tuple], ecu_rows: list | None) -> None:

@@ -15,6 +15,17 @@ command frames of the period are in (or, if one failed its checks, with the
 last good command held). Before period 0 the emulator waits for the ECU's
 first frame (it sends EcuStatus when it starts), so that no frame is sent to
 an ECU that is not listening yet.
+
+Whom the plant listens to (docs/safety.md): the start-up frame is the first
+EcuStatus that passes its E2E check, not the first frame on the bus; a period
+closes only on a DriveFrame that passes its E2E check and, in lockstep, follows
+the previous period's by exactly one alive-counter step. Every other frame is
+counted, by class, in :class:`CommandStats` and otherwise ignored. Frames that
+show someone else on the drive's identifiers -- a command frame that fails its
+check, a command that is not this period's (repeated, out of sequence, a
+second one), a frame on an identifier only the plant sends -- also make
+:attr:`CommandStats.corrupted` true: the bench then reports the run as
+invalid, never as completed.
 """
 
 from __future__ import annotations
@@ -28,10 +39,12 @@ from typing import NamedTuple
 import can
 
 from dbc import WireContract
+from dbc.e2e import COUNTER_MODULUS
 from emulator.fault_injection import FaultInjector
 from emulator.plant import DrivePlant, Measurements, TruthSample
 from emulator.power_stage import CurrentCommand
 from emulator.scenario import Scenario
+
 
 #: BenchSetpoint cycle, in control periods (GenMsgCycleTime 10 ms at Ts = 1 ms)
 SETPOINT_EVERY = 10
@@ -64,6 +77,19 @@ class CommandStats:
         Realtime only: periods whose command did not arrive by the period end.
     overruns : int
         Realtime only: periods whose own computation overran the period.
+    out_of_period : int
+        Command frames that passed their E2E check but are not the command of
+        the period: in lockstep one whose alive counter is not the previous
+        period's plus one (a replay, a foreign sender), or a second
+        DriveCommand/DriveFrame in one period. Dropped.
+    foreign_own_id : int
+        Frames on an identifier only the plant sends (EncoderFeedback,
+        PhaseCurrents, BenchSetpoint, SimSync): another transmitter on the
+        bus. Ignored.
+    ignored : dict
+        Frames ignored, by class: ``fd`` (CAN FD), ``extended``, ``remote``,
+        ``error``, ``unknown_id`` (not a drive message), ``before_start``
+        (anything before the ECU's checked start-up frame).
     """
 
     received: int = 0
@@ -71,6 +97,25 @@ class CommandStats:
     held: int = 0
     late: int = 0
     overruns: int = 0
+    out_of_period: int = 0
+    foreign_own_id: int = 0
+    ignored: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def corrupted(self) -> bool:
+        """Someone else was on the drive's identifiers: the run's result cannot be trusted."""
+        return bool(self.out_of_period or self.foreign_own_id or sum(self.rejected.values()))
+
+    def ignore(self, kind: str) -> None:
+        """Count one ignored frame of class *kind*."""
+        self.ignored[kind] = self.ignored.get(kind, 0) + 1
+
+    def as_dict(self) -> dict:
+        """The counts for report.json (``corrupted`` included)."""
+        return {"received": self.received, "rejected": dict(self.rejected), "held": self.held,
+                "late": self.late, "overruns": self.overruns,
+                "out_of_period": self.out_of_period, "foreign_own_id": self.foreign_own_id,
+                "ignored": dict(self.ignored), "corrupted": self.corrupted}
 
 
 class PlantNode:
@@ -99,6 +144,15 @@ class PlantNode:
         self._setpoint_tx = contract.transmitter("BenchSetpoint")
         self._sync_tx = contract.transmitter("SimSync")
         self._ids = {contract.frame_id(n): n for n in ("DriveCommand", "DriveFrame")}
+        # identifiers only this node transmits: one received is another sender
+        self._own_ids = frozenset(contract.frame_id(n) for n in contract.sent_by("EMULATOR")
+                                  ) | {contract.frame_id("BenchSetpoint")}
+        # the ECU's other frames (status, FDI, diagnostics) are for the bench
+        self._ecu_ids = frozenset(contract.frame_id(n) for n in contract.sent_by("ECU"))
+        self._startup_rx = contract.receiver(names=("EcuStatus",))
+        self._startup_rx_id = contract.frame_id("EcuStatus")
+        # lockstep: each command message's alive counter at period 0
+        self._counter_base: dict[str, int] = {}
         self.k = 0
         self.n_periods = scenario.period_count
         self.command = CurrentCommand(enable=False)
@@ -143,23 +197,62 @@ class PlantNode:
         """SimSync(k): lockstep marker that period k's frames are all sent."""
         return self._sync_tx.pack({"Period": self.k}, timestamp=self.t)
 
-    def accept(self, msg: can.Message) -> bool:
-        """Take one received frame; True once both command frames of the period are in."""
-        name = self._ids.get(msg.arbitration_id)
+    def accept(self, msg: can.Message, strict: bool = False) -> bool:
+        """Take one received frame; True once the period's DriveFrame is in.
+
+        Only a DriveFrame that passes its E2E check closes the period (a
+        rejected or foreign one no longer does: 20 foreign frames on its
+        identifier used to close 20 periods early). With *strict* (lockstep)
+        a command must also be the period's own: its alive counter exactly
+        one step after the previous period's, and at most one DriveCommand
+        and one DriveFrame a period.
+        """
+        stats = self.stats
+        kind = _frame_kind(msg)
+        if kind is not None:
+            stats.ignore(kind)  # CAN FD, extended, remote, error: never a drive frame
+            return False
+        arb = msg.arbitration_id
+        name = self._ids.get(arb)
         if name is None:
+            if arb in self._own_ids:
+                stats.foreign_own_id += 1
+            elif arb not in self._ecu_ids:
+                stats.ignore("unknown_id")
             return False  # other ECU traffic (status frames) is for the bench, not the plant
         res = self.rx.check(msg)
         if not res.usable:
             key = res.status.name
-            self.stats.rejected[key] = self.stats.rejected.get(key, 0) + 1
-            # a rejected DriveFrame still ends the period: the ECU sends it last
-            return name == "DriveFrame"
-        self.stats.received += 1
+            stats.rejected[key] = stats.rejected.get(key, 0) + 1
+            return False
+        if strict:
+            # The ECU's alive counter advances by one every period: the command
+            # of period k carries (c0 + k) mod 15, c0 taken from the first
+            # command. In realtime a late command and the next one may share a
+            # period: there the latest is taken, as before.
+            counter = int(res.values["Counter"])
+            base = self._counter_base.setdefault(name, (counter - self.k) % COUNTER_MODULUS)
+            if ((self._cmd if name == "DriveCommand" else self._frame) is not None
+                    or counter != (base + self.k) % COUNTER_MODULUS):
+                stats.out_of_period += 1
+                return False
+        stats.received += 1
         if name == "DriveCommand":
             self._cmd = res.values
             return False
         self._frame = res.values
         return True
+
+    def startup_frame(self, msg: can.Message) -> bool:
+        """True if *msg* is the ECU's start-up frame: an EcuStatus passing its E2E check."""
+        if _frame_kind(msg) is None and msg.arbitration_id == self._startup_rx_id:
+            if self._startup_rx.check(msg).usable:
+                return True
+        if msg.arbitration_id in self._own_ids and _frame_kind(msg) is None:
+            self.stats.foreign_own_id += 1
+        else:
+            self.stats.ignore("before_start")
+        return False
 
     def advance(self) -> TruthSample:
         """Integrate to the next period with the command of this one (last good held)."""
@@ -188,6 +281,19 @@ class PlantNode:
     def no_command(self) -> None:
         """Realtime: the period ended without a complete command."""
         self.stats.late += 1
+
+
+def _frame_kind(msg: can.Message) -> str | None:
+    """The class of a frame no drive message can be (None for a classic data frame)."""
+    if msg.is_error_frame:
+        return "error"
+    if msg.is_remote_frame:
+        return "remote"
+    if msg.is_fd:
+        return "fd"
+    if msg.is_extended_id:
+        return "extended"
+    return None
 
 
 class PeriodRecord(NamedTuple):
@@ -250,7 +356,7 @@ def run_lockstep(
         already delivered to *on_period*.
     """
     if ecu_service is None:
-        if not _wait_for_ecu(bus, startup_timeout, on_frame, node.t, should_stop):
+        if not _wait_for_ecu(node, bus, startup_timeout, on_frame, node.t, should_stop):
             return
     while not node.done:
         if should_stop is not None and should_stop():
@@ -277,7 +383,7 @@ def run_lockstep(
             received.append(msg)
             if on_frame is not None:
                 on_frame(msg, t, True)
-            if node.accept(msg):
+            if node.accept(msg, strict=True):
                 break
         measurements = node.measurements
         truth = node.advance()
@@ -286,19 +392,23 @@ def run_lockstep(
                                   *node.scenario.mechanics_at(t)))
 
 
-def _wait_for_ecu(bus: can.BusABC, timeout: float, on_frame: FrameSink | None,
-                  t: float | None, should_stop: Callable[[], bool] | None = None) -> bool:
+def _wait_for_ecu(node: PlantNode, bus: can.BusABC, timeout: float,
+                  on_frame: FrameSink | None, t: float | None,
+                  should_stop: Callable[[], bool] | None = None) -> bool:
     """Block until the ECU process shows up on the bus (its first EcuStatus).
 
-    The frame goes to *on_frame* with time *t*, or with its own (wall-clock)
-    timestamp when *t* is None (realtime). *should_stop* is polled about
-    twice a second, so that an ECU process that dies while starting ends the
-    wait at once; False is returned then.
+    Only an EcuStatus that passes its E2E check counts; any other traffic
+    already on the bus is logged and counted (``ignored["before_start"]``),
+    so that a foreign frame cannot start the run before the ECU listens.
+    Every frame goes to *on_frame* with time *t*, or with its own
+    (wall-clock) timestamp when *t* is None (realtime). *should_stop* is
+    polled about twice a second, so that an ECU process that dies while
+    starting ends the wait at once; False is returned then.
 
     Raises
     ------
     EcuStartupTimeout
-        Nothing from the ECU within *timeout* seconds.
+        No start-up frame from the ECU within *timeout* seconds.
     """
     deadline = time.monotonic() + timeout
     while True:
@@ -310,11 +420,12 @@ def _wait_for_ecu(bus: can.BusABC, timeout: float, on_frame: FrameSink | None,
                 f"the ECU sent no start-up frame within {timeout:g} s of the start "
                 "(--startup-timeout); on a slow machine or in an emulated guest give it longer")
         msg = bus.recv(timeout=min(remaining, 0.5))
-        if msg is not None:
-            break
-    if on_frame is not None:
-        on_frame(msg, msg.timestamp if t is None else t, True)
-    return True
+        if msg is None:
+            continue
+        if on_frame is not None:
+            on_frame(msg, msg.timestamp if t is None else t, True)
+        if node.startup_frame(msg):
+            return True
 
 
 def run_realtime(
@@ -345,7 +456,7 @@ def run_realtime(
     """
     Ts = node.scenario.control_period
     if startup_timeout is not None:
-        if not _wait_for_ecu(bus, startup_timeout, on_frame, None, should_stop):
+        if not _wait_for_ecu(node, bus, startup_timeout, on_frame, None, should_stop):
             return
     next_start = time.monotonic()
     while not node.done:

@@ -255,9 +255,12 @@ def _switch(cols: dict[str, np.ndarray], detection: dict) -> dict:
     t = cols["t"]
     ac = np.rint(cols["active_controller"])
     k_sw = np.flatnonzero((ac[1:] == 2) & (ac[:-1] == 1)) + 1
+    # periods without ECU signals (NaN: the ECU process died, or its trace
+    # is shorter than the plant's) are no switch
+    known = np.isfinite(ac)
     out["switches"] = [
         {"t_s": float(t[k]), "from": int(ac[k - 1]), "to": int(ac[k])}
-        for k in np.flatnonzero(ac[1:] != ac[:-1]) + 1
+        for k in np.flatnonzero((ac[1:] != ac[:-1]) & known[1:] & known[:-1]) + 1
     ]
     if len(k_sw) == 0:
         return out
@@ -332,6 +335,8 @@ def _steady_errors(
     t = cols["t"]
     e = (cols["speed_ref"] - cols["speed_true"]) * RAD_S_TO_RPM
     marks = list(evs)
+    if not len(t):
+        return []
     if not any(kind == "end" for _, kind, _ in evs):
         marks.append((float(t[-1]) + (t[-1] - t[-2] if len(t) > 1 else 0.0), "end", "end of run"))
     out = []
@@ -355,6 +360,8 @@ def _phases(
     s: KpiSettings,
 ) -> list[dict]:
     t = cols["t"]
+    if not len(t):
+        return []
     t0 = float(t[0])
     t_end = float(t[-1]) + (float(t[-1] - t[-2]) if len(t) > 1 else 0.0)
     # rows before t = 0 are the pre-magnetisation: a phase of their own
@@ -458,8 +465,6 @@ def compute_kpis(
     cols = trace_columns(trace)
     evs = _events(events)
     t = cols["t"]
-    if len(t) == 0:
-        raise ValueError("trace has no rows")
 
     detection = _detection(cols, evs)
     switch = _switch(cols, detection)
@@ -478,7 +483,7 @@ def compute_kpis(
 
     wall = _num(meta.get("wall_time"))
     sim = _num(meta.get("sim_time"))
-    if sim is None:
+    if sim is None and len(t):
         sim = float(t[-1] - t[0]) + (float(t[1] - t[0]) if len(t) > 1 else 0.0)
     e2e = {str(k): int(v) for k, v in dict(meta.get("e2e_errors") or {}).items()}
     kpis = {
@@ -492,8 +497,9 @@ def compute_kpis(
             "error": meta.get("error"),
             "emulator_commands": meta.get("emulator_commands"),
             "periods": int(len(t)),
-            "t_start_s": float(t[0]),
-            "t_end_s": float(t[-1]),
+            # None for a run that ended before period 0 (its report says why)
+            "t_start_s": float(t[0]) if len(t) else None,
+            "t_end_s": float(t[-1]) if len(t) else None,
         },
         "settings": {
             "settling_time_s": s.settling_time,

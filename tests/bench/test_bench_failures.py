@@ -49,3 +49,41 @@ def test_bad_inputs_are_refused_before_anything_runs(tmp_path, capsys):
     assert run(tmp_path / "b", "--bus", "nosuchinterface:x") == 2
     assert "nosuchinterface" in capsys.readouterr().err
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_ecu_that_dies_mid_run_keeps_an_incomplete_report_with_exit_4(tmp_path, monkeypatch,
+                                                                      capsys):
+    """The in-process counterpart of the ECU process being killed: the core raises at period 300."""
+    from controller.core import EcuCore
+
+    step = EcuCore.step
+
+    def dying_step(self, t, frames):
+        if self.k == 300:
+            raise MemoryError("simulated crash")
+        return step(self, t, frames)
+
+    monkeypatch.setattr(EcuCore, "step", dying_step)
+    assert run(tmp_path) == bench.EXIT_CODES["ecu_exited"] == 4
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "simulated crash" in err
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["run"]["status"] == "incomplete"
+    assert "the ECU core raised MemoryError: simulated crash in period 300" in report["run"]["error"]
+    assert report["run"]["periods"] == 300
+    assert len(read_trace(tmp_path / "trace.parquet")["t"]) == 300
+
+
+def test_run_that_ends_before_period_0_keeps_a_report_with_exit_5(tmp_path, monkeypatch, capsys):
+    from controller.core import EcuCore
+
+    def dead_on_arrival(self, t, frames):
+        raise RuntimeError("no flux model")
+
+    monkeypatch.setattr(EcuCore, "step", dead_on_arrival)
+    assert run(tmp_path) == bench.EXIT_CODES["no_period"] == 5
+    assert "Traceback" not in capsys.readouterr().err
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["run"]["status"] == "incomplete" and report["run"]["periods"] == 0
+    assert "no flux model" in report["run"]["error"]
+    assert "incomplete" in (tmp_path / "report.md").read_text()

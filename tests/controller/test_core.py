@@ -350,3 +350,135 @@ def test_frame_angle_from_the_encoder_position_ignores_the_speed_value():
     theta_int, _ = runs["designed"]
     err_int = np.angle(np.exp(1j * (theta_int - theta_e)))
     assert np.max(np.abs(err_int)) > 50 * np.max(np.abs(err))   # the noise walked the angle
+
+
+# --- wire safety: frame type, sequence, plausibility, bounded work (docs/safety.md) ---
+
+CPR = load_preset("default").foc.encoder_counts_per_rev
+
+
+class MovingFeeder(Feeder):
+    """Traffic whose position count moves with the speed, as the encoder's does."""
+
+    def __init__(self, wc, speed=100.0, noise=None):
+        super().__init__(wc, speed)
+        self.noise = noise  # callable k -> speed error, rad/s (the paper's sensor fault)
+
+    def position(self, k):
+        return round(k * self.speed * TS * CPR / (2 * 3.141592653589793)) % 65536
+
+    def period(self, t, k, encoder=True, currents=True):
+        pos = self.position(k)
+        speed = self.speed + (self.noise(k) if self.noise else 0.0)
+        frames = []
+        if encoder:
+            frames.append(self.encoder(t, Position=pos, Speed=speed))
+        if currents:
+            frames.append(self.currents(t))
+        if k % 10 == 0:
+            frames.append(self.setpoints(t))
+        return frames
+
+
+@pytest.fixture()
+def moving():
+    wc = load_contract()
+    return wc, EcuCore(load_preset("default"), wc, TS), MovingFeeder(wc)
+
+
+def test_can_fd_frames_on_classic_identifiers_are_rejected_and_counted(moving):
+    wc, core, feeder = moving
+    _run(core, feeder, 0, 20)
+    good = feeder.period(20 * TS, 20)
+    fd = [can.Message(arbitration_id=m.arbitration_id, is_extended_id=False, is_fd=True,
+                      data=m.data, timestamp=m.timestamp) for m in good]
+    core.step(20 * TS, fd)
+    assert core.rejects.fd_frame == len(fd)
+    assert core.safety.encoder.missing == 1  # nothing of it was used
+
+
+def test_a_crc_passing_frame_with_a_wrong_counter_does_not_drop_the_next_genuine_one(moving):
+    wc, core, feeder = moving
+    _run(core, feeder, 0, 30)
+    # a CRC-valid EncoderFeedback with a counter 7 ahead (a collision, a replay)
+    rogue = feeder.enc.pack({"Position": 0, "Speed": 0.0, "Edges": 0}, timestamp=30 * TS,
+                            counter=(feeder.enc.counter + 7) % 15)
+    core.step(30 * TS, [rogue, *feeder.period(30 * TS, 30)[1:]])
+    assert core.rejects.wrong_sequence == 1
+    core.step(31 * TS, feeder.period(31 * TS, 31))
+    # the genuine frame after it is taken: no second sequence error, fresh speed
+    assert core.rejects.wrong_sequence == 1 and core.safety.encoder.missing == 0
+
+
+def test_currents_that_do_not_sum_to_zero_are_dropped_and_trip_like_an_e2e_error(moving):
+    wc, core, feeder = moving
+    _run(core, feeder, 0, 50)
+    assert core.state is EcuState.RUN
+
+    def frames(k):  # sum 1.5 A, three times the tolerance
+        return [feeder.encoder(k * TS, Position=feeder.position(k), Speed=feeder.speed),
+                feeder.cur.pack({"Ia": 5.0, "Ib": -2.5, "Ic": -1.0}, timestamp=k * TS)]
+
+    for k in range(50, 50 + N_TIMEOUT - 1):
+        core.step(k * TS, frames(k))
+    assert core.plausibility.current_sum == N_TIMEOUT - 1
+    assert core.state is EcuState.RUN  # same debounce as a missing frame
+    core.step((50 + N_TIMEOUT) * TS, frames(50 + N_TIMEOUT))
+    assert core.state is EcuState.SAFE_STATE and core.fault_code is FaultCode.CURRENT_TIMEOUT
+
+
+def test_a_position_jump_is_dropped_once_and_a_persistent_one_trips(moving):
+    wc, core, feeder = moving
+    _run(core, feeder, 0, 50)
+
+    def frames(k, pos):
+        return [feeder.encoder(k * TS, Position=pos, Speed=feeder.speed), feeder.currents(k * TS)]
+
+    core.step(50 * TS, frames(50, feeder.position(50) ^ 0x4000))
+    assert core.plausibility.position_jump == 1 and core.safety.encoder.missing == 1
+    _run(core, feeder, 51, 5)
+    assert core.state is EcuState.RUN and core.safety.encoder.missing == 0
+    assert core.plausibility.position_jump == 1
+    # one jump between genuine frames is dropped and no more
+    for k in range(56, 66):
+        core.step(k * TS, frames(k, (feeder.position(k) + (0x4000 if k % 2 else 0)) % 65536))
+    assert core.state is EcuState.RUN and core.plausibility.position_jump == 6
+    # a count that jumps every period (an encoder gone wrong) ends in the timeout
+    for i, k in enumerate(range(66, 66 + N_TIMEOUT)):
+        core.step(k * TS, frames(k, (feeder.position(k) + 0x2000 * (i + 1)) % 65536))
+    assert core.state is EcuState.SAFE_STATE and core.fault_code is FaultCode.ENCODER_TIMEOUT
+
+
+def test_the_papers_speed_noise_is_counted_but_never_drops_a_frame():
+    """sigma 10 rad/s on the speed value: count-only checks see it, the enforcing ones do not."""
+    import numpy as np
+
+    wc = load_contract()
+    core = EcuCore(load_preset("default"), wc, TS)
+    rng = np.random.default_rng(10)
+    feeder = MovingFeeder(wc, speed=150.0, noise=lambda k: float(rng.normal(0.0, 10.0)))
+    _run(core, feeder, 0, 3000)
+    p = core.plausibility
+    assert p.position_jump == 0 and p.current_sum == 0
+    assert p.position_speed > 300 and p.speed_change > 300
+    assert core.state is EcuState.RUN and core.safety.encoder.missing == 0
+
+
+def test_a_flood_is_bounded_and_the_newest_frames_are_taken(moving):
+    import numpy as np
+
+    from controller.core import MAX_FRAMES_PER_PERIOD
+
+    wc, core, feeder = moving
+    _run(core, feeder, 0, 20)
+    rng = np.random.default_rng(1)
+    junk = [can.Message(arbitration_id=0x100, is_extended_id=False,
+                        data=rng.integers(0, 256, 8, dtype=np.uint8).tobytes())
+            for _ in range(1000)]
+    before = core.rejects.wrong_crc + core.rejects.wrong_sequence + core.rejects.repeated
+    frames = junk + feeder.period(20 * TS, 20)
+    core.step(20 * TS, frames)
+    assert core.rejects.overflow == len(frames) - MAX_FRAMES_PER_PERIOD
+    checked = core.rejects.wrong_crc + core.rejects.wrong_sequence + core.rejects.repeated - before
+    assert checked <= MAX_FRAMES_PER_PERIOD
+    assert core.safety.encoder.missing == 0 and core.safety.currents.missing == 0

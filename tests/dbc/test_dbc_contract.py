@@ -242,7 +242,7 @@ def test_every_single_bit_flip_is_detected(wc, name) -> None:
 def test_counter_repeat_skip_wrap(wc) -> None:
     tx = wc.transmitter("EncoderFeedback")
     rx = wc.receiver(max_delta_counter=2)
-    statuses = [rx.check(tx.pack({}, counter=c)).status for c in (13, 14, 14, 0, 2, 7, 8)]
+    statuses = [rx.check(tx.pack({}, counter=c)).status for c in (13, 14, 14, 0, 2, 7, 8, 3)]
     assert statuses == [
         FrameStatus.OK,              # first frame (initial)
         FrameStatus.OK,
@@ -250,7 +250,8 @@ def test_counter_repeat_skip_wrap(wc) -> None:
         FrameStatus.OK,              # wrap 14 -> 0
         FrameStatus.OK_SOME_LOST,    # delta 2 <= max 2
         FrameStatus.WRONG_SEQUENCE,  # delta 5 > 2
-        FrameStatus.OK,              # resynchronised on 7
+        FrameStatus.WRONG_SEQUENCE,  # 7 did not become the reference (AUTOSAR: no resync) ...
+        FrameStatus.OK,              # ... 2 still is
     ]
     assert rx.counts[FrameStatus.REPEATED] == 1
 

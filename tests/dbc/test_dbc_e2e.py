@@ -101,7 +101,20 @@ def test_sequence_ok_repeat_skip_wrap() -> None:
     assert st.update(0) == (P01Status.REPEATED, 0)
     assert st.last_counter == 0
     assert st.update(2) == (P01Status.WRONG_SEQUENCE, 2)
-    assert st.update(3) == (P01Status.OK, 1)  # resynchronised on 2
+    # AUTOSAR E2E_P01Check: no resynchronisation on a wrong sequence, the
+    # reference stays 0, so the genuine next frame (1) is OK and the jumped
+    # one's successor (3) is not
+    assert st.last_counter == 0
+    assert st.update(3) == (P01Status.WRONG_SEQUENCE, 3)
+    assert st.update(1) == (P01Status.OK, 1)
+
+
+def test_a_crc_passing_frame_with_a_wrong_counter_does_not_drop_the_next_genuine_one() -> None:
+    st = P01CheckState(max_delta_counter=1)
+    for c in (0, 1, 2, 3):
+        st.update(c)
+    assert st.update(9)[0] is P01Status.WRONG_SEQUENCE  # collision or foreign frame
+    assert st.update(4) == (P01Status.OK, 1)  # the genuine sequence goes on
 
 
 def test_sequence_some_lost_up_to_max_delta() -> None:

@@ -243,7 +243,12 @@ def test_counter_skip_is_seen_as_wrong_sequence(wc, clean):
     assert all((b - a) % 15 == 3 for a, b in zip(counters, counters[1:]))
     rx = wc.receiver(max_delta_counter=1)
     statuses = [rx.check(m).status for frames in got for m in frames[:1]]
-    assert statuses.count(FrameStatus.WRONG_SEQUENCE) >= len(inside) - 1
+    # Without resynchronisation (AUTOSAR P01) the reference stays the last
+    # frame before the window: the jumps 3, 6, 9, 12, 0 (mod 15) are each a
+    # wrong sequence or a repetition, never usable
+    refused = statuses.count(FrameStatus.WRONG_SEQUENCE) + statuses.count(FrameStatus.REPEATED)
+    assert refused >= len(inside) - 1
+    assert statuses.count(FrameStatus.WRONG_SEQUENCE) >= 3 * (len(inside) - 1) // 5
 
 
 def test_bit_flips_fail_the_crc(wc, clean):

@@ -258,3 +258,30 @@ def test_detection_delay_counts_from_the_speed_fault():
     # the load from t = 0 is not the load step, and no disturbance
     assert k["load_step"]["t_s"] == 1.0
     assert [d["t_s"] for d in k["disturbances"]] == [1.0, 6.0]
+
+
+def test_ecu_columns_that_stop_early_give_a_report(tmp_path):
+    """The ECU process died at 40 % of the run: its columns are NaN from there on."""
+    tr = synthetic_trace()
+    cut = int(0.4 * len(tr["t"]))
+    for name in ("speed_meas", "torque_ref", "residual_level", "alarm", "active_controller",
+                 "state", "threshold"):
+        if name in tr:
+            tr[name] = np.array(tr[name], dtype=float)
+            tr[name][cut:] = np.nan
+    meta = {**META, "status": "incomplete", "error": "the ECU process exited with status -9"}
+    files = write_report(tmp_path / "out", tr, EVENTS, meta, SETTINGS)
+    k = json.loads(files.json.read_text())
+    assert k["run"]["status"] == "incomplete"
+    # only the switch before the cut is a switch; NaN -> number is none
+    assert all(s["t_s"] < tr["t"][cut] for s in k["switch"]["switches"] or [])
+    assert "status -9" in files.markdown.read_text()
+
+
+def test_a_run_without_any_period_still_gives_a_report(tmp_path):
+    empty = {name: np.array([], dtype=float) for name in synthetic_trace()}
+    meta = {"status": "incomplete", "error": "no frame from the ECU within 60 s of the start"}
+    files = write_report(tmp_path / "out", empty, EVENTS, meta, SETTINGS)
+    k = json.loads(files.json.read_text())
+    assert k["run"]["periods"] == 0 and k["run"]["t_start_s"] is None
+    assert "no frame from the ECU" in files.markdown.read_text()

@@ -1,0 +1,273 @@
+"""Foreign, replayed and malformed frames on the bus: detected, counted, and never a clean pass.
+
+Each attack runs the in-process lockstep bench path (the plant node, the
+bench's InProcessEcu, python-can virtual buses) with a third bus end on the
+same channel as the intruder, and is compared against the same run without
+it. The plant's trajectory must be the clean run's wherever the attack can
+be ignored, and the run must be marked corrupted wherever someone else was
+on the drive's identifiers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import threading
+import time
+
+import can
+import numpy as np
+import pytest
+
+from controller.core import EcuCore
+from controller.preset import load_preset
+from dbc import load_contract
+from emulator import bench
+from emulator.bench import InProcessEcu, LockstepVirtualBus
+from emulator.node import PlantNode, run_lockstep
+from emulator.scenario import load_scenario
+
+PERIODS = 400
+
+
+def _run(channel: str, attack=None, periods: int = PERIODS):
+    """Run *periods* lockstep periods; ``attack(k, intruder, ecu)`` before the ECU answers period k."""
+    contract = load_contract()
+    scenario = load_scenario("short-noise", contract)
+    emu = LockstepVirtualBus(channel=channel, preserve_timestamps=True)
+    ecu_bus = LockstepVirtualBus(channel=channel, preserve_timestamps=True)
+    intruder = LockstepVirtualBus(channel=channel, preserve_timestamps=True)
+    ecu = InProcessEcu(EcuCore(load_preset("default"), contract, scenario.control_period),
+                       ecu_bus, contract)
+    node = PlantNode(scenario, contract)
+    records = []
+
+    def service():
+        if attack is not None:
+            attack(node.k, intruder, ecu)
+        intruder.drain()  # the intruder does not listen
+        ecu.service()
+
+    try:
+        run_lockstep(node, emu, ecu_service=service, on_period=records.append,
+                     timeout=0.5, should_stop=lambda: node.k >= periods)
+    finally:
+        for b in (emu, ecu_bus, intruder):
+            b.shutdown()
+    speed = np.array([r.truth.speed for r in records])
+    return node, ecu, speed
+
+
+@pytest.fixture(scope="module")
+def clean():
+    node, _, speed = _run("attack-clean")
+    assert not node.stats.corrupted and node.stats.held == 0
+    return speed
+
+
+def _random_frames(rng, arbitration_id: int, n: int, **kw) -> list[can.Message]:
+    return [can.Message(arbitration_id=arbitration_id, is_extended_id=False,
+                        data=bytes(rng.integers(0, 256, 8, dtype=np.uint8)), **kw)
+            for _ in range(n)]
+
+
+def test_foreign_drive_frames_do_not_close_periods_and_mark_the_run(clean):
+    """D08: 20 foreign frames on DriveFrame's identifier used to close 20 periods early."""
+    rng = np.random.default_rng(8)
+    foreign = _random_frames(rng, 0x091, 20)
+
+    def attack(k, intruder, _ecu):
+        if k == 100:
+            for m in foreign:
+                intruder.send(m)
+
+    node, _, speed = _run("attack-d08", attack)
+    s = node.stats
+    assert s.corrupted
+    assert sum(s.rejected.values()) + s.out_of_period == 20
+    assert s.held == 0 and s.received == 2 * PERIODS
+    # the plant ran on the ECU's own commands of each period: the clean trajectory
+    np.testing.assert_array_equal(speed, clean)
+
+
+def test_replayed_commands_are_out_of_period_and_do_not_desynchronise(clean):
+    """A genuine command pair replayed 157 periods later: refused, and the next genuine pair is taken."""
+    captured: list[can.Message] = []
+
+    def attack(k, intruder, ecu):
+        # the ECU's answer of period 50, captured on send, resent before period 207's
+        if k == 207:
+            for m in captured:
+                intruder.send(m)
+
+    contract = load_contract()
+    ids = {contract.frame_id("DriveCommand"), contract.frame_id("DriveFrame")}
+    original_send = LockstepVirtualBus.send
+
+    def spy(self, msg, timeout=None):
+        if (msg.arbitration_id in ids and len(captured) < 2 and spy.period == 50
+                and self.channel_id == "attack-replay"):
+            captured.append(msg)
+        return original_send(self, msg, timeout)
+
+    def attack_with_period(k, intruder, ecu):
+        spy.period = k
+        attack(k, intruder, ecu)
+
+    spy.period = -1
+    LockstepVirtualBus.send = spy
+    try:
+        node, ecu, speed = _run("attack-replay", attack_with_period)
+    finally:
+        LockstepVirtualBus.send = original_send
+    assert len(captured) == 2
+    s = node.stats
+    assert s.corrupted
+    assert s.held == 0, "the genuine pair after the replay must still be taken"
+    np.testing.assert_array_equal(speed, clean)
+
+
+def test_a_replay_one_counter_cycle_old_is_detected_the_period_after():
+    """A replay exactly 15 periods old has the expected counter; the genuine pair then is out of period."""
+    contract = load_contract()
+    ids = {contract.frame_id("DriveCommand"), contract.frame_id("DriveFrame")}
+    captured: list[can.Message] = []
+    original_send = LockstepVirtualBus.send
+    period = {"k": -1}
+
+    def spy(self, msg, timeout=None):
+        if msg.arbitration_id in ids and period["k"] == 60 and len(captured) < 2:
+            captured.append(msg)
+        return original_send(self, msg, timeout)
+
+    def attack(k, intruder, _ecu):
+        period["k"] = k
+        if k == 75:
+            for m in captured:
+                intruder.send(m)
+
+    LockstepVirtualBus.send = spy
+    try:
+        node, _, _ = _run("attack-replay15", attack, periods=120)
+    finally:
+        LockstepVirtualBus.send = original_send
+    assert len(captured) == 2
+    # the replay took period 75's place; the genuine pair then repeats its counter
+    assert node.stats.rejected == {"REPEATED": 2} and node.stats.corrupted
+
+
+def test_fd_extended_remote_and_error_frames_on_drive_ids_are_ignored_and_counted(clean):
+    def attack(k, intruder, _ecu):
+        if k == 120:
+            for arb in (0x090, 0x091):
+                intruder.send(can.Message(arbitration_id=arb, is_extended_id=False, is_fd=True,
+                                          data=bytes(8)))
+                intruder.send(can.Message(arbitration_id=arb, is_extended_id=True, data=bytes(8)))
+                intruder.send(can.Message(arbitration_id=arb, is_extended_id=False,
+                                          is_remote_frame=True, dlc=8))
+                intruder.send(can.Message(arbitration_id=arb, is_error_frame=True))
+            intruder.send(can.Message(arbitration_id=0x555, is_extended_id=False, data=bytes(8)))
+
+    node, ecu, speed = _run("attack-kinds", attack)
+    s = node.stats
+    assert s.ignored == {"fd": 2, "extended": 2, "remote": 2, "error": 2, "unknown_id": 1}
+    assert not s.corrupted
+    np.testing.assert_array_equal(speed, clean)
+    # the ECU saw them too and dropped every one, by class
+    assert ecu.core.rejects.fd_frame == 2
+
+
+def test_a_frame_on_an_identifier_only_the_plant_sends_marks_the_run():
+    """A second transmitter of EncoderFeedback (e.g. a replay of the plant's own frames)."""
+    contract = load_contract()
+
+    def attack(k, intruder, _ecu):
+        if k == 30:
+            intruder.send(can.Message(arbitration_id=contract.frame_id("EncoderFeedback"),
+                                      is_extended_id=False, data=bytes(8)))
+
+    node, _, _ = _run("attack-own-id", attack, periods=60)
+    assert node.stats.foreign_own_id == 1 and node.stats.corrupted
+
+
+def test_traffic_before_the_start_is_not_taken_for_the_ecu():
+    """D07: foreign frames already on the bus (a bad-CRC EcuStatus among them) do not start the run."""
+    from controller import node as ecu_node
+
+    contract = load_contract()
+    scenario = load_scenario("short-noise", contract)
+    channel = "attack-d07"
+    emu = LockstepVirtualBus(channel=channel, preserve_timestamps=True)
+    intruder = LockstepVirtualBus(channel=channel, preserve_timestamps=True)
+    rng = np.random.default_rng(7)
+    for m in (_random_frames(rng, contract.frame_id("EcuStatus"), 3)
+              + _random_frames(rng, 0x123, 2)):
+        intruder.send(m)
+    core = EcuCore(load_preset("default"), contract, scenario.control_period)
+    stop = ecu_node._Stop()
+    rows: list = []
+
+    def late_ecu():
+        # the ECU opens its bus end only now: frames sent before are lost to it
+        time.sleep(0.3)
+        bus = LockstepVirtualBus(channel=channel, preserve_timestamps=True)
+        try:
+            bus.send(core.hello(scenario.time_of(0)))
+            ecu_node.run_lockstep(core, bus, scenario.time_of(0), scenario.control_period,
+                                  stop, rows, None)
+        finally:
+            bus.shutdown()
+
+    thread = threading.Thread(target=late_ecu)
+    thread.start()
+    node = PlantNode(scenario, contract)
+    try:
+        run_lockstep(node, emu, timeout=10.0, startup_timeout=30.0,
+                     should_stop=lambda: node.k >= 50)
+    finally:
+        stop.flag = True
+        thread.join(timeout=30)
+        emu.shutdown()
+        intruder.shutdown()
+    assert node.k == 50 and node.stats.held == 0
+    assert node.stats.ignored.get("before_start") == 5
+    assert rows[0][0] == 0, "the ECU must have seen period 0"
+
+
+def _bench(tmp_path, *extra: str) -> int:
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    return bench.main(parser.parse_args(["--scenario", "short-noise", "--out", str(tmp_path),
+                                         "--rerun", "off", "--quiet", *extra]))
+
+
+def test_bench_with_foreign_drive_frames_is_invalid_with_exit_3(tmp_path, monkeypatch, capsys):
+    """The whole bench: the run goes to the end but is never reported completed."""
+    original = bench.InProcessEcu.service
+    rng = np.random.default_rng(80)
+    foreign = _random_frames(rng, 0x091, 20)
+
+    def service(self):
+        if len(self.signals) == 1000:
+            for m in foreign:
+                self.bus.send(m)  # arrives at the plant before the ECU's answer
+        original(self)
+
+    monkeypatch.setattr(bench.InProcessEcu, "service", service)
+    assert _bench(tmp_path) == bench.EXIT_CODES["invalid"] == 3
+    err = capsys.readouterr().err
+    assert "bench: invalid" in err
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["run"]["status"] == "invalid"
+    cmds = report["run"]["emulator_commands"]
+    assert cmds["corrupted"] is True
+    assert sum(cmds["rejected"].values()) + cmds["out_of_period"] == 20
+    assert "invalid" in (tmp_path / "report.md").read_text()
+
+
+def test_run_outcome_never_completes_a_corrupted_or_short_run():
+    assert bench.run_outcome(None, True, False, 10) == ("completed", 0)
+    assert bench.run_outcome(None, True, True, 10) == ("invalid", 3)
+    assert bench.run_outcome("timeout", False, True, 10) == ("incomplete", 1)
+    assert bench.run_outcome("died", False, False, 10, ecu_exited=True) == ("incomplete", 4)
+    assert bench.run_outcome("timeout", False, False, 0) == ("incomplete", 5)
