@@ -97,7 +97,7 @@ def run_lockstep(core, bus, t0: float, Ts: float, stop, rows: list, max_periods:
         if msg is None:
             continue
         if msg.arbitration_id != SIMSYNC_ID or msg.is_extended_id:
-            pending.append(msg)
+            _collect(core, pending, msg)
             continue
         if len(msg.data) < 4:
             continue  # a malformed marker cannot close a period
@@ -107,6 +107,21 @@ def run_lockstep(core, bus, t0: float, Ts: float, stop, rows: list, max_periods:
         n += 1
         if max_periods is not None and n >= max_periods:
             return
+
+
+def _collect(core, pending: list, msg) -> None:
+    """Keep *msg* for the next step; at most MAX_FRAMES_PER_PERIOD, the oldest dropped and counted.
+
+    The core would drop them too (it checks the newest MAX_FRAMES_PER_PERIOD
+    of a step); dropping here bounds the memory a flood (or a lost SimSync)
+    can take between two steps.
+    """
+    from controller.core import MAX_FRAMES_PER_PERIOD
+
+    pending.append(msg)
+    if len(pending) > MAX_FRAMES_PER_PERIOD:
+        del pending[0]
+        core.rejects.overflow += 1
 
 
 def _step(core, bus, t: float, k: int, frames: list, rows: list) -> None:
@@ -130,7 +145,7 @@ def run_realtime(core, bus, t0: float, Ts: float, stop, rows: list, max_periods:
         if msg is not None:
             if msg.arbitration_id == SIMSYNC_ID:
                 continue
-            pending.append(msg)
+            _collect(core, pending, msg)
             if msg.arbitration_id != trigger_id:
                 continue
         now = time.monotonic()
@@ -218,6 +233,7 @@ def main(args) -> int:
             rerun.close()
     r = core.rejects
     print(f"drive-ecu: {len(rows)} periods, state {core.state.name}, fault {core.fault_code.name}, "
-          f"dropped frames {r.e2e_errors} (+{r.unknown_id} unknown ids)"
+          f"dropped frames {r.e2e_errors} (+{r.unknown_id} unknown ids, {r.overflow} over the "
+          f"per-period limit), plausibility {vars(core.plausibility)}"
           + (f", {overruns} overruns" if args.mode == "realtime" else ""), file=sys.stderr)
     return 0

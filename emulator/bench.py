@@ -480,6 +480,7 @@ def main(args: argparse.Namespace) -> int:
         "real_time_factor": sim / wall if wall > 0 else None,
         "frames_logged": frame_log.count,
         "e2e_errors": _rejects(core),
+        "ecu_plausibility": None if core is None else dict(vars(core.plausibility)),
         "ecu_process_status": None if ecu_proc is None else ecu_proc.returncode,
         "emulator_commands": node.stats.as_dict(),
         "bus_load": {label: bus_load(contract, rate, scenario.control_period).drive_load
@@ -573,7 +574,7 @@ def _rejects(core) -> dict[str, int] | None:
     r = core.rejects
     return {name: getattr(r, name) for name in
             ("wrong_crc", "repeated", "wrong_sequence", "wrong_length", "unknown_id",
-             "out_of_range", "decode_error")}
+             "out_of_range", "decode_error", "fd_frame", "overflow")}
 
 
 def _limit_counts(cols: dict[str, np.ndarray]) -> dict[str, Any]:

@@ -48,6 +48,12 @@ from emulator.scenario import Scenario
 
 #: BenchSetpoint cycle, in control periods (GenMsgCycleTime 10 ms at Ts = 1 ms)
 SETPOINT_EVERY = 10
+#: Frames the plant classifies a period. The ECU's answer is at most 5 frames;
+#: beyond this, frames that are not on a command identifier are counted as
+#: ``ignored["overflow"]`` without a look at them, so a flood costs one
+#: counter a frame. Command-identifier frames are still checked: the period's
+#: DriveFrame must be found among them.
+MAX_FRAMES_PER_PERIOD = 64
 
 _CONTROLLER_MODES = {"FTC": 0, "FORCE_K1": 1, "FORCE_K2": 2}
 
@@ -89,7 +95,8 @@ class CommandStats:
     ignored : dict
         Frames ignored, by class: ``fd`` (CAN FD), ``extended``, ``remote``,
         ``error``, ``unknown_id`` (not a drive message), ``before_start``
-        (anything before the ECU's checked start-up frame).
+        (anything before the ECU's checked start-up frame), ``overflow``
+        (beyond :data:`MAX_FRAMES_PER_PERIOD` in a period, not classified).
     """
 
     received: int = 0
@@ -153,6 +160,7 @@ class PlantNode:
         self._startup_rx_id = contract.frame_id("EcuStatus")
         # lockstep: each command message's alive counter at period 0
         self._counter_base: dict[str, int] = {}
+        self._seen = 0  # frames taken this period
         self.k = 0
         self.n_periods = scenario.period_count
         self.command = CurrentCommand(enable=False)
@@ -208,6 +216,10 @@ class PlantNode:
         and one DriveFrame a period.
         """
         stats = self.stats
+        self._seen += 1
+        if self._seen > MAX_FRAMES_PER_PERIOD and msg.arbitration_id not in self._ids:
+            stats.ignore("overflow")
+            return False
         kind = _frame_kind(msg)
         if kind is not None:
             stats.ignore(kind)  # CAN FD, extended, remote, error: never a drive frame
@@ -274,6 +286,7 @@ class PlantNode:
                 c.omega_frame, c.enable,
             )
         self._cmd = self._frame = None
+        self._seen = 0
         truth = self.plant.advance(self.command)
         self.k += 1
         return truth

@@ -496,6 +496,7 @@ def compute_kpis(
             "status": meta.get("status"),
             "error": meta.get("error"),
             "emulator_commands": meta.get("emulator_commands"),
+            "ecu_plausibility": meta.get("ecu_plausibility"),
             "periods": int(len(t)),
             # None for a run that ended before period 0 (its report says why)
             "t_start_s": float(t[0]) if len(t) else None,
@@ -541,6 +542,13 @@ def _fmt(x: Any, unit: str = "", digits: int = 3) -> str:
     return f"{x}{(' ' + unit) if unit else ''}"
 
 
+def _foreign_counts(cmds: Mapping[str, Any] | None) -> str:
+    if not cmds or "out_of_period" not in cmds:
+        return "-"
+    rejected = sum(dict(cmds.get("rejected") or {}).values())
+    return f"{rejected} / {cmds['out_of_period']} / {cmds.get('foreign_own_id', 0)}"
+
+
 def _summary_rows(k: Mapping[str, Any]) -> list[tuple[str, str]]:
     det, sw, tim = k["detection"], k["switch"], k["timing"]
     rows = [
@@ -548,6 +556,8 @@ def _summary_rows(k: Mapping[str, Any]) -> list[tuple[str, str]]:
         ("bus / mode", f"{k['run']['bus'] or '-'} / {k['run']['mode'] or '-'}"),
         ("run", (k["run"].get("status") or "-")
          + (f": {k['run']['error']}" if k["run"].get("error") else "")),
+        ("plant: frames not the ECU's (rejected / out of period / on its own ids)",
+         _foreign_counts(k["run"].get("emulator_commands"))),
         ("first fault start", _fmt(det["first_fault_start_s"], "s")),
         ("speed-fault onset", _fmt(det["speed_fault_start_s"], "s")),
         ("alarms (rising edges)", _fmt(len(det["alarm_times_s"]) if det["alarm_times_s"] is not None else None)),

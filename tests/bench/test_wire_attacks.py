@@ -271,3 +271,25 @@ def test_run_outcome_never_completes_a_corrupted_or_short_run():
     assert bench.run_outcome("timeout", False, True, 10) == ("incomplete", 1)
     assert bench.run_outcome("died", False, False, 10, ecu_exited=True) == ("incomplete", 4)
     assert bench.run_outcome("timeout", False, False, 0) == ("incomplete", 5)
+
+
+def test_a_flood_in_a_period_is_counted_and_the_run_goes_on(clean):
+    """2000 junk frames on a foreign identifier in one period: plant and ECU count, nothing else."""
+    from controller.core import MAX_FRAMES_PER_PERIOD
+    from emulator.node import MAX_FRAMES_PER_PERIOD as PLANT_MAX
+
+    def attack(k, intruder, _ecu):
+        if k == 150:
+            for i in range(2000):
+                intruder.send(can.Message(arbitration_id=0x3FF, is_extended_id=False,
+                                          data=i.to_bytes(8, "little")))
+
+    node, ecu, speed = _run("attack-flood", attack)
+    assert not node.stats.corrupted
+    # the plant classified PLANT_MAX frames of that period and counted the rest (the
+    # ECU's status frames behind the flood among them; its commands were still taken)
+    assert node.stats.ignored["unknown_id"] == PLANT_MAX
+    assert 2000 - PLANT_MAX <= node.stats.ignored["overflow"] <= 2000 - PLANT_MAX + 3
+    r = ecu.core.rejects
+    assert r.unknown_id <= MAX_FRAMES_PER_PERIOD and r.unknown_id + r.overflow == 2000
+    np.testing.assert_array_equal(speed, clean)
