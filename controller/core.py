@@ -73,6 +73,9 @@ DIAGNOSTICS_EVERY = 100
 #: dropped unchecked and counted (RejectCounts.overflow), so that a flood costs
 #: a bounded time per period (benchmarks/bench_ecu_core.py: 1000 junk frames).
 MAX_FRAMES_PER_PERIOD = 16
+#: BenchSetpoint frames in a row (10 ms apart) that must carry ResetSafeState
+#: before the request counts (docs/safety.md)
+RESET_CONFIRM_FRAMES = 3
 #: Position counts of quantisation allowed in the encoder plausibility checks:
 #: each of the two counts compared is quantised to one count.
 _POSITION_QUANTUM_COUNTS = 2.0
@@ -327,7 +330,9 @@ class EcuCore:
         self.enable = d.enable
         self.mode = ControllerMode[d.controller_mode]
         self.fdi_enable = d.fdi_enable
-        self._reset_bit = False
+        # consecutive BenchSetpoint frames with ResetSafeState set; -1 once a
+        # request has been taken (until a frame without the bit)
+        self._reset_run = 0
 
         self.speed_meas = 0.0
         self.position = 0.0
@@ -446,16 +451,27 @@ class EcuCore:
 
     def _apply_setpoint(self, speed_ref: float, flux_ref: float, enable: float, mode: float,
                         fdi_enable: float, reset: float) -> bool:
-        """Take a checked BenchSetpoint; True on a rising edge of its reset bit."""
+        """Take a checked BenchSetpoint; True when a reset request is confirmed."""
         self.speed_ref = speed_ref
         self.flux_ref = flux_ref
         self.enable = enable >= 0.5
         self.mode = ControllerMode(int(mode))
         self.fdi_enable = fdi_enable >= 0.5
-        bit = reset >= 0.5
-        edge = bit and not self._reset_bit
-        self._reset_bit = bit
-        return edge
+        # The reset is a request that must be repeated: the bit set in
+        # RESET_CONFIRM_FRAMES consecutive checked BenchSetpoint frames after
+        # a frame without it (one corrupted frame, BenchSetpoint having no E2E
+        # protection, can never release the safe state). The supervisor then
+        # honours it only when the cause is gone.
+        if reset < 0.5:
+            self._reset_run = 0
+            return False
+        if self._reset_run < 0:
+            return False  # this request was already counted: the bit must drop first
+        self._reset_run += 1
+        if self._reset_run >= RESET_CONFIRM_FRAMES:
+            self._reset_run = -1
+            return True
+        return False
 
     def _reject(self, status) -> None:
         attr = self._count_attr.get(status)

@@ -5,8 +5,10 @@ received once; MAGNETISING while ``t < 0`` (the flux is built up with speed
 reference 0); RUN; DISABLED while the bench's enable is off; SAFE_STATE after
 a fault. In the safe state the torque reference is ramped to zero at
 ``torque_ramp_rate`` and then the power stage is disabled (pulses off), so the
-machine coasts without torque; the state is left only on a rising edge of
-BenchSetpoint_ResetSafeState. Faults (DBC value table FaultCode):
+machine coasts without torque; the state is left only on a confirmed reset
+request (BenchSetpoint_ResetSafeState set in several consecutive frames, see
+``controller.core.RESET_CONFIRM_FRAMES``) that arrives when the cause is gone:
+both feedbacks fresh, speed and currents within their trips. Faults (DBC value table FaultCode):
 
 * ENCODER_TIMEOUT / CURRENT_TIMEOUT: no usable EncoderFeedback / PhaseCurrents
   frame for ``feedback_timeout_periods`` consecutive periods (missing and
@@ -95,7 +97,7 @@ class SafetyInputs(NamedTuple):
     i_phase_max : float
         Largest |phase current| of the latest usable frame (A).
     reset_edge : bool
-        Rising edge of BenchSetpoint_ResetSafeState this period.
+        A confirmed reset request this period (the core's repeated-bit rule).
     """
 
     t: float
@@ -119,7 +121,7 @@ class SafetySupervisor:
     """
 
     __slots__ = ("spec", "state", "fault", "encoder", "currents", "_ramp_step", "ramp_torque",
-                 "ramp_done", "entered_safe")
+                 "ramp_done", "entered_safe", "refused_resets")
 
     def __init__(self, spec: SafetySpec, Ts: float) -> None:
         self.spec = spec
@@ -132,6 +134,8 @@ class SafetySupervisor:
         self.ramp_done = False
         #: True in the period the safe state was entered (the core latches the torque then).
         self.entered_safe = False
+        #: reset requests refused because the cause was still there
+        self.refused_resets = 0
 
     def step(self, inp: SafetyInputs) -> EcuState:
         """Advance the state machine one period and return the new state."""
@@ -152,7 +156,14 @@ class SafetySupervisor:
         if state is _SAFE_STATE:
             if not reset_edge:
                 return state
-            # Reset: re-check from scratch; a fault still present trips again below.
+            spec = self.spec
+            if (encoder.missing or currents.missing or abs(speed_meas) > spec.speed_max
+                    or i_phase_max > spec.current_trip):
+                # the cause is not gone (or the feedback is not fresh): refused,
+                # and a new request (the bit dropped and set again) is needed
+                self.refused_resets += 1
+                return state
+            # Reset: re-check from scratch.
             self.fault = FaultCode.NONE
             self.state = state = EcuState.INIT
         if state is _INIT:

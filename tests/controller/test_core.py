@@ -171,9 +171,40 @@ def test_feedback_timeout_enters_safe_state_within_n_periods(rig, missing, code)
     assert res[-1].signals.switch_reason == SwitchReason.SAFE_STATE
     status = next(m for r in res for m in r.frames if wc.name_of(m.arbitration_id) == "EcuStatus")
     assert wc.decode(status)["FaultCode"] == code
-    t = 420 * TS
-    s = core.step(t, [feeder.encoder(t), feeder.currents(t), feeder.setpoints(t, ResetSafeState=1)]).signals
+    # the reset is a repeated request: RESET_CONFIRM_FRAMES BenchSetpoints with the bit
+    from controller.core import RESET_CONFIRM_FRAMES
+
+    for i in range(RESET_CONFIRM_FRAMES):
+        assert core.state is EcuState.SAFE_STATE
+        t = (420 + 10 * i) * TS
+        s = core.step(t, [feeder.encoder(t), feeder.currents(t),
+                          feeder.setpoints(t, ResetSafeState=1)]).signals
     assert s.state == EcuState.RUN and s.fault_code == FaultCode.NONE
+
+
+def test_one_corrupted_setpoint_frame_never_releases_the_safe_state(rig):
+    """D09: BenchSetpoint has no E2E protection; one frame with the reset bit is not a reset."""
+    from controller.core import RESET_CONFIRM_FRAMES
+
+    wc, core, feeder = rig
+    _run(core, feeder, 0, 20)
+    _run(core, feeder, 20, N_TIMEOUT, encoder=False)
+    assert core.state is EcuState.SAFE_STATE
+    _run(core, feeder, 20 + N_TIMEOUT, 20)  # the cause is gone
+    for k in range(40 + N_TIMEOUT, 240, 10):
+        # every other setpoint frame has the bit flipped: never RESET_CONFIRM_FRAMES in a row
+        bit = (k // 10) % 2
+        core.step(k * TS, [feeder.encoder(k * TS), feeder.currents(k * TS),
+                           feeder.setpoints(k * TS, ResetSafeState=bit)])
+    assert core.state is EcuState.SAFE_STATE
+    # a confirmed request while the encoder is still missing is refused
+    for i in range(RESET_CONFIRM_FRAMES):
+        k = 300 + 10 * i
+        core.step(k * TS, [feeder.currents(k * TS), feeder.setpoints(k * TS, ResetSafeState=1)])
+    assert core.state is EcuState.SAFE_STATE and core.safety.refused_resets == 1
+    # after a refusal nothing happens by itself: a new request is needed
+    _run(core, feeder, 330, 20)
+    assert core.state is EcuState.SAFE_STATE
 
 
 def test_held_value_used_while_missing(rig):
