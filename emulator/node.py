@@ -10,9 +10,11 @@ own; ``drive-emulator bench`` (emulator/bench.py) adds the ECU and the outputs.
 Lockstep protocol over a bus (docs/architecture.md): the emulator sends
 EncoderFeedback, PhaseCurrents, every 10th period BenchSetpoint, then SimSync(k);
 the ECU steps on SimSync and answers with its status frames and, last,
-DriveCommand and DriveFrame of period k; the emulator integrates once both
-command frames of the period are in (or, if one failed its checks, with the
-last good command held). Before period 0 the emulator waits for the ECU's
+DriveCommand and DriveFrame of period k; the emulator integrates once the
+period's checked DriveFrame is in (with the last good command held if the
+DriveCommand failed its checks; a DriveFrame that fails them does not close
+the period, so the plant waits on and, if no good one comes, times out).
+Before period 0 the emulator waits for the ECU's
 first frame (it sends EcuStatus when it starts), so that no frame is sent to
 an ECU that is not listening yet.
 
