@@ -18,9 +18,15 @@ when Rerun saves to a file, ``verdicts.json`` with the scenario's
 Whatever happens (the child exits, a node times out, Ctrl-C) the bench
 writes what it has and says what happened. Exit status (:data:`EXIT_CODES`):
 0 when the run completed and every requirement passed, 1 when it stopped
-early or a requirement failed, 2 for bad input (refused before the run), 3
-when the run was invalid (foreign frames on the drive's identifiers), 4 when
-the ECU died during the run, 5 when the run ended before period 0.
+early (the ECU stopped answering, the plant state stopped being finite,
+SIGTERM) or a requirement failed, 2 for bad input (refused before the run
+starts, one line on stderr: scenario, preset, bus, ``--out``, ``--rerun``,
+``--record``), 3 when the run was invalid (foreign frames on the drive's
+identifiers), 4 when the ECU died during the run, 5 when the run ended before
+period 0, 6 when the run completed but an output was lost (the Rerun sink
+failed when it was closed; the report says which), 130 on Ctrl-C. Whenever
+the run started, the report, its plots and the KPI table are written from
+what the run got to, marked incomplete with the cause.
 """
 
 from __future__ import annotations
@@ -56,16 +62,19 @@ SETTLE_RERUN_EVERY = 1000  # periods per Rerun batch and progress line (1 s at 1
 #: report's ``run.status`` is ``completed``, ``invalid`` or ``incomplete``
 EXIT_CODES = {
     "completed": 0,
-    "incomplete": 1,     # stopped early: the plant timed out waiting, SIGTERM, Ctrl-C
+    "incomplete": 1,     # stopped early: the plant timed out waiting, the plant diverged, SIGTERM
     "requirement_failed": 1,  # completed, but a scenario [[expect]] requirement failed
+    "bad_input": 2,      # refused before the run, one line on stderr
     "invalid": 3,        # ran to the end, but someone else was on the drive's identifiers
     "ecu_exited": 4,     # incomplete: the ECU process exited (or was killed) during the run
     "no_period": 5,      # incomplete: the run ended before period 0 completed
+    "output_lost": 6,    # completed, but an output could not be written (the Rerun sink)
+    "interrupted": 130,  # incomplete: Ctrl-C
 }
 
 
 def run_outcome(error: str | None, done: bool, corrupted: bool, periods: int,
-                ecu_exited: bool = False) -> tuple[str, int]:
+                ecu_exited: bool = False, interrupted: bool = False) -> tuple[str, int]:
     """The run's status and the bench's exit status.
 
     ``completed`` (0) only when the run went to the end on a clean bus.
@@ -84,6 +93,8 @@ def run_outcome(error: str | None, done: bool, corrupted: bool, periods: int,
         Periods simulated.
     ecu_exited : bool
         The ECU child process exited before the bench stopped it.
+    interrupted : bool
+        Ctrl-C stopped the run.
 
     Returns
     -------
@@ -94,6 +105,8 @@ def run_outcome(error: str | None, done: bool, corrupted: bool, periods: int,
     """
     if error is None and done:
         return ("invalid", EXIT_CODES["invalid"]) if corrupted else ("completed", 0)
+    if interrupted:
+        return "incomplete", EXIT_CODES["interrupted"]
     if periods == 0:
         return "incomplete", EXIT_CODES["no_period"]
     if ecu_exited:
@@ -224,6 +237,7 @@ class RunState:
     truth: list[tuple] = field(default_factory=list)
     status: str = "running"
     error: str | None = None
+    interrupted: bool = False
 
 
 class FrameLog:
@@ -323,6 +337,10 @@ def main(args: argparse.Namespace) -> int:
 
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{stamp}"
+    problem = _check_outputs(out, args.record) or _check_rerun_sink(args.rerun, out)
+    if problem:
+        print(f"drive-emulator bench: {problem}", file=err)
+        return EXIT_CODES["bad_input"]
     out.mkdir(parents=True, exist_ok=True)
     print(f"bench: scenario {scenario.name}, preset {args.preset}, {args.mode}", file=err)
     print(f"bench: bus {choice.spec}: {choice.why}", file=err)
@@ -430,6 +448,7 @@ def main(args: argparse.Namespace) -> int:
         ecu_exited = True
     except KeyboardInterrupt:
         state.error = "interrupted (Ctrl-C)"
+        state.interrupted = True
     finally:
         signal.signal(signal.SIGTERM, previous_sigterm)
         frame_log.close()
@@ -447,7 +466,7 @@ def main(args: argparse.Namespace) -> int:
                 b.shutdown()
     wall = time.perf_counter() - clock[0]
     state.status, exit_code = run_outcome(state.error, node.done, node.stats.corrupted,
-                                          len(truth_rows), ecu_exited)
+                                          len(truth_rows), ecu_exited, state.interrupted)
 
     # --- outputs: whatever the run got to ---------------------------------
     if ecu is not None:
@@ -467,7 +486,18 @@ def main(args: argparse.Namespace) -> int:
     if rerun.enabled and len(truth_rows) % SETTLE_RERUN_EVERY:
         tail = len(truth_rows) % SETTLE_RERUN_EVERY
         _rerun_block(rerun, ecu_rerun, truth_rows[-tail:], ecu.signals[-tail:] if ecu else None)
-    rerun.close()
+    try:
+        rerun.close()
+    except Exception as exc:  # rerun raises RuntimeError for a sink gone away; any: keep the report
+        output_error = f"the Rerun sink {args.rerun} failed: {type(exc).__name__}: {exc}"
+        print(f"bench: {output_error}", file=err)
+    else:
+        output_error = None
+    if output_error is not None:
+        state.status = "incomplete"
+        state.error = output_error if state.error is None else f"{state.error}; {output_error}"
+        if exit_code == 0:
+            exit_code = EXIT_CODES["output_lost"]
     if ecu_proc is not None and sink.startswith("save:"):
         _merge_recordings(out, err)
 

@@ -27,6 +27,10 @@ a person, everything else in SI units.
 from __future__ import annotations
 
 import math
+import os
+import shutil
+import socket
+import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +46,12 @@ EVENTS_ENTITY = "events"
 
 #: trace columns that are timelines, not series
 INDEX_COLUMNS = frozenset({"t", "period"})
+
+#: where ``connect`` and ``spawn`` stream when no URL is given (rerun's own default)
+DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
+
+#: seconds to wait for a viewer's TCP port to accept a connection
+VIEWER_PROBE_TIMEOUT = 2.0
 
 #: rad/s -> rpm
 RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
@@ -160,6 +170,83 @@ def parse_sink(sink: str) -> Sink:
     if s.startswith("connect=") and len(s) > 8:
         return Sink("connect", s[8:])
     raise ValueError(f"bad rerun sink {sink!r}: use off, save:PATH, spawn, connect or connect=URL")
+
+
+def _host_port(url: str) -> tuple[str, int] | None:
+    """``(host, port)`` of a viewer URL (``rerun+http://HOST:PORT/proxy``), None if unreadable."""
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(url.removeprefix("rerun+"))
+        port = parts.port
+    except ValueError:
+        return None
+    if not parts.hostname:
+        return None
+    return parts.hostname, port if port is not None else 9876
+
+
+def viewer_listening(url: str) -> bool:
+    """True when something accepts a TCP connection at the host and port of *url*."""
+    where = _host_port(url)
+    if where is None:
+        return False
+    try:
+        with socket.create_connection(where, timeout=VIEWER_PROBE_TIMEOUT):
+            return True
+    except OSError:
+        return False
+
+
+def file_in_the_way(path: Path) -> Path | None:
+    """The first existing non-directory among the parents of *path*, if any."""
+    for parent in reversed(path.parents):
+        if parent.exists() and not parent.is_dir():
+            return parent
+    return None
+
+
+def sink_problem(sink: Sink) -> str | None:
+    """Why *sink* cannot work on this machine now, in one line; None when it can.
+
+    Checked before a run starts, so that a viewer that is not there does not
+    cost the run's outputs at the end: rerun itself reports an unreachable
+    viewer only when the recording is flushed (after a 10 s wait).
+
+    * ``save``: the file's folder can be made (no file where a folder must be)
+      and the file is not a folder.
+    * ``connect``: a viewer accepts connections at the URL.
+    * ``spawn``: a viewer is already listening on rerun's default port, or the
+      ``rerun`` executable is on PATH and (Linux) there is a display for it.
+    """
+    if sink.kind == "save":
+        target = Path(sink.target)
+        blocker = file_in_the_way(target)
+        if blocker is not None:
+            return f"cannot save the recording to {target}: {blocker} is a file, not a folder"
+        if target.is_dir():
+            return f"cannot save the recording to {target}: it is a folder"
+        return None
+    if sink.kind == "connect":
+        url = sink.target or DEFAULT_VIEWER_URL
+        if _host_port(url) is None:
+            return f"--rerun connect={url}: not a viewer URL (rerun+http://HOST:PORT/proxy)"
+        if not viewer_listening(url):
+            return (f"no Rerun viewer listening at {url}: start one (`rerun`), or record to a "
+                    "file with --rerun save and open it later")
+        return None
+    if sink.kind == "spawn":
+        if viewer_listening(DEFAULT_VIEWER_URL):
+            return None  # rerun streams to the viewer already running
+        if shutil.which("rerun") is None:
+            return ("--rerun spawn: no `rerun` viewer executable on PATH (it comes with "
+                    "rerun-sdk: activate the environment, or use --rerun save)")
+        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                     or os.environ.get("WAYLAND_DISPLAY")):
+            return ("--rerun spawn: no display (neither DISPLAY nor WAYLAND_DISPLAY is set) for "
+                    "a viewer; use --rerun save and open run.rrd where there is one")
+        return None
+    return None
 
 
 def open_recording(sink: Sink, recording_id: str | None, node: str, blueprint: Any) -> Any:

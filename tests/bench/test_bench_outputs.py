@@ -1,0 +1,79 @@
+"""No output is lost: a missing viewer is refused before the run, a sink that fails
+after the run still leaves the report, and Ctrl-C or a diverging plant stop the run
+with the report of what is there."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import sys
+
+import pytest
+
+from emulator import bench, rerun_log
+
+
+def run(tmp_path, *extra: str, rerun: str = "off") -> int:
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    return bench.main(parser.parse_args(["--scenario", "short-noise", "--out", str(tmp_path),
+                                         "--rerun", rerun, "--quiet", *extra]))
+
+
+def _closed_loopback_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_connect_without_a_viewer_is_refused_before_the_run(tmp_path, capsys):
+    url = f"rerun+http://127.0.0.1:{_closed_loopback_port()}/proxy"
+    assert run(tmp_path / "out", rerun=f"connect={url}") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and url in err[0] and "no Rerun viewer" in err[0]
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the display check is Linux's")
+def test_spawn_without_display_or_viewer_is_refused_before_the_run(tmp_path, capsys,
+                                                                  monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(rerun_log, "viewer_listening", lambda url: False)
+    assert run(tmp_path / "out", rerun="spawn") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "spawn" in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("sink", ["bogus", "save:", "connect="])
+def test_bad_rerun_sink_is_one_line(tmp_path, capsys, sink):
+    assert run(tmp_path / "out", rerun=sink) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--rerun" in err[0]
+
+
+def test_save_under_a_file_is_refused(tmp_path, capsys):
+    (tmp_path / "f").write_text("x")
+    assert run(tmp_path / "out", rerun=f"save:{tmp_path / 'f' / 'x.rrd'}") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is a file" in err[0]
+
+
+def test_a_sink_failing_at_close_still_leaves_the_report(tmp_path, capsys, monkeypatch):
+    def close(self):
+        raise RuntimeError("gRPC has been unable to connect for 9s")
+
+    monkeypatch.setattr(rerun_log.TraceLogger, "close", close)
+    monkeypatch.setattr(bench, "_check_rerun_sink", lambda sink, out: None)
+    code = run(tmp_path, rerun="save")
+    assert code == bench.EXIT_CODES["output_lost"]
+    out = capsys.readouterr()
+    assert "gRPC has been unable to connect" in out.err
+    assert "speed" in out.out.lower()  # the KPI table is printed
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["run"]["status"] == "incomplete"
+    assert "gRPC has been unable to connect" in report["run"]["error"]
+    assert (tmp_path / "report.md").is_file()
+    assert list(tmp_path.glob("*.png"))
