@@ -317,7 +317,8 @@ def main(args: argparse.Namespace) -> int:
     from dbc import BusSpecError, load_contract
     from dbc.busload import bus_load
     from controller.preset import PresetError, load_preset
-    from emulator.node import LockstepTimeout, PlantNode, run_lockstep, run_realtime, truth_row
+    from emulator.node import (LockstepTimeout, PlantNode, PlantNotFinite, run_lockstep,
+                               run_realtime, truth_row)
     from emulator.report import kpi_table, write_report
     from emulator.scenario import ScenarioError, load_scenario
 
@@ -441,7 +442,7 @@ def main(args: argparse.Namespace) -> int:
                              should_stop=should_stop, startup_timeout=args.startup_timeout)
         if state.error is None and stopping["flag"]:
             state.error = "stopped by SIGTERM"
-    except LockstepTimeout as exc:
+    except (LockstepTimeout, PlantNotFinite) as exc:
         state.error = str(exc)
     except EcuFailure as exc:
         state.error = str(exc)

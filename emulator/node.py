@@ -68,6 +68,10 @@ class EcuStartupTimeout(LockstepTimeout):
     """The ECU did not send its start-up frame within the start-up wait."""
 
 
+class PlantNotFinite(ArithmeticError):
+    """The plant's state stopped being finite (parameters or loads outside the model's range)."""
+
+
 @dataclass
 class CommandStats:
     """What the plant node saw of the ECU's command frames.
@@ -290,6 +294,14 @@ class PlantNode:
         self._cmd = self._frame = None
         self._seen = 0
         truth = self.plant.advance(self.command)
+        # one sum, so that the check costs one call a period: NaN or inf in any
+        # term makes it non-finite (inf - inf is NaN)
+        if not math.isfinite(truth.speed + truth.theta_mech + truth.torque + truth.flux
+                             + truth.isd + truth.isq):
+            raise PlantNotFinite(
+                f"plant state not finite at t = {truth.t:.4f} s (period {self.k}): speed "
+                f"{truth.speed:.4g} rad/s, torque {truth.torque:.4g} N·m, flux {truth.flux:.4g} "
+                "Wb; the scenario drives the model outside its range (motor parameters, load)")
         self.k += 1
         return truth
 

@@ -77,3 +77,50 @@ def test_a_sink_failing_at_close_still_leaves_the_report(tmp_path, capsys, monke
     assert "gRPC has been unable to connect" in report["run"]["error"]
     assert (tmp_path / "report.md").is_file()
     assert list(tmp_path.glob("*.png"))
+
+
+@pytest.mark.parametrize("edit", [("j = 0.01 ", "j = 1e-300 #"),
+                                  ("torque = 32.93 ", "torque = 32.93e6 #")])
+def test_a_plant_driven_to_nan_stops_the_run_with_a_report(tmp_path, capsys, edit):
+    from emulator.scenario import SCENARIO_DIR
+
+    text = (SCENARIO_DIR / "short-noise.toml").read_text()
+    assert edit[0] in text
+    scenario = tmp_path / "diverging.toml"
+    scenario.write_text(text.replace(edit[0], edit[1], 1))
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    code = bench.main(parser.parse_args(["--scenario", str(scenario), "--out", str(tmp_path / "o"),
+                                         "--rerun", "off", "--quiet"]))
+    assert code == bench.EXIT_STOPPED_EARLY
+    err = capsys.readouterr().err
+    assert "plant state not finite at t = " in err
+    report = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert report["run"]["status"] == "incomplete"
+    assert "plant state not finite" in report["run"]["error"]
+
+
+def test_ctrl_c_mid_run_exits_130_with_the_report(tmp_path, capsys, monkeypatch):
+    original = bench.InProcessEcu.service
+
+    def service(self):
+        if len(self.signals) == 500:
+            raise KeyboardInterrupt
+        original(self)
+
+    monkeypatch.setattr(bench.InProcessEcu, "service", service)
+    assert run(tmp_path) == bench.EXIT_INTERRUPTED
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["run"]["status"] == "incomplete"
+    assert "Ctrl-C" in report["run"]["error"]
+    assert (tmp_path / "report.md").is_file()
+
+
+def test_ctrl_c_at_start_up_exits_130(monkeypatch, capsys):
+    from emulator import cli, scenario
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(scenario, "load_scenario", interrupted)
+    assert cli.main(["bench", "--scenario", "short-noise", "--rerun", "off"]) == 130
