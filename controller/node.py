@@ -174,6 +174,27 @@ def write_trace(rows: list, path: Path) -> None:
     pq.write_table(pa.table(cols), path)
 
 
+def trace_path_problem(path: Path) -> str | None:
+    """Why the trace cannot be written to *path* at exit, in a few words; None when it can.
+
+    Checked at start, so that a run is not lost to a path found wrong at its end:
+    the folder is made now (as :func:`write_trace` would) and must be writable.
+    """
+    import os
+
+    if path.is_dir():
+        return "is a folder"
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        return "a part of the path is a file, not a folder"
+    except OSError as exc:
+        return f"cannot make its folder: {exc.strerror}"
+    if not os.access(path.parent, os.W_OK):
+        return "its folder is not writable"
+    return None
+
+
 def main(args) -> int:
     """Run the node until SIGINT/SIGTERM (or ``--max-periods``); 0 on a clean stop."""
     from controller.core import EcuCore
@@ -188,6 +209,10 @@ def main(args) -> int:
         return 2
     if not args.period > 0:
         print(f"drive-ecu: --period must be > 0, got {args.period}", file=sys.stderr)
+        return 2
+    problem = trace_path_problem(args.trace) if args.trace is not None else None
+    if problem:
+        print(f"drive-ecu: --trace {args.trace}: {problem}", file=sys.stderr)
         return 2
     contract = load_contract()
     if (contract.frame_id("SimSync"), contract.frame_id("PhaseCurrents")) != (SIMSYNC_ID,

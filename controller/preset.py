@@ -125,7 +125,6 @@ discretised with ``fdi.method``.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -623,8 +622,13 @@ def load_preset(name_or_path: str | Path) -> Preset:
         File missing, TOML syntax error, or schema violation.
     """
     path = resolve_preset_path(name_or_path)
+    from controller.toml_file import read_toml
+
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise PresetError(f"preset {path.name}: TOML syntax error: {exc}") from None
-    return parse_preset(data, source=path.name)
+        data = read_toml(path)
+    except ValueError as exc:
+        raise PresetError(f"preset {exc}") from None
+    try:
+        return parse_preset(data, source=path.name)
+    except RecursionError:
+        raise PresetError(f"preset {path.name}: values nested too deeply") from None

@@ -51,7 +51,6 @@ the latest ones seen.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -157,12 +156,12 @@ def load_mapping(path: str | Path) -> Mapping:
         Unreadable file, TOML error, unknown or missing key, bad number.
     """
     path = Path(path)
+    from controller.toml_file import read_toml
+
     try:
-        doc = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise MappingError(f"cannot read mapping {path}: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise MappingError(f"{path.name}: not valid TOML: {exc}") from None
+        doc = read_toml(path)
+    except ValueError as exc:
+        raise MappingError(f"mapping {exc}") from None
     unknown = set(doc) - {"dbc", "control_period", "description", "feedback", "setpoints"}
     if unknown:
         raise MappingError(f"{path.name}: unknown key(s) {', '.join(sorted(unknown))}")

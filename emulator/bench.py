@@ -342,6 +342,15 @@ def main(args: argparse.Namespace) -> int:
     if problem:
         print(f"drive-emulator bench: {problem}", file=err)
         return EXIT_CODES["bad_input"]
+    emu_bus = ecu_bus = None
+    if not choice.in_process:
+        from dbc.busspec import open_bus
+
+        try:  # opened now, so that missing hardware or drivers are refused before any output
+            emu_bus = open_bus(choice.spec)
+        except BusSpecError as exc:
+            print(f"drive-emulator bench: {exc}", file=err)
+            return EXIT_CODES["bad_input"]
     out.mkdir(parents=True, exist_ok=True)
     print(f"bench: scenario {scenario.name}, preset {args.preset}, {args.mode}", file=err)
     print(f"bench: bus {choice.spec}: {choice.why}", file=err)
@@ -408,7 +417,6 @@ def main(args: argparse.Namespace) -> int:
         return False
 
     previous_sigterm = signal.signal(signal.SIGTERM, lambda *_: stopping.update(flag=True))
-    emu_bus = ecu_bus = None
     try:
         if choice.in_process:
             from controller.core import EcuCore
@@ -422,9 +430,6 @@ def main(args: argparse.Namespace) -> int:
             run_lockstep(node, emu_bus, ecu_service=ecu.service, on_period=on_period,
                          on_frame=frame_log, timeout=args.timeout, should_stop=should_stop)
         else:
-            from dbc.busspec import open_bus
-
-            emu_bus = open_bus(choice.spec)
             cmd = [sys.executable, "-m", "controller", "run", "--bus", choice.spec,
                    "--preset", args.preset, "--mode", args.mode,
                    "--t0", repr(scenario.time_of(0)), "--period", repr(scenario.control_period),

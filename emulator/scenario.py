@@ -117,6 +117,13 @@ TIME_TOLERANCE = 1e-9
 E2E_SIGNALS = ("CRC", "Counter")
 
 
+#: longest run or pre-magnetisation a scenario may ask for, s: a day. Far beyond any
+#: bench run (the paper's tests last seconds), and it keeps every derived count
+#: (periods, inner steps, SimSync's uint32 period index at the smallest period
+#: the inner loop allows, 0.1 ms) finite and in range.
+MAX_DURATION = 86400.0
+
+
 class ScenarioError(ValueError):
     """A scenario file that cannot run; ``str()`` is one line naming file and key."""
 
@@ -538,7 +545,12 @@ def load_scenario(name_or_path: str | Path, contract: Any = None) -> Scenario:
         raise ScenarioError(f"{path.name}: not UTF-8 text ({exc.reason})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path.name}: TOML syntax: {exc}") from exc
-    return parse_scenario(data, source=path, contract=contract)
+    except RecursionError:  # tomllib parses arrays and inline tables recursively
+        raise ScenarioError(f"{path.name}: arrays or tables nested too deeply to read") from None
+    try:
+        return parse_scenario(data, source=path, contract=contract)
+    except RecursionError:
+        raise ScenarioError(f"{path.name}: values nested too deeply") from None
 
 
 def parse_scenario(data: Mapping[str, Any], source: Path, contract: Any = None) -> Scenario:
@@ -691,14 +703,16 @@ class _Parser:
         name = self.string(doc, "name", "", self.source.stem)
         description = self.string(doc, "description", "", "")
         self.duration = self.number(doc, "duration", "")
-        if self.duration <= 0.0:
-            raise self.error("duration", f"must be > 0 s, not {self.duration:g}")
+        if not 0.0 < self.duration <= MAX_DURATION:
+            raise self.error("duration", f"must be in (0, {MAX_DURATION:g}] s, "
+                                         f"not {self.duration:g}")
         control_period = self.number(doc, "control_period", "", 1e-3)
         if not 0.0 < control_period <= 0.1:
             raise self.error("control_period", f"must be in (0, 0.1] s, not {control_period:g}")
         self.premagnetisation = self.number(doc, "premagnetisation", "", 0.3)
-        if self.premagnetisation < 0.0:
-            raise self.error("premagnetisation", f"must be >= 0 s, not {self.premagnetisation:g}")
+        if not 0.0 <= self.premagnetisation <= MAX_DURATION:
+            raise self.error("premagnetisation", f"must be in [0, {MAX_DURATION:g}] s, "
+                                                 f"not {self.premagnetisation:g}")
         seed = self.integer(doc, "seed", "")
         if seed < 0:
             raise self.error("seed", f"must be >= 0, not {seed}")
