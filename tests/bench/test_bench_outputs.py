@@ -124,3 +124,49 @@ def test_ctrl_c_at_start_up_exits_130(monkeypatch, capsys):
 
     monkeypatch.setattr(scenario, "load_scenario", interrupted)
     assert cli.main(["bench", "--scenario", "short-noise", "--rerun", "off"]) == 130
+
+
+def test_a_bus_that_cannot_be_opened_is_refused_before_any_output(tmp_path, capsys,
+                                                                 monkeypatch):
+    from dbc import busspec
+    from dbc.errors import BusSpecError
+
+    def no_driver(spec):
+        raise BusSpecError(f"{spec}: cannot open: pcanbasic library not found.")
+
+    monkeypatch.setattr(busspec, "open_bus", no_driver)
+    assert run(tmp_path / "out", "--bus", "pcan:PCAN_USBBUS1,bitrate=1000000") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pcanbasic library not found" in err[0]
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("where", ["file", "file/sub"])
+def test_out_that_cannot_be_a_folder_is_refused(tmp_path, capsys, where):
+    (tmp_path / "file").write_text("x")
+    assert run(tmp_path / where) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is a file" in err[0]
+
+
+def test_record_to_mf4_without_asammdf_says_how_to_get_it(tmp_path, capsys, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "asammdf" else real(name, *a))
+    assert run(tmp_path / "out", "--record", str(tmp_path / "x.mf4")) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "asammdf" in err[0] and "pip install" in err[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_ecu_trace_under_a_file_is_refused_at_start(tmp_path, capsys):
+    from controller import cli
+
+    (tmp_path / "file").write_text("x")
+    code = cli.main(["run", "--bus", "virtual:trace-check", "--trace",
+                     str(tmp_path / "file" / "t.parquet"), "--max-periods", "1"])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--trace" in err[0]
