@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -204,6 +205,35 @@ def add_arguments(parser) -> None:
                              "drive-ecu design (controller/design/synthesis.py)")
 
 
+#: what a non-finite value of a margin means (a null's reason in the JSON output)
+_NON_FINITE_MEANING = {
+    "gain_margin_db": "no phase crossover: the gain can grow without bound",
+    "phase_margin_deg": "no gain crossover",
+    "disk_gain_db": "disk margin covers every gain",
+    "peak_lower": "no lower bound (not computed with --no-lower, or none found)",
+    "gap": "no lower bound to compare the upper bound with",
+}
+
+
+def _strict_json_values(value, path: str, not_finite: dict[str, str]):
+    """*value* with each NaN or infinity replaced by None, its path and reason put in *not_finite*."""
+    if isinstance(value, float) or isinstance(value, np.floating):
+        if math.isfinite(value):
+            return float(value)
+        key = path.rsplit(".", 1)[-1]
+        not_finite[path] = f"{float(value)}" + (f": {_NON_FINITE_MEANING[key]}"
+                                                if key in _NON_FINITE_MEANING else "")
+        return None
+    if isinstance(value, dict):
+        return {k: _strict_json_values(v, f"{path}.{k}" if path else str(k), not_finite)
+                for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict_json_values(v, f"{path}[{i}]", not_finite) for i, v in enumerate(value)]
+    if isinstance(value, np.ndarray):
+        return _strict_json_values(value.tolist(), path, not_finite)
+    return value
+
+
 def _fmt(x, spec=".3g"):
     return "inf" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
 
@@ -225,7 +255,7 @@ def main(args) -> int:
         try:
             preset = load_preset(args.preset)
         except PresetError as exc:
-            print(f"drive-ecu analyze: {exc}")
+            print(f"drive-ecu analyze: {exc}", file=sys.stderr)
             return 2
         unc = SpeedPlantUncertainty(J=preset.motor.J, fv=preset.motor.fv)
         items = [("K1", _lti_from_spec(preset.K1)), ("K2", _lti_from_spec(preset.K2))]
@@ -251,8 +281,14 @@ def main(args) -> int:
             out.mkdir(parents=True, exist_ok=True)
             plot_analysis(K, res, out / f"analyze-{name}.png", unc=unc, weights=W)
     if args.json:
-        print(json.dumps({"uncertainty": unc.__dict__, "weights": args.weights,
-                          "controllers": [r.as_dict() for r in results]}, indent=2))
+        doc = {"uncertainty": unc.__dict__, "weights": args.weights,
+               "controllers": [r.as_dict() for r in results]}
+        not_finite: dict[str, str] = {}
+        doc = _strict_json_values(doc, "", not_finite)
+        if not_finite:
+            # strict JSON has no NaN or infinity: null there, and what it was and why here
+            doc["null_values"] = not_finite
+        print(json.dumps(doc, indent=2, allow_nan=False))
         return 0
     print(f"uncertainty: J={unc.J} fv={unc.fv} e_k={unc.e_k} e_a={unc.e_a} tau_m={unc.tau_m}; "
           f"weights: {args.weights}")

@@ -68,3 +68,28 @@ def test_kpi_table_columns_union():
     assert lines[0] == "| controller | dip (rpm) | false alarms |"
     assert lines[2] == "| K1 | 290 | – |"
     assert lines[3] == "| eq. 23 | 867 | 0 |"
+
+
+def _strict(text):
+    def refuse(name):
+        raise ValueError(f"not JSON: {name}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_json_is_strict_with_nulls_and_their_reasons(capsys):
+    rc, out = _run(["--paper", "--json", "--points", "16", "--no-lower"], capsys)
+    assert rc == 0
+    data = _strict(out)
+    rs = data["controllers"][0]["mu"]["RS"]
+    assert rs["peak_lower"] is None
+    assert "--no-lower" in data["null_values"]["controllers[0].mu.RS.peak_lower"]
+
+
+def test_a_bad_preset_is_one_line_on_stderr(capsys):
+    parser = argparse.ArgumentParser()
+    analyze.add_arguments(parser)
+    assert analyze.main(parser.parse_args(["--preset", "no-such-preset"])) == 2
+    cap = capsys.readouterr()
+    assert cap.out == ""
+    assert len(cap.err.strip().splitlines()) == 1 and "no-such-preset" in cap.err
