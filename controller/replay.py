@@ -95,16 +95,26 @@ Comparison and exit status
     the other bytes). ``--tolerance`` changes that (see its help). The first
     divergence (earliest recorded frame out of tolerance, or the first
     frame one side has and the other has not) is reported with its time,
-    message, signal and both values. Exit status: 0 within tolerance (or
-    nothing recorded to compare), 1 out of tolerance or a failed ``--expect``
-    requirement (:mod:`controller.replay_expect`), 2 on a bad input
-    (no file, unknown format, nothing readable, bad mapping/preset/option,
-    or a damaged log: skipped lines, a read error, or a SimSync log that
-    ends inside the ECU's answer to its last SimSync, whose unpaired frames
-    of that period are then left out of the comparison; a damaged log is
-    still replayed and
-    reported). Unknown identifiers and timestamps going backwards are
-    reported with counts but do not change the status.
+    message, signal and both values. Exit status (:data:`EXIT_PASS` ...):
+    0 within tolerance, 1 out of tolerance or a failed ``--expect``
+    requirement (:mod:`controller.replay_expect`), 2 on a bad input (no
+    file, unknown format, nothing readable, bad mapping/preset/option, or a
+    damaged log: skipped lines, a read error, or a SimSync log that ends
+    inside the ECU's answer to its last SimSync, whose unpaired frames of
+    that period are then left out of the comparison; a damaged log is still
+    replayed and reported), 3 nothing compared (the log holds none of the
+    ECU's frames, e.g. another drive's traffic through ``--map``: the ECU
+    ran, but there was nothing to hold its outputs against). Unknown
+    identifiers and timestamps going backwards are reported with counts but
+    do not change the status.
+
+Cut last line
+    A candump file whose last line has no line end was cut while it was
+    written (candump ends every line). That line is not read (what is left
+    of it may still parse, as a shorter frame), it is reported as
+    ``input.cut_last_line``, and it does not make the log bad input: the
+    period it belonged to is left out of the comparison as above, and a
+    replay whose other frames all compare passes.
 """
 
 from __future__ import annotations
@@ -123,6 +133,11 @@ from typing import Any
 
 import numpy as np
 
+#: exit statuses of ``drive-ecu replay`` (module docstring)
+EXIT_PASS = 0
+EXIT_FAIL = 1
+EXIT_BAD_INPUT = 2
+EXIT_NOTHING_COMPARED = 3
 #: Offset of lockstep bench-log timestamps from scenario time (s). The same
 #: value as emulator.trace.LOG_EPOCH (a test keeps them equal); not imported
 #: because the ECU side shares nothing with the emulator but dbc/.
@@ -173,6 +188,9 @@ class LogRead:
     frames : list of can.Message
         Every frame, in recorded order; filled by :func:`read_log` only
         (:func:`open_log` streams them).
+    cut_last_line : str or None
+        ``"line N: text"`` of a last line without line end (candump: not read,
+        see the module docstring).
     """
 
     format: str = ""
@@ -182,6 +200,7 @@ class LogRead:
     read_error: str | None = None
     backwards: int = 0
     frames: list = field(default_factory=list)
+    cut_last_line: str | None = None
 
     @property
     def damaged(self) -> bool:
@@ -193,6 +212,10 @@ class LogRead:
         self.skipped_lines += 1
         if len(self.bad_lines) < _QUOTED_LINES:
             self.bad_lines.append(f"line {number}: {text.strip()[:80]!r}")
+
+    def cut(self, number: int, text: str) -> None:
+        """Note the last line of the file, which has no line end (not read)."""
+        self.cut_last_line = f"line {number}: {text.strip()[:80]!r}"
 
     def nothing_read(self, name: str) -> "ReplayInputError":
         """The error of a log *name* in which no frame could be read."""
@@ -209,8 +232,9 @@ class _Lines:
     after a line the previous one refused.
     """
 
-    def __init__(self, stream) -> None:
+    def __init__(self, stream, stats: LogRead) -> None:
         self._it = iter(stream)
+        self._stats = stats
         self.number = 0
         self.text = ""
 
@@ -220,6 +244,10 @@ class _Lines:
     def __next__(self) -> str:
         self.text = next(self._it)
         self.number += 1
+        if not self.text.endswith("\n") and self.text.strip():
+            # only the last line of a file comes without its line end: cut
+            self._stats.cut(self.number, self.text)
+            raise StopIteration
         return self.text
 
     def close(self) -> None:
@@ -323,7 +351,7 @@ def _candump_frames(stream, stats: LogRead):
     import can
 
     with stream:
-        lines = _Lines(stream)
+        lines = _Lines(stream, stats)
         while True:
             try:
                 yield from can.CanutilsLogReader(lines)
@@ -1051,6 +1079,9 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
                         f"(first: {inp['bad_lines'][0]})")
     if inp["read_error"]:
         problems.append(f"reading stopped: {inp['read_error']}")
+    if inp.get("cut_last_line"):
+        problems.append(f"the last line has no line end (the log was cut short?) and is not "
+                        f"read: {inp['cut_last_line']}")
     if inp["backwards"]:
         problems.append(f"{inp['backwards']} timestamp(s) going backwards (kept in recorded order)")
     if run["unknown_ids"]:
@@ -1321,6 +1352,14 @@ class _TableChunks:
         last_ts = -math.inf
         try:
             for chunk in frame_table.iter_candump_chunks(self.path):
+                if not chunk.endswith((b"\n", b"\r")):
+                    # the file's last line, without its line end: cut (see LogRead.cut);
+                    # a lone CR ends a line for python's text mode, so it does here
+                    cut = chunk.rfind(b"\n") + 1
+                    tail = chunk[cut:].decode("utf-8", errors="replace")
+                    chunk = chunk[:cut]
+                    if tail.strip():
+                        log.cut(lines + chunk.count(b"\n") + 1, tail)
                 table, _, refused, n_lines = frame_table.scan_candump(chunk, lines)
                 if self.channel is None and len(table):
                     self.channel = frame_table.first_channel(chunk)
@@ -1371,18 +1410,23 @@ def _result(args, preset, log: LogRead, run: ReplayRun, core, comparison: dict, 
     """The replay's report (see :func:`main`)."""
     sim = run.periods * Ts
     wall = time.perf_counter() - replay0
-    if log.damaged or run.tail_cut:
-        status, code = "bad-input", 2
+    # a log cut in its last line ends inside a period: that period's unpaired
+    # frames are not compared, which is what the cut did, not bad input
+    if log.damaged or (run.tail_cut and log.cut_last_line is None):
+        status, code = "bad-input", EXIT_BAD_INPUT
+    elif not comparison["compared"]:
+        status, code = "nothing-compared", EXIT_NOTHING_COMPARED
     elif comparison["ok"]:
-        status, code = "pass", 0
+        status, code = "pass", EXIT_PASS
     else:
-        status, code = "fail", 1
+        status, code = "fail", EXIT_FAIL
     r = core.rejects
     result = {
         "status": status, "exit_status": code, "preset": preset.name,
         "input": {"file": Path(args.log).name, "format": log.format, "frames": log.count,
                   "skipped_lines": log.skipped_lines, "bad_lines": log.bad_lines,
-                  "read_error": log.read_error, "backwards": log.backwards},
+                  "read_error": log.read_error, "backwards": log.backwards,
+                  "cut_last_line": log.cut_last_line},
         "mapping": mapping_info,
         "run": {"stepping": run.stepping, "engine": run.engine, "periods": run.periods,
                 "empty_steps": run.empty_steps,
@@ -1406,7 +1450,7 @@ def _result(args, preset, log: LogRead, run: ReplayRun, core, comparison: dict, 
 
 
 def main(args) -> int:
-    """Replay, print the summary, write the outputs; 0 pass, 1 fail, 2 bad input.
+    """Replay, print the summary, write the outputs; 0 pass, 1 fail, 2 bad input, 3 nothing compared.
 
     With ``--expect FILE`` the file's requirements are checked against the
     result (:mod:`controller.replay_expect`): a failed one makes a passing
@@ -1420,8 +1464,9 @@ def main(args) -> int:
     except ReplayInputError as exc:
         print(f"drive-ecu replay: {exc}", file=err)
         if args.json:
-            _dump({"status": "bad-input", "exit_status": 2, "error": str(exc)}, Path(args.json))
-        return 2
+            _dump({"status": "bad-input", "exit_status": EXIT_BAD_INPUT, "error": str(exc)},
+                  Path(args.json))
+        return EXIT_BAD_INPUT
     verdicts = _check(requirements, result)
     if args.out and (args.plot or result["status"] == "fail"):
         result.setdefault("outputs", {})["plot"] = _plot(args, result)
@@ -1465,7 +1510,7 @@ def _requirements(args) -> tuple | None:
 
 
 def _check(requirements: tuple | None, result: dict[str, Any]) -> list | None:
-    """Evaluate the requirements on *result*; a failed one turns exit 0 into 1 (2 stays)."""
+    """Evaluate the requirements on *result*; a failed one turns exit 0 or 3 into 1 (2 stays)."""
     if requirements is None:
         return None
     from controller.replay_expect import REPLAY_KPIS
@@ -1473,8 +1518,9 @@ def _check(requirements: tuple | None, result: dict[str, Any]) -> list | None:
 
     verdicts = evaluate(requirements, REPLAY_KPIS, result, {})
     result["verdicts"] = verdicts_to_json(verdicts)
-    if not result["verdicts"]["passed"] and result["exit_status"] == 0:
-        result["exit_status"] = 1
+    if not result["verdicts"]["passed"] and result["exit_status"] in (EXIT_PASS,
+                                                                      EXIT_NOTHING_COMPARED):
+        result["exit_status"] = EXIT_FAIL
     return verdicts
 
 

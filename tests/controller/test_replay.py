@@ -415,7 +415,7 @@ def test_foreign_drive_log_through_a_mapping(tmp_path, contract):
     log = tmp_path / "other.blf"
     n = write_foreign_log(log)
     out = tmp_path / "out"
-    assert run([str(log), "--map", str(OTHER_MAP), "--out", str(out)]) == 0
+    assert run([str(log), "--map", str(OTHER_MAP), "--out", str(out)]) == replay.EXIT_NOTHING_COMPARED
     res = result_of(out)
     assert res["run"]["stepping"] == "period"
     assert res["mapping"]["unmapped"] == n  # the torque echo
@@ -607,9 +607,11 @@ def test_truncated_candump_and_gzip(tmp_path, short_log):
     cut = tmp_path / "cut.log"
     cut.write_text(text[: len(text) // 2 + 7])  # ends inside a line
     out = tmp_path / "out"
-    assert run([str(cut), "--out", str(out)]) == 2
+    # the cut last line is reported and not read; every frame before it compares
+    assert run([str(cut), "--out", str(out)]) == 0
     res = result_of(out)
-    assert res["input"]["skipped_lines"] == 1 and res["run"]["periods"] > 150
+    assert res["input"]["skipped_lines"] == 0 and res["run"]["periods"] > 150
+    assert res["input"]["cut_last_line"] is not None
     gz = tmp_path / "cut.log.gz"
     data = gzip.compress(text.encode())
     gz.write_bytes(data[: len(data) // 2])
