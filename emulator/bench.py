@@ -521,7 +521,7 @@ def main(args: argparse.Namespace) -> int:
         "emulator_commands": node.stats.as_dict(),
         "bus_load": {label: bus_load(contract, rate, scenario.control_period).drive_load
                      for label, rate in (("500k", 500e3), ("1M", 1e6))},
-        "limits": _limit_counts(cols),
+        "limit_counters": _limit_counts(cols, node.plant.power_stage),
         "clamped_on_send": node.injector.clamped,
     }
     files = write_report(out, cols, events, meta)
@@ -613,16 +613,18 @@ def _rejects(core) -> dict[str, int] | None:
              "out_of_range", "decode_error", "fd_frame", "overflow")}
 
 
-def _limit_counts(cols: dict[str, np.ndarray]) -> dict[str, Any]:
-    """Periods with the power stage's voltage or current limit active, and the first one."""
-    if not len(cols["t"]):
-        return {}
-    v, i, t = cols["v_limit_active"], cols["i_limit_active"], cols["t"]
+def _limit_counts(cols: dict[str, np.ndarray], stage: Any) -> dict[str, int]:
+    """Counters of the power stage's limits: periods with any limited inner step, inner steps.
+
+    The periods come from the trace (``v_limit_active`` is the fraction of a
+    period's inner steps on the voltage limit), the inner steps from the power
+    stage's own counter over the whole run.
+    """
+    v, i = cols["v_limit_active"], cols["i_limit_active"]
     return {
         "voltage_limit_periods": int(np.count_nonzero(v > 0)),
+        "voltage_limit_inner_steps": int(stage.v_limit_steps),
         "current_limit_periods": int(np.count_nonzero(i > 0)),
-        "voltage_limit_first_t": float(t[np.argmax(v > 0)]) if np.any(v > 0) else None,
-        "current_limit_first_t": float(t[np.argmax(i > 0)]) if np.any(i > 0) else None,
     }
 
 

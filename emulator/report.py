@@ -217,15 +217,23 @@ def _detection(cols: dict[str, np.ndarray], evs: list[tuple[float, str, str]]) -
     false = edges if t_fault is None else edges[edges < t_fault]
     out["false_alarms"] = int(len(false))
     out["false_alarm_times_s"] = [float(x) for x in false]
+    out["alarm_on_at_onset_since_s"] = None
     if t_speed is not None:
-        # the alarm may already be high at the fault onset (a false alarm
-        # still on): the detection is then the onset itself
-        after = (t >= t_speed) & (cols["alarm"] > 0.5)
-        if after.any():
-            t_alarm = float(t[np.argmax(after)])
-            out["first_alarm_after_fault_s"] = t_alarm
-            out["detection_delay_s"] = t_alarm - t_speed
+        # Detection is the first alarm *raised* at or after the onset. An alarm
+        # raised before the onset and still on says nothing about the fault
+        # (it is a false alarm that has not cleared): it is reported apart, and
+        # taking it as the detection would read as a delay of zero.
+        before_onset = np.flatnonzero(t < t_speed)
+        if len(before_onset) and cols["alarm"][before_onset[-1]] > 0.5:
+            before = edges[edges < t_speed]
+            # raised before the first sample if no edge: the trace's start
+            out["alarm_on_at_onset_since_s"] = float(before[-1]) if len(before) else float(t[0])
+        after = edges[edges >= t_speed]
+        if len(after):
+            out["first_alarm_after_fault_s"] = float(after[0])
+            out["detection_delay_s"] = float(after[0]) - t_speed
     return out
+
 
 
 def _fault_windows(evs: list[tuple[float, str, str]]) -> list[dict]:
@@ -406,10 +414,15 @@ def _limits(cols: dict[str, np.ndarray], meta: Mapping[str, Any], s: KpiSettings
         if col not in cols:
             out[name] = None
             continue
-        iv = active_intervals(t, cols[col])
+        # a period counts when any of its inner steps was on the limit
+        # (v_limit_active is the fraction of them); the mean of the column is
+        # the fraction of inner steps
+        on = cols[col] > 0.0
+        iv = active_intervals(t, on.astype(np.float64))
         out[name] = {
-            "fraction": float(np.mean(cols[col] > 0.5)) if len(t) else 0.0,
-            "periods": int(np.sum(cols[col] > 0.5)),
+            "fraction": float(np.mean(on)) if len(t) else 0.0,
+            "periods": int(np.count_nonzero(on)),
+            "inner_step_fraction": float(np.mean(cols[col])) if len(t) else 0.0,
             "first_s": iv[0][0] if iv else None,
             "intervals": len(iv),
             "intervals_s": [list(x) for x in iv[: s.max_intervals]],
@@ -563,6 +576,8 @@ def _summary_rows(k: Mapping[str, Any]) -> list[tuple[str, str]]:
         ("alarms (rising edges)", _fmt(len(det["alarm_times_s"]) if det["alarm_times_s"] is not None else None)),
         ("false alarms", _fmt(det["false_alarms"])),
         ("first alarm after onset", _fmt(det["first_alarm_after_fault_s"], "s")),
+        ("alarm at fault onset", "-" if det.get("alarm_on_at_onset_since_s") is None else
+         f"already on (raised at {det['alarm_on_at_onset_since_s']:.3f} s)"),
         ("detection delay", _fmt(det["detection_delay_s"], "s")),
         ("switch K1->K2", _fmt(sw["switch_time_s"], "s")),
         ("switch delay after alarm", _fmt(sw["switch_delay_after_alarm_s"], "s")),

@@ -170,3 +170,18 @@ def test_ecu_trace_under_a_file_is_refused_at_start(tmp_path, capsys):
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--trace" in err[0]
+
+
+def test_limit_counters_reach_the_report_and_agree_with_the_trace(tmp_path):
+    import numpy as np
+
+    from emulator.trace import read_trace
+
+    assert run(tmp_path) == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    counters = report["limits"]["counters"]
+    v = np.asarray(read_trace(tmp_path / "trace.parquet")["v_limit_active"])
+    n_inner = 10  # short-noise: 10 kHz inner loop, 1 ms periods
+    assert counters["voltage_limit_periods"] == np.count_nonzero(v > 0) > 0
+    assert counters["voltage_limit_inner_steps"] == int(round(v.sum() * n_inner))
+    assert report["limits"]["voltage"]["periods"] == counters["voltage_limit_periods"]
