@@ -6,7 +6,7 @@ dev NAME``.  Both need root (CAP_NET_ADMIN) and a kernel with the ``vcan``
 module.  Failures come back as one plain line: most often the kernel has no
 vcan support (containers, CI sandboxes), in which case the bench runs on
 python-can's in-process ``virtual`` bus instead, or in a QEMU guest with a
-CAN-enabled kernel (``../shared/docs/DESIGN.md``, "Real SocketCAN where the
+CAN-enabled kernel (``docs/design.md``, "Real SocketCAN where the
 host kernel has none").
 """
 
@@ -61,7 +61,7 @@ def explain_failure(argv: Sequence[str], result: RunResult, name: str) -> str:
     if "unknown device type" in low or ("not supported" in low and "add" in argv):
         return (f"this kernel has no vcan support (`{cmd}` says: {err}); use the in-process "
                 f"bus `virtual:bench`, or a QEMU guest with a CAN-enabled kernel "
-                f"(see DESIGN.md)")
+                f"(tools/run-with-vcan.sh; docs/design.md)")
     if "operation not permitted" in low or "permission denied" in low:
         return f"`{cmd}` needs root (CAP_NET_ADMIN): run it with sudo ({err})"
     if "cannot find device" in low:

@@ -5,7 +5,7 @@ measurements and applies the scenario's faults, each only inside its window
 ``[start, stop)`` (and, if it has one, the on phase of its intermittent gate).
 Before start and after stop the frames are exactly the fault-free ones.
 
-Two layers, as the ECU sees them (DESIGN.md, "so that a corrupted frame is
+Two layers, as the ECU sees them (docs/design.md, "so that a corrupted frame is
 told apart from a valid frame with a wrong value"):
 
 - **signal faults** change a value *before* packing, so the frame's CRC and

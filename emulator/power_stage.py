@@ -25,7 +25,7 @@ Simplifications, stated because the bench inherits them:
   current is zero and the rotor flux decays freely (diode conduction and
   regeneration into the DC link are not modelled).
 
-DC-link voltage for the paper's scenarios (DESIGN.md, finding 4)
+DC-link voltage for the paper's scenarios (docs/findings.md, finding 4)
 ----------------------------------------------------------------
 At 1450 rpm (151.8 rad/s), 1 Wb rotor flux and rated torque 32.9 N·m, the
 steady state in the flux frame is ``i_sd = 6.06 A``, ``i_sq = 10.39 A``
@@ -78,7 +78,7 @@ class PowerStageParams:
     """
 
     # Source: no inverter data in the paper; the defaults follow the motor's
-    # name-plate (220 V, 7.5 A), DESIGN.md finding 4 for why v_dc matters.
+    # name-plate (220 V, 7.5 A), docs/findings.md finding 4 for why v_dc matters.
     v_dc: float = 220.0 * math.sqrt(2.0) * math.sqrt(3.0)
     i_max: float = 2.0 * math.sqrt(2.0) * 7.5
     f_inner: float = 10e3

@@ -1,6 +1,6 @@
 """A scenario file (TOML) -> a validated, frozen :class:`Scenario`.
 
-A scenario says everything about a run (DESIGN.md, Conventions): duration,
+A scenario says everything about a run (docs/design.md, Conventions): duration,
 control period, pre-magnetisation, seed, the parameters of the motor, power
 stage, encoder and current sensors, the set-points, the load profile, the
 parameter changes and the faults on the wire. A bad file is refused here,

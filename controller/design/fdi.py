@@ -1,7 +1,7 @@
 """FDI residual generator posed and solved as an H∞ or a μ filtering problem.
 
 The paper's residual r = F (y - G u) (eq. 25-28) drifts without bound under
-load (DESIGN.md finding 3): G's pole at -0.027 rad/s integrates the load
+load (docs/findings.md finding 3): G's pole at -0.027 rad/s integrates the load
 torque.  Here the residual generator is the H∞-optimal filter of
 
 .. math::

@@ -50,7 +50,7 @@ __all__ = [
     "tf_from_coeffs",
 ]
 
-#: eq. 22 of the paper, labelled K_mu1 there (DESIGN.md finding 1: labels look swapped).
+#: eq. 22 of the paper, labelled K_mu1 there (docs/findings.md finding 1: labels look swapped).
 PAPER_K1_EQ22 = ((15.84, 116.0, 2.573), (1.0, 88.16, 3.604, 0.03654))
 #: eq. 23 of the paper, labelled K_mu2 there.
 PAPER_K2_EQ23 = ((8.478, 7.833e4, 5.761e5), (1.0, 890.5, 2.834e5, 5305.0))

@@ -198,7 +198,7 @@ def test_rotor_current_and_torque_helpers():
 
 
 def test_dc_link_needed_for_paper_scenarios():
-    # DESIGN.md finding 4: rated torque at 1450 rpm and 1 Wb needs ~876 V, far above the name-plate 539 V.
+    # docs/findings.md finding 4: rated torque at 1450 rpm and 1 Wb needs ~876 V, far above the name-plate 539 V.
     p = MotorParams()
     v = required_dc_link_voltage(p, p.speed_rated, 1.0, p.rated_torque)
     assert v == pytest.approx(876.0, abs=2.0)

@@ -135,7 +135,7 @@ def test_measurements_follow_the_truth():
 
 
 def test_truth_frame_currents_and_limits_at_the_name_plate_dc_link():
-    # DESIGN.md finding 4: with the name-plate DC link the rated point cannot be reached.
+    # docs/findings.md finding 4: with the name-plate DC link the rated point cannot be reached.
     plant = make_plant(v_dc=PowerStageParams().v_dc)
     ctl = SpeedPi()
     truth = None

@@ -18,7 +18,7 @@ from emulator.scenario import (
 DATA = Path(__file__).resolve().parents[1] / "data" / "scenarios"
 RPM = 2.0 * math.pi / 60.0
 
-#: the paper's nominal mechanics (DESIGN.md)
+#: the paper's nominal mechanics (docs/design.md)
 J0, FV0 = 0.01, 0.00027
 
 
