@@ -290,6 +290,10 @@ def _python_can_row(text: str):
     """python-can's parse of one line: a ``can.Message``, or None when it refuses the line."""
     import can
 
+    from controller.candump_line import is_candump_line
+
+    if not is_candump_line(text):
+        return None  # damaged or lenient forms python-can would misread (see candump_line)
     try:
         return next(iter(can.CanutilsLogReader([text])), None)
     except (OSError, EOFError):

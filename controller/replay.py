@@ -5,8 +5,11 @@ Reading
     ``.trc``, ``.csv``, each optionally ``.gz``), through its readers. For
     candump the file is read through ``can.CanutilsLogReader`` one line at a
     time from our own line source, so that a line its parser refuses
-    (garbage, a truncated last line) is skipped and counted and the reading
-    goes on; other formats stop at the first error and keep what was read.
+    (garbage), or a line outside the strict candump form that python-can
+    would misread (a non-finite or underscored timestamp, no parentheses, an
+    odd number of hex digits, too many data bytes; :mod:`controller.candump_line`),
+    is skipped and counted as a bad line and the reading goes on; other
+    formats stop at the first error and keep what was read.
 
 Engines
     A candump log (``.log``, ``.log.gz``) with SimSync in its first frames
@@ -133,6 +136,8 @@ from typing import Any
 
 import numpy as np
 
+from controller.candump_line import is_candump_line
+
 #: exit statuses of ``drive-ecu replay`` (module docstring)
 EXIT_PASS = 0
 EXIT_FAIL = 1
@@ -248,6 +253,10 @@ class _Lines:
             # only the last line of a file comes without its line end: cut
             self._stats.cut(self.number, self.text)
             raise StopIteration
+        if not is_candump_line(self.text) and self.text.strip():
+            # raised into the reader, which gives up; _candump_frames counts
+            # the line as refused and starts a reader on the next one
+            raise ValueError("not a candump line")
         return self.text
 
     def close(self) -> None:

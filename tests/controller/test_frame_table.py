@@ -39,10 +39,18 @@ ODD_LINES = [
 ]
 
 
+#: lines python-can reads that the replay refuses as damaged (controller/candump_line.py):
+#: an odd hex digit (a cut byte), a negative time, a 4-digit identifier (candump writes 3 or 8)
+REFUSED_AS_DAMAGED = {"(5.0) can0 123#112", "(-1.0) can0 100#00", "(11.0) can0 0100#00"}
+
+
 def python_can_frames(lines: list[str]) -> list[can.Message]:
-    """python-can's reading, a line at a time as the replay's frame-by-frame reader does."""
+    """python-can's reading, a line at a time as the replay's frame-by-frame reader does,
+    without the lines the strict form refuses (:data:`REFUSED_AS_DAMAGED`)."""
     out = []
     for line in lines:
+        if line in REFUSED_AS_DAMAGED:
+            continue
         try:
             msg = next(iter(can.CanutilsLogReader([line])), None)
         except Exception:
@@ -88,8 +96,8 @@ def test_odd_and_bad_lines_go_through_python_can():
     assert_same(table, python_can_frames(lines))
     expected_refused = [(i + 1, ln) for i, ln in enumerate(lines)
                         if ln.strip() and not python_can_frames([ln])]
-    # garbage, "(13.0) can0", "(x) ...", "...#0G"; python-can takes a negative time
-    assert refused == expected_refused and len(refused) == 4
+    # garbage, "(13.0) can0", "(x) ...", "...#0G", and the three REFUSED_AS_DAMAGED
+    assert refused == expected_refused and len(refused) == 7
     assert n_lines == len(lines)
 
 
@@ -111,8 +119,9 @@ def test_timestamps_are_the_nearest_double_to_the_text():
 def test_can_fd_and_a_carriage_return_inside_a_line_are_not_tabular():
     with pytest.raises(NotTabular, match="FD"):
         scan_candump(b"(1.0) can0 100##1001122\n")
-    with pytest.raises(NotTabular, match="FD"):  # 9 bytes: python-can takes it, 8 columns do not
-        scan_candump(b"(1.0) can0 100#001122334455667788\n")
+    # 9 bytes in a classic frame: python-can takes it, the replay refuses it as damaged
+    table, _, refused, _ = scan_candump(b"(1.0) can0 100#001122334455667788\n")
+    assert len(table) == 0 and len(refused) == 1
     with pytest.raises(NotTabular, match="carriage return"):
         scan_candump(b"(1.0) can0 100#00\r(1.1) can0 100#01\n")
 

@@ -119,3 +119,14 @@ def test_damaged_lines_are_bad_input_in_both_engines(tmp_path, head_lines, engin
     assert res["input"]["skipped_lines"] == 1
     assert res["input"]["bad_lines"][0].startswith(f"line {i + 1}:")
     assert math.isfinite(res["run"]["last_t"])
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "NaN"])
+def test_non_finite_timestamps_without_simsync_are_bad_lines(tmp_path, head_lines, value):
+    lines = [ln for ln in head_lines if " 7F0#" not in ln]  # stepped once a period
+    i = 200
+    lines[i] = f"({value})" + lines[i][lines[i].index(")") + 1:]
+    code, res, _ = _replay(tmp_path, "".join(lines), [])
+    assert code == 2 and res["status"] == "bad-input"
+    assert res["run"]["stepping"] == "period"
+    assert res["input"]["bad_lines"][0].startswith(f"line {i + 1}:")
