@@ -17,7 +17,7 @@ The form is what ``candump -L`` and python-can's writer produce::
     (1436509052.249713) vcan0 1F334455#R[DLC]
     (1436509052.249713) vcan0 123##1<FD payload>
 
-timestamp: decimal digits with an optional fraction, in parentheses;
+timestamp: decimal digits, optionally a point and more digits, in parentheses;
 identifier: 3 hex digits (standard, at most 7FF) or 8 (extended, error
 flag allowed); data: whole bytes, at most 8 (classic) or 64 (CAN FD); an
 optional direction after the frame, as python-can writes it.
@@ -28,7 +28,7 @@ from __future__ import annotations
 import re
 
 _FORM = re.compile(
-    r"""\([0-9]+(?:\.[0-9]+)?\)\s+      # timestamp
+    r"""\([0-9]+(?:\.[0-9]*)?\)\s+      # timestamp (the scanner takes "1." too)
         \S+\s+                           # channel
         (?:[0-7][0-9A-Fa-f]{2}|[0-9A-Fa-f]{8})
         \#(?:(?:[0-9A-Fa-f]{2}){0,8}     # classic data
