@@ -22,4 +22,4 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:
     count = config.stash.get(ECU_FRAMES, None)
     if count is not None:
         terminalreporter.write_line(
-            f"fuzzing: {count[0]} mutated frames went through EcuCore.step")
+            f"fuzzing: {count[0]} frames of mutated streams went through EcuCore.step")
