@@ -19,6 +19,15 @@ Everything here is a pure function of three inputs:
   (class -> count), ``bus_load`` (``{"500k": fraction, "1M": fraction}``),
   ``limit_counters`` (name -> count)); every key is optional.
 
+Detection: the detection delay runs from the speed-fault onset to the first
+rising edge of the alarm at or after it. An alarm raised before the onset and
+still on at it (a false alarm that has not cleared) is no detection of the
+fault: it is reported as ``alarm_on_at_onset_since_s`` ("alarm at fault onset:
+already on" in the tables), and the delay waits for the next rising edge.
+Limits: a period counts as voltage-limited when any of its inner steps was
+(``v_limit_active`` > 0, the fraction of inner steps on the limit);
+``inner_step_fraction`` is the share of inner steps.
+
 Speeds are rad/s inside; the KPIs that a person reads (dips, errors,
 ripple) are given in rpm, and their key says so (``..._rpm``).
 """
