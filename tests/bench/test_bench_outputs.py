@@ -92,7 +92,7 @@ def test_a_plant_driven_to_nan_stops_the_run_with_a_report(tmp_path, capsys, edi
     bench.add_arguments(parser)
     code = bench.main(parser.parse_args(["--scenario", str(scenario), "--out", str(tmp_path / "o"),
                                          "--rerun", "off", "--quiet"]))
-    assert code == bench.EXIT_STOPPED_EARLY
+    assert code == bench.EXIT_FAILED
     err = capsys.readouterr().err
     assert "plant state not finite at t = " in err
     report = json.loads((tmp_path / "o" / "report.json").read_text())
