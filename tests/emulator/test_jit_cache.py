@@ -32,20 +32,20 @@ def _run(cache: Path) -> subprocess.CompletedProcess:
                           text=True, timeout=600, cwd=Path(__file__).resolve().parents[2])
 
 
-@pytest.mark.parametrize("damaged", [".nbi", ".nbc"])
-def test_an_empty_cache_file_is_rebuilt(tmp_path, damaged):
+def test_an_empty_cache_file_is_rebuilt(tmp_path):
     first = _run(tmp_path)
     assert first.returncode == 0, first.stderr
-    files = sorted(p for p in tmp_path.rglob(f"*{damaged}"))
-    assert len(files) >= 3, "the warm-up must have cached the three compiled functions"
-    for p in files:
-        p.write_bytes(b"")  # what a machine killed before the write-back leaves
-    second = _run(tmp_path)
-    assert second.returncode == 0, second.stderr
-    assert second.stdout.strip() == "ok"
-    assert "rebuilt" in second.stderr  # one line says what happened
-    assert "Traceback" not in second.stderr
-    # the entries are written again, so the third process loads them
-    assert all(p.stat().st_size > 0 for p in sorted(tmp_path.rglob(f"*{damaged}")))
-    third = _run(tmp_path)
-    assert third.returncode == 0 and "rebuilt" not in third.stderr, third.stderr
+    for damaged in (".nbi", ".nbc"):  # the index, then the machine code
+        files = sorted(tmp_path.rglob(f"*{damaged}"))
+        assert len(files) >= 3, "the warm-up must have cached the three compiled functions"
+        for p in files:
+            p.write_bytes(b"")  # what a machine killed before the write-back leaves
+        again = _run(tmp_path)
+        assert again.returncode == 0, again.stderr
+        assert again.stdout.strip() == "ok"
+        assert "rebuilt" in again.stderr  # one line says what happened
+        assert "Traceback" not in again.stderr
+        # the entries are written again, so the next process loads them
+        assert all(p.stat().st_size > 0 for p in sorted(tmp_path.rglob(f"*{damaged}")))
+    clean = _run(tmp_path)
+    assert clean.returncode == 0 and "rebuilt" not in clean.stderr, clean.stderr

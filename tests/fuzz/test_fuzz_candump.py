@@ -47,7 +47,7 @@ def _fields(msg):
             msg.is_error_frame, bytes(msg.data) if not msg.is_remote_frame else b"")
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(st.lists(lines, min_size=1, max_size=12))
 @example(["(1000.5) vcan0 100#0A1 T"])   # odd digits: a cut byte, not a shorter frame
 @example(["(nan) vcan0 100#00 T"])

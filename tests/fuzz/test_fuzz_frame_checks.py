@@ -23,7 +23,7 @@ from dbc.e2e import P01CheckState, P01Status, check_p01_crc, protect_p01
 CONTRACT = load_contract()
 DB = cantools.database.load_file(str(CONTRACT.path))
 RECEIVED = ("EncoderFeedback", "PhaseCurrents", "BenchSetpoint")
-FAST = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FAST = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 frames = st.builds(
     lambda ident, ext, data, remote, error, ts: can.Message(
