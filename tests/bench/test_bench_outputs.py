@@ -92,7 +92,7 @@ def test_a_plant_driven_to_nan_stops_the_run_with_a_report(tmp_path, capsys, edi
     bench.add_arguments(parser)
     code = bench.main(parser.parse_args(["--scenario", str(scenario), "--out", str(tmp_path / "o"),
                                          "--rerun", "off", "--quiet"]))
-    assert code == bench.EXIT_FAILED
+    assert code == bench.EXIT_CODES["incomplete"]
     err = capsys.readouterr().err
     assert "plant state not finite at t = " in err
     report = json.loads((tmp_path / "o" / "report.json").read_text())
@@ -109,7 +109,7 @@ def test_ctrl_c_mid_run_exits_130_with_the_report(tmp_path, capsys, monkeypatch)
         original(self)
 
     monkeypatch.setattr(bench.InProcessEcu, "service", service)
-    assert run(tmp_path) == bench.EXIT_INTERRUPTED
+    assert run(tmp_path) == bench.EXIT_CODES["interrupted"]
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["run"]["status"] == "incomplete"
     assert "Ctrl-C" in report["run"]["error"]

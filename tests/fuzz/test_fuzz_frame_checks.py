@@ -5,8 +5,8 @@ package; the sequence state machine, which that package does not have, against
 a model written here from the AUTOSAR E2E Profile 1 check (SWS E2ELibrary,
 E2E_P01Check): delta = (received - last) mod 15, 0 repeated, 1 ok, up to the
 allowed delta (MaxDeltaCounter, grown by one per period without new data)
-some lost, beyond it a wrong sequence that resynchronises on the received
-counter.
+some lost, beyond it a wrong sequence that leaves the reference counter as it
+was (E2E_P01Check updates LastValidCounter only on an accepted frame).
 """
 
 from __future__ import annotations
@@ -125,9 +125,11 @@ def _model(events, max_delta):
             out.append(("repeated", 0))
             continue
         allowed = min(max_delta + missed, 14)
+        if delta > allowed:  # the reference stays: no resynchronisation on a wrong sequence
+            out.append(("wrong_sequence", delta))
+            continue
         last, missed = ev, 0
-        out.append(("ok" if delta == 1 else "ok_some_lost" if delta <= allowed
-                    else "wrong_sequence", delta))
+        out.append(("ok" if delta == 1 else "ok_some_lost", delta))
     return out
 
 
