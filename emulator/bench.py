@@ -548,6 +548,49 @@ def main(args: argparse.Namespace) -> int:
     return 0 if verdicts_passed else EXIT_CODES["requirement_failed"]
 
 
+def _check_outputs(out: Path, record: str | None) -> str | None:
+    """Why the output folder or the ``--record`` file cannot be written, in one line; else None."""
+    from emulator.rerun_log import file_in_the_way
+
+    if out.exists() and not out.is_dir():
+        return f"--out {out}: is a file, not a folder"
+    blocker = file_in_the_way(out)
+    if blocker is not None:
+        return f"--out {out}: {blocker} is a file, not a folder"
+    if record:
+        path = Path(record)
+        from can.io.logger import MESSAGE_WRITERS
+
+        suffix = "".join(path.suffixes[-2:]) if path.suffix.lower() == ".gz" else path.suffix
+        suffix = suffix.lower()
+        if suffix.removesuffix(".gz") not in MESSAGE_WRITERS:
+            return (f"--record {record}: python-can writes no {suffix or '(no suffix)'} files "
+                    f"(it writes {', '.join(sorted(MESSAGE_WRITERS))})")
+        if suffix == ".mf4":
+            import importlib.util
+
+            if importlib.util.find_spec("asammdf") is None:
+                return (f"--record {record}: MF4 files need the asammdf package "
+                        "(pip install asammdf), or record to .blf, .asc or .log")
+        blocker = file_in_the_way(path)
+        if blocker is not None or path.is_dir():
+            return f"--record {record}: {blocker or path} is {'a file' if blocker else 'a folder'}"
+    return None
+
+
+def _check_rerun_sink(sink: str, out: Path) -> str | None:
+    """Why the ``--rerun`` sink cannot work (bad form, no viewer, a file in the way); else None."""
+    from emulator.rerun_log import parse_sink, sink_problem
+
+    if sink.strip() == "save":
+        sink = f"save:{out / 'run.rrd'}"
+    try:
+        parsed = parse_sink(sink)
+    except ValueError as exc:
+        return f"--rerun: {exc}"
+    return sink_problem(parsed)
+
+
 def _rerun_block(plant_log, ecu_log, truth_rows: list[tuple], ecu_rows: list | None) -> None:
     """One batch of periods to Rerun: truth from the plant node, the rest from the ECU."""
     cols = join_columns(truth_rows, ecu_rows if ecu_rows is not None else [])
