@@ -30,12 +30,12 @@ Conventions: N maps w (inputs) to z (outputs); a block Δ_i maps its
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
 
 __all__ = [
+    "CLIP_TOL",
     "Block",
     "BlockStructure",
     "MuPoint",
@@ -45,6 +45,11 @@ __all__ = [
     "mu_sweep",
     "frequency_response",
 ]
+
+
+#: Relative excess of a verified lower bound over AB13MD's upper bound that is
+#: put down to round-off and clipped (lower := upper).
+CLIP_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -198,166 +203,33 @@ def mu_upper(M, structure: BlockStructure, x=None):
     return float(bound), dblk, xout
 
 
-def _complex_lower(M, structure: BlockStructure, iters: int = 60, restarts: int = 2, rng=None):
-    """Power-iteration lower bound for complex full blocks; returns (bound, Δ)."""
-    M = np.asarray(M, dtype=complex)
-    rs, cs = structure.row_slices(), structure.col_slices()
-    nz, nw = M.shape
-    rng = np.random.default_rng(0) if rng is None else rng
-    best, best_delta = 0.0, np.zeros((nw, nz), dtype=complex)
-    # start vectors: the top right singular vector, then random ones
-    U, s, Vh = np.linalg.svd(M)
-    starts = [Vh[0].conj()]
-    for _ in range(restarts):
-        starts.append(rng.standard_normal(nw) + 1j * rng.standard_normal(nw))
-    for b in starts:
-        b = b / max(np.linalg.norm(b), 1e-300)
-        w = b.copy()
-        for _ in range(iters):
-            a = M @ b
-            # verified bound for this b
-            ratios = []
-            for r, c in zip(rs, cs):
-                nb = np.linalg.norm(b[c])
-                ratios.append(np.inf if nb == 0 else np.linalg.norm(a[r]) / nb)
-            lb = min(ratios)
-            if np.isfinite(lb) and lb > best:
-                delta = np.zeros((nw, nz), dtype=complex)
-                for r, c in zip(rs, cs):
-                    na2 = np.vdot(a[r], a[r]).real
-                    if na2 > 0:
-                        delta[c, r] = np.outer(b[c], a[r].conj()) / na2
-                best, best_delta = lb, delta
-            # Packard-Fan-Doyle update
-            z = np.zeros(nz, dtype=complex)
-            for r, c in zip(rs, cs):
-                na = np.linalg.norm(a[r])
-                nwn = np.linalg.norm(w[c])
-                z[r] = (nwn / na) * a[r] if na > 0 else 0.0
-            w = M.conj().T @ z
-            nrm = np.linalg.norm(w)
-            if nrm == 0:
-                break
-            w = w / nrm
-            bn = np.zeros(nw, dtype=complex)
-            for r, c in zip(rs, cs):
-                nwn = np.linalg.norm(w[c])
-                bn[c] = (np.linalg.norm(a[r]) / nwn) * w[c] if nwn > 0 else 0.0
-            nb = np.linalg.norm(bn)
-            if nb == 0:
-                break
-            b = bn / nb
-    return best, best_delta
-
-
-def _real_directions(nr: int):
-    """Grid of the real unit box [-1, 1]^nr (vertices first)."""
-    levels = (-1.0, 1.0) if nr > 3 else (-1.0, -0.5, 0.0, 0.5, 1.0)
-    verts = list(itertools.product((-1.0, 1.0), repeat=nr))
-    rest = [p for p in itertools.product(levels, repeat=nr) if p not in verts and any(p)]
-    return [np.array(p) for p in verts + rest]
-
-
-def mu_lower(M, structure: BlockStructure, upper: float | None = None):
+def mu_lower(M, structure: BlockStructure, upper: float | None = None, d_upper=None, warm_real=None):
     """Verified lower bound of mu with the perturbation that attains it.
+
+    See :mod:`controller.design.mu_lower_bound` (mixed power iteration,
+    closing the real loops, exact real roots).
 
     Parameters
     ----------
     M : (n_z, n_w) array_like
     structure : BlockStructure
     upper : float, optional
-        Known upper bound (limits the search for mixed structures).
+        Known upper bound (the search stops when it gets within 1e-6 of it).
+    d_upper : array_like, optional
+        D scaling of the upper bound per block (starts the power iteration).
+    warm_real : array_like, optional
+        Real-block values of a nearby solution (the previous frequency).
 
     Returns
     -------
     bound : float
     delta : (n_w, n_z) ndarray
-        Perturbation with ||Δ_i|| <= 1/bound and det(I - M Δ) = 0.
+        Perturbation with ||Δ_i|| <= 1/bound and det(I - M Δ) = 0 (zeros if bound is 0).
     """
-    M = np.asarray(M, dtype=complex)
-    nz, nw = M.shape
-    if not structure.has_real:
-        return _complex_lower(M, structure)
-    rs, cs = structure.row_slices(), structure.col_slices()
-    ridx = [i for i, b in enumerate(structure.blocks) if b.real]
-    cidx = [i for i, b in enumerate(structure.blocks) if not b.real]
-    rrows = np.array([rs[i].start for i in ridx])
-    rcols = np.array([cs[i].start for i in ridx])
-    best, best_delta = 0.0, np.zeros((nw, nz), dtype=complex)
-    # real blocks alone (complex blocks zero): real eigenvalues of Mrr diag(s)
-    Mrr = M[np.ix_(rrows, rcols)]
-    for s in _real_directions(len(ridx)):
-        lam = np.linalg.eigvals(Mrr @ np.diag(s))
-        for lv in lam:
-            if abs(lv.imag) <= 1e-9 * max(abs(lv), 1e-300) and lv.real > best:
-                best = float(lv.real)
-                best_delta = np.zeros((nw, nz), dtype=complex)
-                best_delta[rcols, rrows] = s / best
-    if not cidx:
-        return best, best_delta
-    crow = np.concatenate([np.arange(rs[i].start, rs[i].stop) for i in cidx])
-    ccol = np.concatenate([np.arange(cs[i].start, cs[i].stop) for i in cidx])
-    cstruct = BlockStructure(tuple(structure.blocks[i] for i in cidx))
-    Mrr, Mrc = M[np.ix_(rrows, rcols)], M[np.ix_(rrows, ccol)]
-    Mcr, Mcc = M[np.ix_(crow, rcols)], M[np.ix_(crow, ccol)]
-    # complex part alone (real deltas zero) is a valid start
-    lb0, dc0 = _complex_lower(Mcc, cstruct, iters=30, restarts=0)
-    if lb0 > best:
-        best = lb0
-        best_delta = np.zeros((nw, nz), dtype=complex)
-        best_delta[np.ix_(ccol, crow)] = dc0
-    hi = upper if upper is not None else float(np.linalg.svd(M, compute_uv=False)[0])
-    if hi <= 0:
-        return best, best_delta
+    from .mu_lower_bound import mixed_lower_bound
 
-    def level(beta, s):
-        S = np.diag(s / beta)
-        X = np.eye(len(s)) - Mrr @ S
-        try:
-            Mc = Mcc + Mcr @ S @ np.linalg.solve(X, Mrc)
-        except np.linalg.LinAlgError:
-            return None
-        lb, dc = _complex_lower(Mc, cstruct, iters=25, restarts=0)
-        return lb, dc
-
-    def record(beta, s, dc, lbc):
-        nonlocal best, best_delta
-        # complex part scaled to norm 1/beta (dc has norm 1/lbc <= 1/beta)
-        delta = np.zeros((nw, nz), dtype=complex)
-        delta[rcols, rrows] = s / beta
-        delta[np.ix_(ccol, crow)] = dc
-        best, best_delta = beta, delta
-
-    base = hi * np.geomspace(1.0, 0.05, 10)
-    for s in _real_directions(len(ridx))[: 2 ** len(ridx) + 4]:
-        # near-real eigenvalues of Mrr diag(s): the levels where the real loop
-        # alone is close to singular, where a small complex part closes it
-        lam = np.abs(np.linalg.eigvals(Mrr @ np.diag(s)))
-        extra = [m * f for m in lam if 0 < m <= hi for f in 1.0 - np.geomspace(1e-9, 0.1, 9)]
-        betas = np.array(sorted(set(base.tolist() + extra), reverse=True))
-        passed, failed_above = None, hi
-        for beta in betas:
-            if beta <= best:
-                break
-            res = level(beta, s)
-            if res is not None and res[0] >= beta:
-                passed = beta
-                record(beta, s, res[1], res[0])
-                break
-            failed_above = beta
-        if passed is None:
-            continue
-        lo_b, hi_b = passed, min(failed_above, hi)
-        for _ in range(8):
-            mid = 0.5 * (lo_b + hi_b)
-            res = level(mid, s)
-            if res is not None and res[0] >= mid:
-                lo_b = mid
-                if mid > best:
-                    record(mid, s, res[1], res[0])
-            else:
-                hi_b = mid
-    return best, best_delta
+    lb = mixed_lower_bound(M, structure, upper=upper, d_upper=d_upper, warm_real=warm_real)
+    return lb.bound, lb.delta
 
 
 def frequency_response(sys, omega):
@@ -396,6 +268,12 @@ class MuSweep:
     delta_peak : ndarray
         Worst-case perturbation found at the peak (from the lower bound;
         its norm is 1/lower there).
+    n_clipped : int
+        Frequencies where the verified lower bound exceeded the upper bound
+        by at most ``CLIP_TOL`` (relative; round-off) and was set to it.
+    n_upper_raised : int
+        Frequencies where it exceeded the upper bound by more, so that the
+        upper bound (AB13MD) was not valid there and was raised to it.
     """
 
     omega: np.ndarray
@@ -407,6 +285,8 @@ class MuSweep:
     omega_peak: float
     omega_peak_lower: float
     delta_peak: np.ndarray
+    n_clipped: int = 0
+    n_upper_raised: int = 0
 
     @property
     def gap(self) -> float:
@@ -448,11 +328,25 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True) -> MuSweep
     lo = np.zeros(len(omega))
     dd = np.ones((len(omega), nb))
     deltas = []
+    clipped = raised = 0
     for k in range(len(omega)):
         # no warm start: AB13MD is fast on these sizes and a stale x can stall it
         up[k], dd[k], _ = mu_upper(H[k], structure)
-        if lower:
-            lo[k], delta = mu_lower(H[k], structure, upper=up[k])
+    if lower:
+        from .mu_lower_bound import sweep_lower_bounds
+
+        for k, lb in enumerate(sweep_lower_bounds(H, structure, up, dd)):
+            lo[k], delta = lb.bound, lb.delta
+            if lo[k] > up[k]:
+                # the lower bound is verified by its perturbation; above the upper
+                # bound by round-off it is clipped, beyond that AB13MD's bound is
+                # not valid here and is raised to the verified value
+                if lo[k] <= up[k] * (1 + CLIP_TOL):
+                    lo[k] = up[k]
+                    clipped += 1
+                else:
+                    up[k] = lo[k]
+                    raised += 1
             deltas.append(delta)
     kp = int(np.argmax(up))
     kl = int(np.argmax(lo)) if lower else kp
@@ -460,4 +354,4 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True) -> MuSweep
     return MuSweep(omega=omega, upper=up, lower=lo, d=dd, peak_upper=float(up[kp]),
                    peak_lower=float(lo[kl]) if lower else float("nan"),
                    omega_peak=float(omega[kp]), omega_peak_lower=float(omega[kl]),
-                   delta_peak=delta_peak)
+                   delta_peak=delta_peak, n_clipped=clipped, n_upper_raised=raised)

@@ -55,7 +55,9 @@ def test_rs_mu_is_e_k_at_dc_with_both_bounds():
     a = analyze.analyze_controller(K, unc=unc, omega=np.geomspace(1e-2, 1e3, 20))
     L0 = complex(K(0.0)) * complex(nominal_plant(unc)(0.0))
     T0 = abs(L0 / (1 + L0))
-    assert a.rs.peak_lower == pytest.approx(0.15 * T0, rel=1e-4)
+    # the lower bound reaches the δk vertex; closing the weak δa loop as well may add
+    # a little (verified), never past the upper bound
+    assert a.rs.peak_lower >= 0.15 * T0 * (1 - 1e-4)
     assert a.rs.peak_lower <= a.rs.peak_upper * (1 + 1e-9)
     assert a.rs.peak_upper == pytest.approx(0.15 * T0, rel=1e-3)
 
