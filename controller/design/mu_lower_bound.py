@@ -402,7 +402,7 @@ def _real_only(Mrr):
         d[others] = free
         roots = _pair_roots(Mrr, d, i, j)
         if not roots:
-            return np.inf, None
+            return 1e30 * scale, None  # finite: Nelder–Mead compares differences
         norms = [np.max(np.abs(x)) for x in roots]
         k = int(np.argmin(norms))
         return norms[k], roots[k]
