@@ -40,6 +40,7 @@ def legacy_lower(commit: str):
     src = subprocess.run(["git", "-C", str(ROOT), "show", f"{commit}:controller/design/mu.py"],
                          check=True, capture_output=True, text=True).stdout
     mod = types.ModuleType("mu_legacy")
+    sys.modules["mu_legacy"] = mod  # dataclasses look their module up
     exec(compile(src, "mu_legacy", "exec"), mod.__dict__)
     return mod.mu_lower
 

@@ -90,7 +90,7 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
     """
     from .margins import loop_margins
     from .models import PerformanceWeights, SpeedPlantUncertainty, generalized_plant, nominal_plant
-    from .mu import frequency_response, mu_sweep
+    from .mu import frequency_response, mu_sweep, response_function
 
     unc = SpeedPlantUncertainty() if unc is None else unc
     weights = PerformanceWeights() if weights is None else weights
@@ -103,7 +103,8 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
     sweeps = {}
     for kind in ("RS", "NP", "RP"):
         i, o = gp.channels(kind)
-        sw = mu_sweep(H[:, o][:, :, i], gp.structure(kind), omega, lower=lower)
+        sw = mu_sweep(H[:, o][:, :, i], gp.structure(kind), omega, lower=lower,
+                      response=response_function(N, rows=o, cols=i))
         # ω = 0 as well: there the real-parameter entries are exactly real and
         # the lower bound finds the k -> 0 vertex that the log grid only approaches
         sw0 = mu_sweep(H0[:, o][:, :, i], gp.structure(kind), [0.0], lower=lower)

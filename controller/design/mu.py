@@ -44,6 +44,7 @@ __all__ = [
     "mu_lower",
     "mu_sweep",
     "frequency_response",
+    "response_function",
 ]
 
 
@@ -262,7 +263,8 @@ class MuSweep:
     d : ndarray
         D scales per frequency and block, shape (n_omega, n_blocks).
     peak_upper, peak_lower : float
-        Maxima over the grid.
+        Peak of the upper bound, refined between grid points when the
+        response is known (:func:`mu_sweep`), and the largest lower bound.
     omega_peak : float
         Frequency of the upper-bound peak.
     delta_peak : ndarray
@@ -304,8 +306,50 @@ class MuSweep:
         }
 
 
-def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True) -> MuSweep:
-    """Upper and lower bounds of mu of N(jω) on a frequency grid.
+def response_function(sys, rows=None, cols=None):
+    """ω (rad/s) -> N(jω) restricted to ``rows`` x ``cols``, for refining a peak between grid points."""
+    import control
+
+    sys = control.ss(sys)
+    A, B, C, D = (np.asarray(x, dtype=float) for x in (sys.A, sys.B, sys.C, sys.D))
+    if rows is not None:
+        C, D = C[rows], D[rows]
+    if cols is not None:
+        B, D = B[:, cols], D[:, cols]
+    I = np.eye(A.shape[0])
+
+    def at(w):
+        if not A.shape[0]:
+            return D.astype(complex)
+        return C @ np.linalg.solve(1j * w * I - A, B) + D
+
+    return at
+
+
+def _refine_peaks(response, structure, omega, up, n_peaks: int = 3, xtol: float = 1e-7):
+    """Largest upper bound near the grid's local maxima (bounded Brent search on log10 ω).
+
+    Each of the ``n_peaks`` highest interior local maxima of ``up`` is
+    bracketed by its neighbours; a maximum at a grid end stays there.
+    Returns ``(omega, upper)`` of the best point found (the grid's if none is higher).
+    """
+    from scipy.optimize import minimize_scalar
+
+    k_best = int(np.argmax(up))
+    best_w, best_u = float(omega[k_best]), float(up[k_best])
+    interior = [k for k in range(1, len(omega) - 1) if up[k] >= up[k - 1] and up[k] >= up[k + 1]]
+    interior.sort(key=lambda k: -up[k])
+    lw = np.log10(omega)
+    for k in interior[:n_peaks]:
+        res = minimize_scalar(lambda x: -mu_upper(response(10.0 ** x), structure)[0],
+                              bounds=(lw[k - 1], lw[k + 1]), method="bounded", options={"xatol": xtol})
+        if -res.fun > best_u:
+            best_w, best_u = float(10.0 ** res.x), float(-res.fun)
+    return best_w, best_u
+
+
+def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=None) -> MuSweep:
+    """Upper and lower bounds of mu of N(jω) on a frequency grid, the peak refined between grid points.
 
     Parameters
     ----------
@@ -313,15 +357,23 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True) -> MuSweep
         System (n_z x n_w) or precomputed response of shape (n_omega, n_z, n_w).
     structure : BlockStructure
     omega : array_like
-        Frequencies (rad/s).
+        Frequencies (rad/s), increasing.
     lower : bool
         Also compute the lower bound (slower for mixed structures).
+    response : callable, optional
+        ω -> N(jω) (see :func:`response_function`); built from N if N is a
+        system.  Without it (N an array) the peak is the grid's.
 
     Returns
     -------
     MuSweep
+        ``peak_upper``/``omega_peak`` are the refined peak (a bounded search on
+        log ω around the highest local maxima of the grid), ``peak_lower`` the
+        larger of the grid's lower bounds and the lower bound at that peak.
     """
     omega = np.asarray(omega, dtype=float)
+    if response is None and not isinstance(N, np.ndarray):
+        response = response_function(N)
     H = N if isinstance(N, np.ndarray) else frequency_response(N, omega)
     nb = len(structure.blocks)
     up = np.zeros(len(omega))
@@ -351,7 +403,22 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True) -> MuSweep
     kp = int(np.argmax(up))
     kl = int(np.argmax(lo)) if lower else kp
     delta_peak = deltas[kp] if lower else np.zeros((structure.n_w, structure.n_z))
-    return MuSweep(omega=omega, upper=up, lower=lo, d=dd, peak_upper=float(up[kp]),
-                   peak_lower=float(lo[kl]) if lower else float("nan"),
-                   omega_peak=float(omega[kp]), omega_peak_lower=float(omega[kl]),
+    peak_u, w_peak = float(up[kp]), float(omega[kp])
+    peak_l, w_peak_l = (float(lo[kl]) if lower else float("nan")), float(omega[kl])
+    if response is not None and len(omega) >= 3:
+        w_peak, peak_u = _refine_peaks(response, structure, omega, up)
+        if lower and w_peak != float(omega[kp]):
+            from .mu_lower_bound import mixed_lower_bound
+
+            Mp = response(w_peak)
+            u_p, d_p, _ = mu_upper(Mp, structure)
+            lb = mixed_lower_bound(Mp, structure, upper=u_p, d_upper=d_p,
+                                   warm_real=None)
+            delta_peak = lb.delta
+            if lb.bound > peak_u * (1 + CLIP_TOL):
+                peak_u = lb.bound  # AB13MD not valid there (as in the grid loop)
+            if lb.bound > peak_l:
+                peak_l, w_peak_l = min(lb.bound, peak_u), w_peak
+    return MuSweep(omega=omega, upper=up, lower=lo, d=dd, peak_upper=peak_u, peak_lower=peak_l,
+                   omega_peak=w_peak, omega_peak_lower=w_peak_l,
                    delta_peak=delta_peak, n_clipped=clipped, n_upper_raised=raised)

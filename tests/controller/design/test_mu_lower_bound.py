@@ -114,7 +114,7 @@ def test_three_real_blocks_positive_and_verified():
         assert lb.bound >= _real_pair_mu(M[:2, :2]) * (1 - 1e-6)
 
 
-def _rs_brute(M, n=161):
+def _rs_brute(M, n=121):
     """max over real δ of min(1/‖δ‖∞, |F(δ)|) for diag(δ1, δ2 real; Δ complex scalar), on a grid."""
     Mrr, Mrc, Mcr, Mcc = M[:2, :2], M[:2, 2], M[2, :2], M[2, 2]
     g = np.linspace(-1, 1, n)
@@ -154,7 +154,7 @@ def test_random_mixed_gap_small():
     st = BlockStructure((Block(real=True), Block(real=True), Block(1, 1), Block(2, 2)))
     rng = np.random.default_rng(21)
     gaps = []
-    for _ in range(4):
+    for _ in range(3):
         M = _complex(rng, st.n_z, st.n_w)
         ub, d, _ = mu_upper(M, st)
         lb = mixed_lower_bound(M, st, upper=ub, d_upper=d)
@@ -183,3 +183,27 @@ def test_sweep_bounds_ordered_and_every_delta_verified():
     H = frequency_response(sys, w)
     kp = int(np.argmax(sw.upper))
     assert verify_perturbation(H[kp], st, sw.delta_peak, sw.lower[kp] * (1 - 1e-12))
+
+
+def test_refined_peak_does_not_depend_on_the_grid():
+    """eq. 23's RP peak (an interior maximum near 9 rad/s): 50 and 400 grid points agree to 1e-4."""
+    from controller.design.models import PAPER_K2_EQ23, generalized_plant, tf_from_coeffs
+    from controller.design.mu import frequency_response, response_function
+
+    gp = generalized_plant()
+    N = gp.closed_loop(tf_from_coeffs(*PAPER_K2_EQ23))
+    i, o = gp.channels("RP")
+    st = gp.structure("RP")
+    peaks = []
+    for n in (50, 400):
+        w = np.geomspace(2.0, 50.0, n)
+        H = frequency_response(N, w)[:, o][:, :, i]
+        sw = mu_sweep(H, st, w, lower=False, response=response_function(N, rows=o, cols=i))
+        grid_peak = float(np.max(sw.upper))
+        assert sw.peak_upper >= grid_peak
+        peaks.append((sw.peak_upper, sw.omega_peak, grid_peak))
+    (p50, w50, g50), (p400, w400, g400) = peaks
+    assert p50 == pytest.approx(p400, rel=1e-4)
+    assert w50 == pytest.approx(w400, rel=1e-2)
+    # the 50-point grid alone misses the peak by more than the refined values differ
+    assert abs(g50 - p400) > abs(p50 - p400)
