@@ -5,8 +5,13 @@ Run: ``python benchmarks/bench_design.py [--repeat N]``.  Prints (best of N):
 * the full design of ``drive-ecu design`` (D-K, DG-K, Hankel reduction of K1 and
   K2, the μ residual generator), target under 60 s;
 * one mu analysis of eq. 23 on a 200-point grid: upper bound only, and upper
-  plus lower bound, for the RP structure (δk, δa real, Δp complex, full
-  performance block).
+  plus lower bound (mixed power iteration, local search over the real
+  parameters, every bound verified), for the RP structure (δk, δa real, Δp
+  complex, full performance block) and the RS structure (δk, δa real, Δp
+  complex); the lower bound's own share is the difference, the upper bound
+  (SLICOT AB13MD) measured in the same run is the reference.
+
+``--mu-only`` skips the full design.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ def _best(fn, repeat):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--mu-only", action="store_true", help="skip the full design")
     args = ap.parse_args()
     warnings.filterwarnings("ignore")
     import numpy as np
@@ -45,23 +51,21 @@ def main() -> int:
     gp = generalized_plant()
     N = gp.closed_loop(tf_from_coeffs(*PAPER_K2_EQ23))
     w = np.geomspace(1e-3, 1e5, 200)
-    i, o = gp.channels("RP")
-    st = gp.structure("RP")
+    H = frequency_response(N, w)
 
-    def mu_upper_only():
-        H = frequency_response(N, w)[:, o][:, :, i]
-        mu_sweep(H, st, w, lower=False)
+    def mu_run(kind, lower):
+        i, o = gp.channels(kind)
+        mu_sweep(H[:, o][:, :, i], gp.structure(kind), w, lower=lower)
 
-    def mu_both():
-        H = frequency_response(N, w)[:, o][:, :, i]
-        mu_sweep(H, st, w, lower=True)
-
-    t_design = _best(full_design, args.repeat)
-    t_up = _best(mu_upper_only, args.repeat)
-    t_both = _best(mu_both, args.repeat)
-    print(f"full design (K1, K2 D-K, DG-K, Hankel; FDI filter): {t_design:8.2f} s   (target < 60 s)")
-    print(f"mu RP, 200 points, upper bound only:           {t_up:8.2f} s")
-    print(f"mu RP, 200 points, upper and lower bounds:     {t_both:8.2f} s")
+    if not args.mu_only:
+        t_design = _best(full_design, args.repeat)
+        print(f"full design (K1, K2 D-K, DG-K, Hankel; FDI filter): {t_design:8.2f} s   (target < 60 s)")
+    for kind in ("RP", "RS"):
+        t_up = _best(lambda: mu_run(kind, False), args.repeat)
+        t_both = _best(lambda: mu_run(kind, True), args.repeat)
+        print(f"mu {kind}, 200 points, upper bound only (AB13MD):  {t_up:8.2f} s")
+        print(f"mu {kind}, 200 points, upper and lower bounds:     {t_both:8.2f} s   "
+              f"(lower bound {t_both - t_up:.2f} s, aim <= 1 s; {t_both / t_up:.1f} x the upper bound)")
     return 0
 
 

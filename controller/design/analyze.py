@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import json
 import math
+import sys
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -67,7 +69,7 @@ class ControllerAnalysis:
 
 
 def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: bool = False,
-                       omega=None, lower: bool = True) -> ControllerAnalysis:
+                       omega=None, lower: bool = True, progress=None) -> ControllerAnalysis:
     """Margins and mu bounds of one speed controller.
 
     Parameters
@@ -83,6 +85,9 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
         Grid (default :func:`default_grid`).
     lower : bool
         Compute lower bounds too.
+    progress : callable, optional
+        Called with one line of text before each μ sweep and after it (with
+        its wall time), so that a long analysis is not silent.
 
     Returns
     -------
@@ -98,11 +103,14 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
     gp = generalized_plant(unc, weights, with_fault=with_fault)
     N = gp.closed_loop(K)
     stable = bool(np.all(np.real(N.poles()) < 0))
-    H = frequency_response(N, omega)
-    H0 = frequency_response(N, [0.0])
+    H = frequency_response(N, omega, conditioned=True)
+    H0 = frequency_response(N, [0.0], conditioned=True)
     sweeps = {}
+    say = progress if progress is not None else (lambda line: None)
     for kind in ("RS", "NP", "RP"):
         i, o = gp.channels(kind)
+        t0 = time.perf_counter()
+        say(f"{name}: μ {kind}, {len(omega)} frequencies{' with lower bounds' if lower else ''} ...")
         sw = mu_sweep(H[:, o][:, :, i], gp.structure(kind), omega, lower=lower,
                       response=response_function(N, rows=o, cols=i))
         # ω = 0 as well: there the real-parameter entries are exactly real and
@@ -113,6 +121,8 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
         if lower and sw0.peak_lower > sw.peak_lower:
             sw = replace(sw, peak_lower=sw0.peak_lower, omega_peak_lower=0.0)
         sweeps[kind] = sw
+        say(f"{name}: μ {kind} done in {time.perf_counter() - t0:.1f} s (peak {sw.peak_upper:.4f} "
+            f"at {sw.omega_peak:.3g} rad/s)")
     rp = sweeps["RP"]
     dp = np.diag(rp.delta_peak[:3, :3]) if rp.delta_peak.size else np.zeros(3)
     kp = int(np.argmax(rp.upper))
@@ -243,7 +253,9 @@ def main(args) -> int:
     results = []
     for (name, K), with_fault, W in zip(items, roles, wts):
         res = analyze_controller(K, name=name, unc=unc, weights=W, with_fault=with_fault, omega=omega,
-                                 lower=not args.no_lower)
+                                 lower=not args.no_lower,
+                                 progress=lambda line: print(f"drive-ecu analyze: {line}", file=sys.stderr,
+                                                             flush=True))
         results.append(res)
         if args.plots:
             from pathlib import Path

@@ -582,14 +582,16 @@ def mixed_lower_bound(M, structure: BlockStructure, upper: float | None = None, 
             if v >= beta * (1 - 1e-9):
                 break
     scored.sort(key=lambda x: -x[0])
+    # within 1 % already: one local search polishes; further away, three starts
+    n_starts = 1 if upper is not None and search.best.bound >= upper * 0.99 else 3
     tried = 0
     for v, d0 in scored:
-        if done() or tried >= 3:
+        if done() or tried >= n_starts:
             break
         tried += 1
         step = 0.05 * np.max(np.abs(d0))
         simplex = [d0] + [d0 + step * e for e in np.eye(parts.n_real)]
-        minimize(lambda d: -search.value(d), d0, method="Nelder-Mead",
+        minimize(lambda d: -search.value(d, iters=15), d0, method="Nelder-Mead",
                  options={"initial_simplex": np.array(simplex), "xatol": 1e-9 * np.max(np.abs(d0)),
                           "fatol": 1e-10 * max(v, 1e-300), "maxfev": 60 + 30 * parts.n_real})
     return search.best
