@@ -115,6 +115,12 @@ discretised with ``fdi.method``.
     current_sum_tolerance? = 0.5 (A)  # |i_a + i_b + i_c| above -> PhaseCurrents frame
                                    # implausible, dropped like an E2E error (docs/safety.md)
 
+``[design]`` (optional) — how the speed controllers were designed; read by
+``drive-ecu analyze`` only, never by the ECU::
+
+    weights? = "paper"             # performance weights: "paper" (eq. 21) or
+                                   # "design" (controller/design/synthesis.py)
+
 ``[defaults]`` — set-points used until the first BenchSetpoint arrives::
 
     enable? = true  speed_ref? = 0.0 (rad/s)  flux_ref? = 1.0 (Wb)
@@ -297,6 +303,8 @@ class Preset:
     tracking_bandwidth: float = 0.0
     description: str = ""
     foc: FocSpec = field(default_factory=FocSpec)
+    #: performance weights the speed controllers were designed with ([design] weights)
+    design_weights: str = "paper"
 
 
 # --------------------------------------------------------------------------- parsing
@@ -489,7 +497,7 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
     """
     ctx = _Ctx(source)
     top = {"name", "description", "motor", "speed_controller", "flux_controller", "limits",
-           "fdi", "ftc", "safety", "defaults", "foc"}
+           "fdi", "ftc", "safety", "defaults", "foc", "design"}
     unknown = sorted(set(data) - top)
     if unknown:
         raise ctx.fail(unknown[0], f"unknown key (allowed: {', '.join(sorted(top))})")
@@ -593,10 +601,13 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
         _str(ctx, df, "defaults", "controller_mode", "FTC", ("FTC", "FORCE_K1", "FORCE_K2")),
         _bool(ctx, df, "defaults", "fdi_enable", True))
 
+    dz = _table(ctx, data, "design", {"weights"}, required=False)
+    design_weights = _str(ctx, dz, "design", "weights", "paper", ("paper", "design"))
+
     return Preset(name=name, source=source, motor=motor, K1=k1, K2=k2, flux=flux, limits=limits,
                   fdi=fdi, ftc=ftc, safety=safety, defaults=defaults, method=method,
                   anti_windup=anti_windup, tracking_bandwidth=tracking,
-                  description=description, foc=foc)
+                  description=description, foc=foc, design_weights=design_weights)
 
 
 def resolve_preset_path(name_or_path: str | Path) -> Path:

@@ -210,9 +210,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--plots", default=None, metavar="DIR", help="write PNG plots into DIR")
     parser.add_argument("--points", type=int, default=200, help="frequency grid points (default 200)")
     parser.add_argument("--no-lower", action="store_true", help="skip the (slower) lower bounds")
-    parser.add_argument("--weights", choices=("paper", "design"), default="paper",
-                        help="performance weights: the paper's eq. 21 (default) or those of "
-                             "drive-ecu design (controller/design/synthesis.py)")
+    parser.add_argument("--weights", choices=("paper", "design"), default=None,
+                        help="performance weights: the paper's eq. 21 or those of drive-ecu design "
+                             "(controller/design/synthesis.py); default: the preset's [design] weights "
+                             "(paper for --paper)")
 
 
 def _fmt(x, spec=".3g"):
@@ -241,6 +242,8 @@ def main(args) -> int:
         unc = SpeedPlantUncertainty(J=preset.motor.J, fv=preset.motor.fv)
         items = [("K1", _lti_from_spec(preset.K1)), ("K2", _lti_from_spec(preset.K2))]
         roles = [False, True]
+    if args.weights is None:
+        args.weights = "paper" if args.paper else preset.design_weights
     omega = default_grid(args.points)
     if args.weights == "design":
         from .synthesis import K1_SPEC, K2_SPEC

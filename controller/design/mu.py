@@ -361,18 +361,24 @@ class MuSweep:
         }
 
 
-def _refine_peaks(response, structure, omega, up, n_peaks: int = 3, xtol: float = 1e-7):
+def _refine_peaks(response, structure, omega, up, n_peaks: int = 3, xtol: float = 1e-6,
+                  within: float = 0.9):
     """Largest upper bound near the grid's local maxima (bounded Brent search on log10 ω).
 
-    Each of the ``n_peaks`` highest interior local maxima of ``up`` is
-    bracketed by its neighbours; a maximum at a grid end stays there.
+    Each of the ``n_peaks`` highest interior local maxima of ``up`` that
+    reach ``within`` times the grid's maximum is bracketed by its neighbours
+    (a lower one cannot overtake it between two grid points of a smooth
+    curve unless the grid is far too coarse); a maximum at a grid end stays
+    there.  ``xtol`` is in log10 ω: 2.3e-6 relative in ω, far below what
+    moves a smooth peak's value by 1e-9.
     Returns ``(omega, upper)`` of the best point found (the grid's if none is higher).
     """
     from scipy.optimize import minimize_scalar
 
     k_best = int(np.argmax(up))
     best_w, best_u = float(omega[k_best]), float(up[k_best])
-    interior = [k for k in range(1, len(omega) - 1) if up[k] >= up[k - 1] and up[k] >= up[k + 1]]
+    interior = [k for k in range(1, len(omega) - 1)
+                if up[k] >= up[k - 1] and up[k] >= up[k + 1] and up[k] >= within * best_u]
     interior.sort(key=lambda k: -up[k])
     lw = np.log10(omega)
     for k in interior[:n_peaks]:

@@ -285,6 +285,10 @@ def preset_toml(k1, k2, residual=None, base_preset: str = "default", header: str
     for sec in ("ftc", "safety", "defaults"):
         if sec in base:
             table(sec, base[sec])
+    # drive-ecu analyze judges the controllers with the weights they were designed with
+    lines.append("[design]")
+    lines.append('weights = "design"')
+    lines.append("")
     return "\n".join(lines).lstrip("\n") + "\n"
 
 

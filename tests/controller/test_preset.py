@@ -165,3 +165,14 @@ def test_bad_foc_sections_are_refused(tmp_path, foc, match):
     path.write_text(text.replace("[limits]", f"[foc]\n{foc}\n\n[limits]", 1), encoding="utf-8")
     with pytest.raises(PresetError, match=match):
         load_preset(path)
+
+
+def test_design_weights_section(tmp_path):
+    assert load_preset("designed").design_weights == "design"
+    assert load_preset("default").design_weights == "design"
+    assert load_preset("paper").design_weights == "paper"
+    text = (PRESET_DIR / "designed.toml").read_text(encoding="utf-8")
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace('weights = "design"', 'weights = "hinf"'), encoding="utf-8")
+    with pytest.raises(PresetError, match="design.weights"):
+        load_preset(bad)

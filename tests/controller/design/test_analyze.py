@@ -70,3 +70,11 @@ def test_kpi_table_columns_union():
     assert lines[0] == "| controller | dip (rpm) | false alarms |"
     assert lines[2] == "| K1 | 290 | – |"
     assert lines[3] == "| eq. 23 | 867 | 0 |"
+
+
+def test_preset_design_weights_are_the_default(capsys):
+    """designed.toml says [design] weights = "design": analyze uses them unless told otherwise."""
+    rc, out = _run(["--preset", "designed", "--points", "8", "--no-lower"], capsys)
+    assert rc == 0 and "weights: design" in out
+    rc, out = _run(["--preset", "paper", "--points", "8", "--no-lower"], capsys)
+    assert rc == 0 and "weights: paper" in out
