@@ -53,6 +53,10 @@ VERIFY_TOL = 1e-10
 #: stage) only runs where the power iteration falls short.
 REFINE_RTOL = 1e-3
 
+#: In a sweep, frequencies whose upper bound is below this fraction of the
+#: sweep's peak get the light local search (see :func:`sweep_lower_bounds`).
+LIGHT_BELOW = 0.5
+
 
 @dataclass(frozen=True)
 class LowerBound:
@@ -494,7 +498,7 @@ class _Search:
 
 def mixed_lower_bound(M, structure: BlockStructure, upper: float | None = None, d_upper=None,
                       warm_real=None, refine: bool = True, rtol: float = REFINE_RTOL,
-                      rng=None) -> LowerBound:
+                      light: bool = False, rng=None) -> LowerBound:
     """Verified lower bound of μ(M) for real scalar and complex full blocks.
 
     Parameters
@@ -512,6 +516,11 @@ def mixed_lower_bound(M, structure: BlockStructure, upper: float | None = None, 
         Run the local search over the real parameters (stage 2).
     rtol : float
         Relative gap to ``upper`` below which the search stops.
+    light : bool
+        One local search with a smaller budget instead of up to three (for
+        frequencies far below a sweep's peak, where the upper bound may be
+        loose and a full search cannot close a gap that is not the lower
+        bound's).
     rng : numpy.random.Generator, optional
         For the random start vectors (default: seeded, reproducible).
 
@@ -576,14 +585,14 @@ def mixed_lower_bound(M, structure: BlockStructure, upper: float | None = None, 
             continue
         t = d / nr
         # levels β in (best, hi]: δ = t/β; keep the best verified
-        for beta in np.geomspace(hi, max(search.best.bound, 1e-3 * hi), 8):
+        for beta in np.geomspace(hi, max(search.best.bound, 1e-3 * hi), 4 if light else 8):
             v = search.value(t / beta)
             scored.append((v, t / beta))
             if v >= beta * (1 - 1e-9):
                 break
     scored.sort(key=lambda x: -x[0])
     # within 1 % already: one local search polishes; further away, three starts
-    n_starts = 1 if upper is not None and search.best.bound >= upper * 0.99 else 3
+    n_starts = 1 if light or (upper is not None and search.best.bound >= upper * 0.99) else 3
     tried = 0
     for v, d0 in scored:
         if done() or tried >= n_starts:
@@ -593,7 +602,7 @@ def mixed_lower_bound(M, structure: BlockStructure, upper: float | None = None, 
         simplex = [d0] + [d0 + step * e for e in np.eye(parts.n_real)]
         minimize(lambda d: -search.value(d, iters=15), d0, method="Nelder-Mead",
                  options={"initial_simplex": np.array(simplex), "xatol": 1e-9 * np.max(np.abs(d0)),
-                          "fatol": 1e-10 * max(v, 1e-300), "maxfev": 60 + 30 * parts.n_real})
+                          "fatol": 1e-10 * max(v, 1e-300), "maxfev": (20 + 10 * parts.n_real) if light else (60 + 30 * parts.n_real)})
     return search.best
 
 
@@ -710,7 +719,10 @@ def sweep_lower_bounds(H, structure: BlockStructure, upper, d_upper, rtol: float
     on all matrices at once; the exact real roots and the local search
     (:func:`mixed_lower_bound`) run per matrix, the latter only where stage
     1 stays more than ``rtol`` below ``upper``, warm-started from stage 1's
-    δ and from the neighbouring frequency's.
+    δ and from the neighbouring frequency's; with a smaller budget where the
+    upper bound is below ``LIGHT_BELOW`` times the sweep's peak (measured on
+    the RS sweeps of the presets: 23 times the upper bound's time with the
+    full search everywhere, where AB13MD is loose at half the frequencies).
 
     Parameters
     ----------
@@ -778,6 +790,7 @@ def sweep_lower_bounds(H, structure: BlockStructure, upper, d_upper, rtol: float
         stage1 = [LowerBound(float(best[k]), D[k], best_real[k]) if ok[k] else None for k in range(K)]
     out = []
     warm = None
+    peak = float(np.max(upper)) if K else 0.0
     for k in range(K):
         s1 = stage1[k]
         if s1 is not None and s1.bound >= upper[k] * (1 - rtol):
@@ -787,7 +800,7 @@ def sweep_lower_bounds(H, structure: BlockStructure, upper, d_upper, rtol: float
         else:
             res = mixed_lower_bound(H[k], structure, upper=upper[k], d_upper=d_upper[k],
                                     warm_real=(s1.real_values if s1 is not None and s1.bound > 0 else warm),
-                                    rtol=rtol)
+                                    rtol=rtol, light=bool(upper[k] < LIGHT_BELOW * peak))
             if s1 is not None and s1.bound > res.bound:
                 res = s1
         warm = res.real_values if res.bound > 0 else None
