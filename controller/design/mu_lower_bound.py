@@ -496,6 +496,30 @@ class _Search:
         return bound
 
 
+def _grid_seed(blocks, n_real, hi, lo, n_side=None, n_scale=16):
+    """Best δ of a grid of the box at scales 1/hi .. 1/lo, when the complex part is one full block.
+
+    There the complex bound of F(δ) is exact and cheap (σ̄), so a vectorised
+    grid finds the basin of the global maximum that the power iteration's
+    δ may miss (where the real parameters dominate); the local search then
+    starts from it.
+    """
+    Mrr, Mrc, Mcr, Mcc = blocks
+    n_side = n_side or {1: 41, 2: 21, 3: 9}[n_real]
+    g = np.linspace(-1.0, 1.0, n_side)
+    T = np.array(list(itertools.product(g, repeat=n_real)))
+    T = T[np.max(np.abs(T), axis=1) == 1.0]  # the box's surface: ‖δ‖∞ = scale
+    S = np.geomspace(1.0 / hi, 1.0 / lo, n_scale)
+    D = (S[:, None, None] * T[None]).reshape(-1, n_real)
+    X = np.eye(n_real)[None] - Mrr[None] * D[:, None, :]
+    ok = np.abs(np.linalg.det(X)) > 1e-12
+    X[~ok] = np.eye(n_real)
+    F = Mcc[None] + (Mcr[None] * D[:, None, :]) @ np.linalg.solve(X, np.broadcast_to(Mrc, (len(D),) + Mrc.shape))
+    sv = np.linalg.svd(F, compute_uv=False)[:, 0]
+    val = np.where(ok, np.minimum(sv, 1.0 / np.repeat(S, len(T))), 0.0)
+    return D[int(np.argmax(val))]
+
+
 def mixed_lower_bound(M, structure: BlockStructure, upper: float | None = None, d_upper=None,
                       warm_real=None, refine: bool = True, rtol: float = REFINE_RTOL,
                       light: bool = False, rng=None) -> LowerBound:
@@ -578,6 +602,8 @@ def mixed_lower_bound(M, structure: BlockStructure, upper: float | None = None, 
     hi = upper if upper is not None else float(np.linalg.svd(M, compute_uv=False)[0])
     vertices = [np.asarray(v) / hi for v in itertools.product((-1.0, 1.0), repeat=parts.n_real)]
     seeds = proposals + ([search.best.real_values] if np.any(search.best.real_values) else [])
+    if parts.n_complex == 1 and parts.n_real <= 3:
+        seeds.append(_grid_seed(search.blocks, parts.n_real, hi, max(search.best.bound, 1e-3 * hi)))
     scored = []
     for d in seeds + vertices:
         nr = np.max(np.abs(d))
