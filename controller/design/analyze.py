@@ -103,8 +103,8 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
     gp = generalized_plant(unc, weights, with_fault=with_fault)
     N = gp.closed_loop(K)
     stable = bool(np.all(np.real(N.poles()) < 0))
-    H = frequency_response(N, omega, conditioned=True)
-    H0 = frequency_response(N, [0.0], conditioned=True)
+    H = frequency_response(N, omega)
+    H0 = frequency_response(N, [0.0])
     sweeps = {}
     say = progress if progress is not None else (lambda line: None)
     for kind in ("RS", "NP", "RP"):

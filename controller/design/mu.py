@@ -233,50 +233,12 @@ def mu_lower(M, structure: BlockStructure, upper: float | None = None, d_upper=N
     return lb.bound, lb.delta
 
 
-def _conditioned(sys):
-    """(A, B, C, D) in a form that evaluates C (jωI - A)^-1 B + D accurately.
-
-    The realisation is first scaled by a diagonal similarity of powers of two
-    (LAPACK's balancing, ``scipy.linalg.matrix_balance``: exact, no rounding),
-    which removes the spread of magnitudes that makes the controllers'
-    realisations ill-conditioned (the near-integrator next to the 1.9e8 rad/s
-    pole of Wu), then reduced to Hessenberg form by an orthogonal similarity.
-    """
+def frequency_response(sys, omega):
+    """Complex frequency response of an LTI system, shape (n_omega, ny, nu)."""
     import control
-    from scipy.linalg import hessenberg, matrix_balance
 
     sys = control.ss(sys)
     A, B, C, D = (np.asarray(x, dtype=float) for x in (sys.A, sys.B, sys.C, sys.D))
-    if not A.shape[0]:
-        return A, B, C, D
-    As, T = matrix_balance(A, permute=False)
-    t = np.diag(T)
-    Bs, Cs = B / t[:, None], C * t[None, :]
-    Hs, Q = hessenberg(As, calc_q=True)
-    return Hs, Q.T @ Bs, Cs @ Q, D
-
-
-def frequency_response(sys, omega, conditioned: bool = False):
-    """Complex frequency response of an LTI system, shape (n_omega, ny, nu).
-
-    Parameters
-    ----------
-    sys : control.LTI
-    omega : array_like
-        Frequencies (rad/s).
-    conditioned : bool
-        Evaluate on the balanced Hessenberg form of :func:`_conditioned`
-        (analysis and reported figures).  The default evaluates the
-        realisation as it stands, as the design loops (D-K, DG-K, FDI) always
-        have, so that the shipped designs stay reproducible bit for bit.
-    """
-    import control
-
-    if conditioned:
-        A, B, C, D = _conditioned(sys)
-    else:
-        s_ = control.ss(sys)
-        A, B, C, D = (np.asarray(x, dtype=float) for x in (s_.A, s_.B, s_.C, s_.D))
     n = A.shape[0]
     out = np.empty((len(omega), C.shape[0], B.shape[1]), dtype=complex)
     I = np.eye(n)
@@ -290,7 +252,10 @@ def frequency_response(sys, omega, conditioned: bool = False):
 
 def response_function(sys, rows=None, cols=None):
     """ω (rad/s) -> N(jω) restricted to ``rows`` x ``cols``, for refining a peak between grid points."""
-    A, B, C, D = _conditioned(sys)
+    import control
+
+    sys = control.ss(sys)
+    A, B, C, D = (np.asarray(x, dtype=float) for x in (sys.A, sys.B, sys.C, sys.D))
     if rows is not None:
         C, D = C[rows], D[rows]
     if cols is not None:

@@ -124,15 +124,8 @@ def hankel_singular_values(sys):
 
 
 def _linf_grid(G, Gr, omega):
-    """max |G - Gr| on the grid, both evaluated in a well-conditioned form.
-
-    Evaluating the 16-state controllers as they stand (cond(A) ≈ 1e14) loses
-    enough digits to move the reported error of K1 from 0.013834 to 0.014137.
-    """
-    from .mu import frequency_response
-
-    a = frequency_response(G, omega, conditioned=True).reshape(len(omega), -1)
-    b = frequency_response(Gr, omega, conditioned=True).reshape(len(omega), -1)
+    a = np.asarray(G(1j * omega)).reshape(len(omega), -1)
+    b = np.asarray(Gr(1j * omega)).reshape(len(omega), -1)
     return float(np.max(np.abs(a - b)))
 
 
