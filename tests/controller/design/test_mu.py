@@ -122,7 +122,14 @@ def test_sweep_lower_never_above_upper():
     w = np.geomspace(1e-2, 1e2, 25)
     sw = mu_sweep(sys, st, w)
     assert np.all(sw.lower <= sw.upper * (1 + 1e-6))
-    assert sw.peak_upper == pytest.approx(np.max(sw.upper))
+    # the peak is refined between grid points: never below the grid's maximum,
+    # and it is the upper bound at the reported frequency
+    assert sw.peak_upper >= np.max(sw.upper)
+    from controller.design.mu import frequency_response
+
+    at_peak = mu_upper(frequency_response(sys, [sw.omega_peak])[0], st)[0]
+    assert sw.peak_upper == pytest.approx(at_peak, rel=1e-9)
+    assert sw.peak_lower <= sw.peak_upper * (1 + 1e-6)
     del rng
 
 
