@@ -134,14 +134,32 @@ def _step(core, bus, t: float, k: int, frames: list, rows: list) -> None:
 
 def run_realtime(core, bus, t0: float, Ts: float, stop, rows: list, max_periods: int | None,
                  trigger_id: int = PHASE_CURRENTS_ID) -> int:
-    """Step on each feedback frame *trigger_id* (or 1.5 Ts of silence); returns the overruns."""
+    """Step on each feedback frame *trigger_id* (or 1.5 Ts of silence); returns the overruns.
+
+    When the node is already late (its last step ended more than 1.5 Ts
+    ago, as every step is on a machine too slow for the period), it still
+    takes the frames that have arrived, without waiting and at most
+    MAX_FRAMES_PER_PERIOD of them, before it steps on its own clock: an ECU
+    that stepped without reading would never see its feedback (it stayed in
+    INIT for a whole run in an emulated guest), and a stream of frames
+    cannot hold it here.
+    """
+    from controller.core import MAX_FRAMES_PER_PERIOD
+
     pending = []
     k = 0
     overruns = 0
+    late_reads = 0
     last = time.monotonic()
     while not stop.flag:
         remaining = last + 1.5 * Ts - time.monotonic()
-        msg = bus.recv(timeout=remaining) if remaining > 0.0 else None
+        if remaining > 0.0:
+            msg = bus.recv(timeout=remaining)
+        elif late_reads < MAX_FRAMES_PER_PERIOD:
+            late_reads += 1
+            msg = bus.recv(timeout=0.0)
+        else:
+            msg = None
         if msg is not None:
             if msg.arbitration_id == SIMSYNC_ID:
                 continue
@@ -154,6 +172,7 @@ def run_realtime(core, bus, t0: float, Ts: float, stop, rows: list, max_periods:
         last = now
         _step(core, bus, t0 + k * Ts, k, pending, rows)
         pending = []
+        late_reads = 0
         k += 1
         if max_periods is not None and k >= max_periods:
             break

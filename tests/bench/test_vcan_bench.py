@@ -126,14 +126,20 @@ def test_realtime_two_processes_run_on_the_wall_clock(vcan_realtime_run):
 
     The guest is far too slow to hold 1 ms: what is checked is function, not
     timing. The run completes, the ECU's commands start a round trip after the
-    first feedback (the plant waited for its start-up frame), late commands
-    are counted, and the log is on the wall clock."""
+    first feedback (the plant waited for its start-up frame), the ECU leaves
+    INIT (it read its feedback although every one of its steps was late),
+    late commands are counted, and the log is on the wall clock. The
+    scenario's requirements hold only where the period is held: exit 1 is
+    accepted when they, and nothing else, failed (a fast host with native
+    vcan passes them, exit 0)."""
     from dbc import load_contract
 
     proc, out = vcan_realtime_run
-    assert proc.returncode == 0, proc.stderr[-2000:]
     report = json.loads((out / "report.json").read_text())
-    assert report["run"]["status"] == "completed"
+    assert report["run"]["status"] == "completed", proc.stderr[-2000:]
+    if proc.returncode != 0:
+        verdicts = json.loads((out / "verdicts.json").read_text())
+        assert proc.returncode == 1 and not verdicts["passed"], proc.stderr[-2000:]
     assert "ECU process exited with status 0" in proc.stderr
     cmd = report["run"]["emulator_commands"]
     assert cmd["received"] > 0
@@ -146,6 +152,12 @@ def test_realtime_two_processes_run_on_the_wall_clock(vcan_realtime_run):
         for msg in reader:
             first.setdefault(msg.arbitration_id, msg.timestamp)
     assert first[feedback_id] > 1e9  # wall-clock seconds, not scenario time plus the lockstep epoch
+    states = set()
+    with can.LogReader(str(out / "bus.log")) as reader:
+        for msg in reader:
+            if msg.arbitration_id == status_id:
+                states.add(int(wc.decode(msg)["State"]))
+    assert states - {0}, "the ECU never left INIT: it never took its feedback"
     # the plant started its clock on the ECU's start-up frame (its first
     # EcuStatus), so its first feedback comes after it; without the wait the
     # feedback would lead it by the ECU's start-up time (seconds)

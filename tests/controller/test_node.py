@@ -119,3 +119,47 @@ def test_sigterm_stops_cleanly_with_trace(tmp_path):
             proc.kill()
     assert rc == 0
     assert trace.exists()
+
+
+def test_realtime_node_that_is_always_late_still_reads_its_feedback(monkeypatch):
+    """Every step outlasts the period (a slow guest): the node must still take the frames that
+    have arrived before it steps on its own clock. The old loop skipped the bus whenever it was
+    late, so such an ECU never saw a feedback frame and stayed in INIT for the whole run."""
+    import types
+
+    Ts = 1e-3
+    clock = {"t": 0.0}
+    monkeypatch.setattr(node.time, "monotonic", lambda: clock["t"])
+
+    class Bus:
+        """Two feedback frames per period, arriving on the fake clock."""
+
+        def __init__(self):
+            self.frames = [(k * Ts, can.Message(arbitration_id=arb, data=bytes(8)))
+                           for k in range(200) for arb in (0x100, node.PHASE_CURRENTS_ID)]
+
+        def recv(self, timeout):
+            if self.frames and self.frames[0][0] <= clock["t"]:
+                return self.frames.pop(0)[1]
+            clock["t"] += timeout
+            return None
+
+        def send(self, msg):
+            pass
+
+    class Core:
+        rejects = types.SimpleNamespace(overflow=0)
+
+        def __init__(self):
+            self.seen = []
+
+        def step(self, t, frames):
+            self.seen.append(len(frames))
+            clock["t"] += 2.5 * Ts  # the work of a step: always late
+            return types.SimpleNamespace(frames=[], signals=())
+
+    core = Core()
+    overruns = node.run_realtime(core, Bus(), 0.0, Ts, types.SimpleNamespace(flag=False), [], 50)
+    assert overruns >= 45  # the premise: nearly every step was late
+    assert sum(core.seen) >= 50  # and the feedback still reached the core
+    assert all(n > 0 for n in core.seen[1:])
