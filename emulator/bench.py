@@ -30,6 +30,7 @@ import math
 import signal
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -123,10 +124,7 @@ def choose_bus(requested: str | None) -> BusChoice:
     if socketcan_available("vcan0"):
         return BusChoice("socketcan:vcan0", False,
                          "SocketCAN vcan0 exists; ECU as a drive-ecu child process")
-    channel = f"bench-{uuid.uuid4().hex[:8]}"
-    return BusChoice(f"virtual:{channel}", True,
-                     "no SocketCAN vcan0 on this machine; both nodes in this process on "
-                     "python-can's virtual interface (embedded default)")
+    return virtual_bus()
 
 
 class LockstepVirtualBus(VirtualBus):
@@ -299,12 +297,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      "5 incomplete, the run ended before period 0")
 
 
+@dataclass(frozen=True)
+class BenchOutcome:
+    """What one bench run ended with, and where its files are.
+
+    ``status`` is the report's run status (``completed``, ``invalid`` or
+    ``incomplete``), ``exit_code`` what ``drive-emulator bench`` exits with for
+    it (:data:`EXIT_CODES`; 1 also when a requirement failed: ``verdicts_passed``).
+    """
+
+    status: str
+    exit_code: int
+    error: str | None
+    out: Path
+    report_json: Path
+    trace: Path
+    bus_log: Path
+    verdicts_passed: bool = True
+
+
+def virtual_bus() -> BusChoice:
+    """The in-process virtual bus on a channel of its own (the embedded default)."""
+    channel = f"bench-{uuid.uuid4().hex[:8]}"
+    return BusChoice(f"virtual:{channel}", True,
+                     "no SocketCAN vcan0 on this machine; both nodes in this process on "
+                     "python-can's virtual interface (embedded default)")
+
+
 def main(args: argparse.Namespace) -> int:
     from dbc import BusSpecError, load_contract
-    from dbc.busload import bus_load
     from controller.preset import PresetError, load_preset
-    from emulator.node import LockstepTimeout, PlantNode, run_lockstep, run_realtime, truth_row
-    from emulator.report import kpi_table, write_report
     from emulator.scenario import ScenarioError, load_scenario
 
     err = sys.stderr
@@ -323,13 +345,69 @@ def main(args: argparse.Namespace) -> int:
 
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{stamp}"
+    outcome = run_bench(scenario, preset, out=out, preset_name=args.preset, bus=choice,
+                        mode=args.mode, rerun=args.rerun, record=args.record,
+                        timeout=args.timeout, startup_timeout=args.startup_timeout,
+                        quiet=args.quiet, contract=contract, stamp=stamp,
+                        junit=getattr(args, "junit", None))
+    return outcome.exit_code
+
+
+def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "default",
+              bus: BusChoice | None = None, mode: str = "lockstep", rerun: str = "off",
+              record: str | None = None, timeout: float = 2.0, startup_timeout: float = 120.0,
+              quiet: bool = True, contract: Any = None, stamp: str | None = None,
+              stdout: Any = None, err: Any = None, junit: str | None = None,
+              plots: bool = True) -> BenchOutcome:
+    """Run one scenario against one ECU preset and write the run's folder *out*.
+
+    Parameters
+    ----------
+    scenario, preset
+        A loaded :class:`emulator.scenario.Scenario` and
+        :class:`controller.preset.Preset` (already validated).
+    out
+        Output folder (created).
+    preset_name
+        The preset as the user named it (report metadata; the ECU child
+        process loads it by this name).
+    bus
+        Where to run; default the in-process virtual bus (:func:`virtual_bus`).
+    mode, rerun, record, timeout, startup_timeout, quiet
+        As the ``drive-emulator bench`` options of the same names (timeouts in s).
+    stdout, err
+        Streams for the KPI table and the bench's messages (default the
+        process's stdout and stderr).
+    junit
+        Also write the requirement verdicts as JUnit XML to this file.
+    plots
+        Draw the report's PNG plots (a campaign leaves them out: same KPIs).
+
+    Returns
+    -------
+    BenchOutcome
+        The status and the paths of ``report.json``, ``trace.parquet`` and ``bus.log``.
+    """
+    from dbc.busload import bus_load
+    from emulator.node import LockstepTimeout, PlantNode, run_lockstep, run_realtime, truth_row
+    from emulator.report import kpi_table, write_report
+
+    if contract is None:
+        from dbc import load_contract
+
+        contract = load_contract()
+    err = sys.stderr if err is None else err
+    stdout = sys.stdout if stdout is None else stdout
+    choice = virtual_bus() if bus is None else bus
+    stamp = time.strftime("%Y%m%d-%H%M%S") if stamp is None else stamp
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    print(f"bench: scenario {scenario.name}, preset {args.preset}, {args.mode}", file=err)
+    print(f"bench: scenario {scenario.name}, preset {preset_name}, {mode}", file=err)
     print(f"bench: bus {choice.spec}: {choice.why}", file=err)
     print(f"bench: output {out}/", file=err)
 
     recording_id = f"{scenario.name}-{stamp}-{uuid.uuid4().hex[:6]}"
-    sink = args.rerun
+    sink = rerun
     if sink == "save":
         sink = f"save:{out / 'run.rrd'}"
     # An ECU in its own process logs into the same recording itself: with a
@@ -339,13 +417,14 @@ def main(args: argparse.Namespace) -> int:
         ecu_sink = f"save:{out / 'run-ecu.rrd'}"
         sink = f"save:{out / 'run-emulator.rrd'}"
 
-    lockstep = args.mode == "lockstep"
-    log_paths = [out / "bus.log"] + ([Path(args.record)] if args.record else [])
+    lockstep = mode == "lockstep"
+    log_paths = [out / "bus.log"] + ([Path(record)] if record else [])
     try:
         frame_log = FrameLog(log_paths, "vcan0" if not choice.in_process else "virtual", lockstep)
     except (ValueError, OSError) as exc:
         print(f"drive-emulator bench: cannot record the bus: {exc}", file=err)
-        return 2
+        return BenchOutcome("not started", 2, f"cannot record the bus: {exc}", out,
+                            out / "report.json", out / "trace.parquet", out / "bus.log")
 
     from emulator.rerun_log import TraceLogger
 
@@ -370,7 +449,7 @@ def main(args: argparse.Namespace) -> int:
     def on_period(rec) -> None:
         truth_rows.append(truth_row(rec))
         if rec.k % SETTLE_RERUN_EVERY == SETTLE_RERUN_EVERY - 1:
-            if not args.quiet:
+            if not quiet:
                 _progress(rec.t, scenario.duration, time.perf_counter() - clock[0], rec.t - sim0, err)
             if rerun.enabled:
                 _rerun_block(rerun, ecu_rerun, truth_rows[-SETTLE_RERUN_EVERY:],
@@ -388,7 +467,11 @@ def main(args: argparse.Namespace) -> int:
             return True
         return False
 
-    previous_sigterm = signal.signal(signal.SIGTERM, lambda *_: stopping.update(flag=True))
+    # signal handlers can only be set from the main thread; a run in a worker
+    # thread (a campaign's Dask worker) is stopped by its process instead
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous_sigterm = (signal.signal(signal.SIGTERM, lambda *_: stopping.update(flag=True))
+                        if in_main_thread else None)
     emu_bus = ecu_bus = None
     try:
         if choice.in_process:
@@ -401,13 +484,13 @@ def main(args: argparse.Namespace) -> int:
             ecu = InProcessEcu(EcuCore(preset, contract, scenario.control_period), ecu_bus, contract)
             clock[0] = time.perf_counter()
             run_lockstep(node, emu_bus, ecu_service=ecu.service, on_period=on_period,
-                         on_frame=frame_log, timeout=args.timeout, should_stop=should_stop)
+                         on_frame=frame_log, timeout=timeout, should_stop=should_stop)
         else:
             from dbc.busspec import open_bus
 
             emu_bus = open_bus(choice.spec)
             cmd = [sys.executable, "-m", "controller", "run", "--bus", choice.spec,
-                   "--preset", args.preset, "--mode", args.mode,
+                   "--preset", preset_name, "--mode", mode,
                    "--t0", repr(scenario.time_of(0)), "--period", repr(scenario.control_period),
                    "--trace", str(ecu_trace_path), "--rerun", ecu_sink,
                    "--recording-id", recording_id]
@@ -416,11 +499,11 @@ def main(args: argparse.Namespace) -> int:
             clock[0] = time.perf_counter()
             if lockstep:
                 run_lockstep(node, emu_bus, on_period=on_period, on_frame=frame_log,
-                             timeout=args.timeout, startup_timeout=args.startup_timeout,
+                             timeout=timeout, startup_timeout=startup_timeout,
                              should_stop=should_stop)
             else:
                 run_realtime(node, emu_bus, on_period=on_period, on_frame=frame_log,
-                             should_stop=should_stop, startup_timeout=args.startup_timeout)
+                             should_stop=should_stop, startup_timeout=startup_timeout)
         if state.error is None and stopping["flag"]:
             state.error = "stopped by SIGTERM"
     except LockstepTimeout as exc:
@@ -431,7 +514,8 @@ def main(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         state.error = "interrupted (Ctrl-C)"
     finally:
-        signal.signal(signal.SIGTERM, previous_sigterm)
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous_sigterm)
         frame_log.close()
         if ecu_proc is not None:
             if ecu_proc.poll() is not None and not stopping["flag"]:
@@ -474,8 +558,8 @@ def main(args: argparse.Namespace) -> int:
     sim = len(truth_rows) * scenario.control_period
     core = ecu.core if ecu is not None else None
     meta = {
-        "scenario": scenario.name, "preset": args.preset, "bus": choice.spec,
-        "bus_choice": choice.why, "mode": args.mode, "status": state.status,
+        "scenario": scenario.name, "preset": preset_name, "bus": choice.spec,
+        "bus_choice": choice.why, "mode": mode, "status": state.status,
         "error": state.error, "wall_time": wall, "simulated_time": sim,
         "real_time_factor": sim / wall if wall > 0 else None,
         "frames_logged": frame_log.count,
@@ -488,13 +572,13 @@ def main(args: argparse.Namespace) -> int:
         "limits": _limit_counts(cols),
         "clamped_on_send": node.injector.clamped,
     }
-    files = write_report(out, cols, events, meta)
-    print(kpi_table(_load_json(files.json)), file=sys.stdout)
+    files = write_report(out, cols, events, meta, plots=plots)
+    print(kpi_table(_load_json(files.json)), file=stdout)
     from emulator.verdict_report import write_verdicts
 
     # the scenario's [[expect]] requirements: a failed one makes the exit status 1
     verdicts_passed = write_verdicts(out, scenario.expect, _load_json(files.json), cols,
-                                     getattr(args, "junit", None), scenario.name, sys.stdout)
+                                     junit, scenario.name, stdout)
     print(f"bench: {state.status}: {len(truth_rows)} periods ({sim:.2f} s simulated) "
           f"in {wall:.1f} s wall, real-time factor {meta['real_time_factor'] or 0:.1f}x", file=err)
     print(f"bench: wrote {out}/ (bus.log, trace.parquet, report.md, report.json"
@@ -507,9 +591,10 @@ def main(args: argparse.Namespace) -> int:
               f"commands of the period (rejected {st.rejected or 0}, out of period "
               f"{st.out_of_period}, on the plant's own identifiers {st.foreign_own_id})",
               file=err)
-    if exit_code != 0:
-        return exit_code
-    return 0 if verdicts_passed else EXIT_CODES["requirement_failed"]
+    if exit_code == 0 and not verdicts_passed:
+        exit_code = EXIT_CODES["requirement_failed"]
+    return BenchOutcome(state.status, exit_code, state.error, out, Path(files.json),
+                        out / "trace.parquet", out / "bus.log", verdicts_passed)
 
 
 def _rerun_block(plant_log, ecu_log, truth_rows: list[tuple], ecu_rows: list | None) -> None:
