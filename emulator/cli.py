@@ -10,6 +10,7 @@ import sys
 COMMANDS = {
     "run": ("emulator.node", "run the plant node on a bus"),
     "bench": ("emulator.bench", "run a scenario end to end and write the report"),
+    "campaign": ("emulator.campaign", "many bench runs over uncertainty x faults on Dask"),
     "review": ("emulator.review", "turn a recorded CAN log into a Rerun recording"),
     "dbc-report": ("dbc.report", "print the message table and the bus load"),
     "vcan": ("dbc.vcan", "create or remove a virtual SocketCAN interface"),

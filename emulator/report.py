@@ -757,6 +757,7 @@ def write_report(
     events: Sequence[Any],
     meta: Mapping[str, Any],
     settings: KpiSettings | None = None,
+    plots: bool = True,
 ) -> ReportFiles:
     """Write ``report.json``, ``report.md`` and its PNG plots into *out_dir*.
 
@@ -766,6 +767,9 @@ def write_report(
         Output folder, created if missing.
     trace, events, meta, settings
         As for :func:`compute_kpis`.
+    plots : bool
+        Draw the PNG plots (half the cost of a short run's report; a
+        campaign of many runs leaves them out, the KPIs are the same).
 
     Returns
     -------
@@ -780,13 +784,13 @@ def write_report(
     evs = _events(events)
     if kpis["switch"]["switch_time_s"] is not None:
         evs.append((kpis["switch"]["switch_time_s"], "switch K1->K2", ""))
-    plots = []
-    for spec in PLOTS:
+    drawn = []
+    for spec in PLOTS if plots else ():
         path = out / f"{spec[0]}.png"
         if _plot(path, cols, evs, spec):
-            plots.append(path)
+            drawn.append(path)
     json_path = out / "report.json"
     json_path.write_text(json.dumps(kpis, indent=2) + "\n", encoding="utf-8")
     md_path = out / "report.md"
-    md_path.write_text(_markdown(kpis, plots), encoding="utf-8")
-    return ReportFiles(json=json_path, markdown=md_path, plots=tuple(plots))
+    md_path.write_text(_markdown(kpis, drawn), encoding="utf-8")
+    return ReportFiles(json=json_path, markdown=md_path, plots=tuple(drawn))
