@@ -109,6 +109,7 @@ Comparison and exit status
 
 from __future__ import annotations
 
+import argparse
 import gc
 import itertools
 import json
@@ -964,7 +965,15 @@ class _Tee:
 
 def add_arguments(parser) -> None:
     """Register the ``replay`` options."""
-    parser.add_argument("log", help="recorded CAN log (.log candump, .asc, .blf, .trc, .csv; .gz ok)")
+    parser.add_argument("log", nargs="+",
+                        help="recorded CAN log (.log candump, .asc, .blf, .trc, .csv; .gz ok); "
+                             "several logs or a folder replay as a corpus, one Dask task per log "
+                             "(controller/replay_corpus.py)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=2,
+                       help="corpus: worker processes of the local Dask cluster (default 2)")
+    where.add_argument("--scheduler", default=None,
+                       help="corpus: address of an existing Dask scheduler (tcp://HOST:8786)")
     parser.add_argument("--preset", default="default",
                         help="ECU preset name (controller/presets) or TOML file (default: default)")
     parser.add_argument("--dbc", default=None,
@@ -1112,6 +1121,10 @@ def run_replay(args) -> dict[str, Any]:
     from controller.preset import PresetError, load_preset
     from dbc import load_contract
 
+    if isinstance(args.log, list):  # the command line's one log (several are a corpus)
+        if len(args.log) != 1:
+            raise ReplayInputError("run_replay replays one log; a corpus goes through main")
+        args = argparse.Namespace(**{**vars(args), "log": args.log[0]})
     wall0 = time.perf_counter()
     try:
         preset = load_preset(args.preset)
@@ -1414,6 +1427,12 @@ def main(args) -> int:
     with ``--junit``, into a JUnit XML file.
     """
     err = sys.stderr
+    logs = args.log if isinstance(args.log, list) else [args.log]
+    if len(logs) > 1 or Path(logs[0]).is_dir():
+        from controller.replay_corpus import corpus_main
+
+        return corpus_main(argparse.Namespace(**{**vars(args), "log": logs}))
+    args = argparse.Namespace(**{**vars(args), "log": logs[0]})
     try:
         requirements = _requirements(args)
         result = run_replay(args)
