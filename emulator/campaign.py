@@ -133,9 +133,17 @@ def start_client(workers: int, scheduler: str | None) -> Any:
     if scheduler:
         client = Client(scheduler, timeout="10s")
     else:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
-                               worker_dashboard_address=None, silence_logs=logging.ERROR)
+        import dask
+
+        # The statistical profiler samples the task thread's stack every 10 ms
+        # and the event loop ticks every 20 ms: both take the GIL from a
+        # CPU-bound run. Measured (benchmarks/bench_campaign.py), the worker's
+        # runs were 30-50 % slower than the same runs alone with them on.
+        with dask.config.set({"distributed.worker.profile.enabled": False,
+                              "distributed.admin.tick.interval": "1s"}):
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address=None,
+                                   worker_dashboard_address=None, silence_logs=logging.ERROR)
         client = Client(cluster)
     from distributed.diagnostics.plugin import WorkerPlugin
 
@@ -143,9 +151,16 @@ def start_client(workers: int, scheduler: str | None) -> Any:
         """Compile numba and import the bench once per worker (also for restarted ones)."""
 
         def setup(self, worker):  # noqa: D401 - Dask's hook
+            import gc
+
             from emulator.campaign_run import warm_up
 
             warm_up()
+            # A worker holds ~160k objects of its own (tornado, distributed);
+            # each full collection during a run walks them all. Frozen, the
+            # collector only sees the run's objects, as in a bench process.
+            gc.collect()
+            gc.freeze()
 
     client.register_plugin(WarmUp(), name="campaign-warm-up")
     return client

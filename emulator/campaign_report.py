@@ -251,7 +251,8 @@ def write_junit(campaign: Any, table: Any, path: Path) -> None:
             failures += r.get("status") != "error"
         for k in sorted(x for x in r if x.startswith("verdict.") and r[x] is not None):
             req = k[len("verdict."):]
-            c = ET.SubElement(suite, "testcase", classname=cls, name=f"run {r['key']}: {req}")
+            c = ET.SubElement(suite, "testcase", classname=cls,
+                              name=f"requirement {req} of run {r['key']}")
             cases += 1
             if not r[k]:
                 failures += 1

@@ -57,17 +57,24 @@ def rows_by_key(out: Path) -> dict[str, dict]:
     return {r["key"]: r for r in engine.read_results(out).to_pylist()}
 
 
-def test_rows_equal_separate_bench_runs(tmp_path, client):
-    camp = load_campaign(write_campaign(tmp_path))
-    assert len(camp.runs) == 4
-    result = engine.run_campaign(camp, tmp_path / "out", client)
-    assert result.ran == 4 and not result.interrupted
-    rows = rows_by_key(tmp_path / "out")
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory, client):
+    """The shipped smoke campaign, run once on the 2-worker cluster: (campaign, out folder)."""
+    camp = load_campaign("smoke")
+    out = tmp_path_factory.mktemp("smoke")
+    result = engine.run_campaign(camp, out, client)
+    assert result.ran == len(camp.runs) and not result.interrupted
+    return camp, out
+
+
+def test_rows_equal_separate_bench_runs(tmp_path, smoke):
+    camp, out = smoke
+    rows = rows_by_key(out)
     assert set(rows) == {r.key for r in camp.runs}
     # two of the runs (one healthy, one faulty) again, as the printed command runs them
     for spec in (camp.runs[0], camp.runs[3]):
         row = rows[spec.key]
-        cmd = engine.reproduce_command(camp, row, tmp_path / "out").split()
+        cmd = engine.reproduce_command(camp, row, out).split()
         parser = argparse.ArgumentParser()
         bench.add_arguments(parser)
         args = parser.parse_args(cmd[2:] + ["--out", str(tmp_path / spec.key), "--quiet"])
@@ -163,19 +170,23 @@ def test_bad_axis_is_refused_before_any_run(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_junit_parses_with_one_case_per_run(tmp_path, client):
+def test_junit_parses_with_one_case_per_run(tmp_path, smoke):
     from emulator.campaign_report import write_junit, write_outputs
 
-    camp = load_campaign(write_campaign(tmp_path))
-    engine.run_campaign(camp, tmp_path / "out", client)
-    table = engine.read_results(tmp_path / "out")
+    camp, out = smoke
+    table = engine.read_results(out)
     write_junit(camp, table, tmp_path / "junit.xml")
     suite = ET.parse(tmp_path / "junit.xml").getroot()
     cases = suite.findall("testcase")
     assert int(suite.get("tests")) == len(cases)
-    run_cases = [c for c in cases if ":" not in c.get("name").split(")")[-1]]
+    run_cases = [c for c in cases if c.get("name").startswith("run ")]
     assert len(run_cases) == len(camp.runs)
-    write_outputs(camp, table, tmp_path / "out")
-    summary = json.loads((tmp_path / "out" / "campaign.json").read_text())
+    assert int(suite.get("failures")) + int(suite.get("errors")) == sum(
+        1 for c in cases if c.find("failure") is not None or c.find("error") is not None)
+    write_outputs(camp, table, out)
+    summary = json.loads((out / "campaign.json").read_text())
     assert summary["rows"] == len(camp.runs)
-    assert (tmp_path / "out" / "roc-default.png").exists()
+    assert (out / "roc-default.png").exists()
+    # the healthy runs are the false-alarm trials, the noise runs the detections
+    noise = summary["presets"]["default"]["smallest_detectable"]["noise"]
+    assert noise["sizes"][0]["runs"] == 2
