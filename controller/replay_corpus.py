@@ -60,11 +60,13 @@ def _is_log(p: Path) -> bool:
 
 def replay_one(args: argparse.Namespace, log: str, out: str | None) -> dict[str, Any]:
     """Replay one log as ``drive-ecu replay`` would alone; a summary dict (never raises)."""
-    from controller.replay import ReplayInputError, run_replay
+    from controller.replay import ReplayInputError, _check, _requirements, run_replay
 
     one = argparse.Namespace(**{**vars(args), "log": log, "out": out, "json": None})
     try:
+        requirements = _requirements(one)
         result = run_replay(one)
+        _check(requirements, result)  # --expect: a failed requirement makes the log's status 1
     except ReplayInputError as exc:
         return {"log": log, "status": "bad-input", "exit_status": 2, "error": str(exc)}
     except Exception as exc:  # noqa: BLE001 - a crash on one log is that log's row
@@ -81,6 +83,8 @@ def replay_one(args: argparse.Namespace, log: str, out: str | None) -> dict[str,
             "periods": result.get("run", {}).get("periods"),
             "first_divergence": cmp_.get("first_divergence"),
             "differing": sorted(n for n, m in cmp_.get("messages", {}).items() if not m["ok"]),
+            "requirements_passed": (result["verdicts"]["passed"] if "verdicts" in result
+                                    else None),
             "error": None}
 
 
@@ -122,7 +126,8 @@ def summary_table(rows: list[dict]) -> list[str]:
             where = (f"t = {fd['t']:.6f} s, {fd['message']}"
                      + (f".{fd['signal']}" if fd.get("signal") else "")
                      if isinstance(fd, dict) else str(fd))
-            detail = f"{where} ({', '.join(r['differing'])} differ)"
+            detail = (f"{where} ({', '.join(r['differing'])} differ)" if r.get("differing")
+                      else "a requirement failed")
         else:
             detail = ""
         lines.append(f"{Path(r['log']).name:{width}s}  {r['status']:9s}  "
@@ -153,7 +158,7 @@ def corpus_main(args: argparse.Namespace) -> int:
             # loopback only, no dashboard: nothing leaves this machine
             cluster = LocalCluster(n_workers=min(args.workers, len(logs)), threads_per_worker=1,
                                    processes=True, host="127.0.0.1", dashboard_address=None,
-                                   worker_dashboard_address=None, silence_logs=logging.ERROR)
+                                   worker_dashboard_address=None, silence_logs=logging.CRITICAL)
             client = Client(cluster)
     except OSError as exc:
         print(f"drive-ecu replay: --scheduler {args.scheduler}: cannot connect: {exc}", file=err)
@@ -173,9 +178,30 @@ def corpus_main(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps({"exit_status": status, "logs": rows}, indent=2,
                                               default=str) + "\n")
+    if args.junit:
+        _write_junit(rows, Path(args.junit))
     for line in summary_table(rows):
         print(line)
     return status
+
+
+def _write_junit(rows: list[dict], path: Path) -> None:
+    """One test case per log: failure when it differs or fails a requirement, error when bad."""
+    import xml.etree.ElementTree as ET
+
+    suite = ET.Element("testsuite", name="replay corpus", tests=str(len(rows)),
+                       failures=str(sum(r["exit_status"] == 1 for r in rows)),
+                       errors=str(sum(r["exit_status"] == 2 for r in rows)))
+    for r in rows:
+        case = ET.SubElement(suite, "testcase", classname="replay", name=Path(r["log"]).name)
+        if r["exit_status"] == 2:
+            ET.SubElement(case, "error", message=str(r["error"]))
+        elif r["exit_status"] == 1:
+            why = (f"{', '.join(r['differing'])} differ" if r.get("differing")
+                   else "a requirement failed")
+            ET.SubElement(case, "failure", message=why)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ET.ElementTree(suite).write(path, encoding="utf-8", xml_declaration=True)
 
 
 def _unique_names(logs: list[Path]) -> list[str]:

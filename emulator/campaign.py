@@ -143,7 +143,7 @@ def start_client(workers: int, scheduler: str | None) -> Any:
                               "distributed.admin.tick.interval": "1s"}):
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    host="127.0.0.1", dashboard_address=None,
-                                   worker_dashboard_address=None, silence_logs=logging.ERROR)
+                                   worker_dashboard_address=None, silence_logs=logging.CRITICAL)
         client = Client(cluster)
     from distributed.diagnostics.plugin import WorkerPlugin
 

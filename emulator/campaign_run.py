@@ -228,7 +228,7 @@ def _verdict_columns(verdicts: Any) -> dict[str, Any]:
         if not isinstance(v, dict):
             continue
         req = v.get("requirement")
-        expr = req.get("expr") if isinstance(req, dict) else (v.get("expr") or req)
+        expr = (req.get("check") or req.get("expr")) if isinstance(req, dict) else req
         out[f"verdict.{expr}"] = bool(v.get("passed"))
         if v.get("measured") is not None and isinstance(v.get("measured"), (int, float)):
             out[f"measured.{expr}"] = float(v["measured"])

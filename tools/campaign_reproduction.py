@@ -31,7 +31,7 @@ def main() -> int:
     sys.path.insert(0, str(REPO))
     from emulator.campaign import read_results
     from emulator.campaign_file import load_campaign
-    from emulator.campaign_report import detection_latency, roc, smallest_detectable
+    from emulator.campaign_report import detection_latency, roc, severity, smallest_detectable
 
     folder = Path(args.folder)
     spec = json.loads((folder / "campaign.json").read_text())
@@ -47,7 +47,7 @@ def main() -> int:
              f"`drive-emulator campaign {camp.name}`: {len(rows)} runs "
              f"({camp.description}); {sum(1 for r in rows if r['status'] == 'completed')} "
              f"completed, {sum(1 for r in rows if r['status'] == 'error')} errors; one run "
-             f"{_median(walls):.1f} s of one core (median). Probabilities per run: one healthy "
+             f"{_median(walls):.1f} s wall inside its worker (median, on the machine that ran it). Probabilities per run: one healthy "
              "window (0 to 1.5 s, the fault's onset; the whole 4 s in healthy runs) and one "
              "fault per run. docs/campaigns.md says how the ROC comes from one campaign.", "",
              "### Smallest detectable fault (>= 95 % detection, no false alarm)", "",
@@ -61,7 +61,7 @@ def main() -> int:
     kinds = sorted({k for v in sd.values() for k in v})
     for kind in kinds:
         sizes = sorted({s["size"] for v in sd.values() for s in v.get(kind, {}).get("sizes", [])
-                        if s["size"] is not None}, key=abs)
+                        if s["size"] is not None}, key=lambda s: severity(kind, s))
         cells = []
         for p in presets:
             d = sd[p].get(kind)

@@ -30,6 +30,7 @@ seed = 4
 [grid]
 "duration" = [1.2]
 "faults[0]" = ["none", {kind = "noise", sigma = 10.0}]
+"expect" = [[{check = "false_alarms == 0"}]]
 
 [sample]
 "motor.j" = {dist = "uniform", low = 0.01, high = 0.012}
@@ -181,6 +182,11 @@ def test_junit_parses_with_one_case_per_run(tmp_path, smoke):
     assert int(suite.get("tests")) == len(cases)
     run_cases = [c for c in cases if c.get("name").startswith("run ")]
     assert len(run_cases) == len(camp.runs)
+    # and one per run and requirement (smoke has two)
+    req_cases = [c for c in cases if c.get("name").startswith("requirement ")]
+    assert len(req_cases) == 2 * len(camp.runs)
+    rows = engine.read_results(out).to_pylist()
+    assert all(r["verdict.false_alarms == 0"] is True for r in rows)
     assert int(suite.get("failures")) + int(suite.get("errors")) == sum(
         1 for c in cases if c.find("failure") is not None or c.find("error") is not None)
     write_outputs(camp, table, out)
