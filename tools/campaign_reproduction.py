@@ -31,7 +31,8 @@ def main() -> int:
     sys.path.insert(0, str(REPO))
     from emulator.campaign import read_results
     from emulator.campaign_file import load_campaign
-    from emulator.campaign_report import detection_latency, roc, severity, smallest_detectable
+    from emulator.campaign_report import (detection_latency, pass_rates, roc, severity,
+                                          smallest_detectable)
 
     folder = Path(args.folder)
     spec = json.loads((folder / "campaign.json").read_text())
@@ -87,7 +88,20 @@ def main() -> int:
             ms = [None if d[k] is None else 1e3 * d[k] for k in ("median", "p95", "max")]
             cells.append(f"{d['n'] - d['missed']}/{d['n']}, " + " / ".join(_n(x) for x in ms))
         lines.append(f"| {kind} | " + " | ".join(cells) + " |")
-    lines += ["", f"![ROC per fault kind and preset](campaigns/{figure.name})", "", END]
+    rates = pass_rates(rows, presets)
+    reqs = sorted({q for v in rates.values() for q in v["requirements"]})
+    if reqs:
+        lines += ["", "### Requirement pass rates (the campaign's `[[expect]]`, every run)", "",
+                  "| requirement | " + " | ".join(presets) + " |", "|---|" + "---:|" * len(presets)]
+        for q in reqs:
+            cells = [rates[p]["requirements"].get(q) for p in presets]
+            lines.append(f"| `{q}` | " + " | ".join(
+                "–" if c is None else f"{100 * c:.0f} %" for c in cells) + " |")
+        lines.append("| all, runs passed | " + " | ".join(
+            f"{rates[p]['passed']}/{rates[p]['runs']}" for p in presets) + " |")
+    lines += ["", f"![ROC per fault kind and preset](campaigns/{figure.name})", "",
+              "Each curve has 5 runs (the J/fv points), so its steps are 20 % wide; the "
+              "healthy windows are the 100 runs of the preset.", "", END]
 
     page = Path(args.page)
     text = page.read_text()
