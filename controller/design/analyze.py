@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -68,7 +69,7 @@ class ControllerAnalysis:
 
 
 def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: bool = False,
-                       omega=None, lower: bool = True) -> ControllerAnalysis:
+                       omega=None, lower: bool = True, progress=None) -> ControllerAnalysis:
     """Margins and mu bounds of one speed controller.
 
     Parameters
@@ -84,6 +85,9 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
         Grid (default :func:`default_grid`).
     lower : bool
         Compute lower bounds too.
+    progress : callable, optional
+        Called with one line of text before each μ sweep and after it (with
+        its wall time), so that a long analysis is not silent.
 
     Returns
     -------
@@ -91,7 +95,7 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
     """
     from .margins import loop_margins
     from .models import PerformanceWeights, SpeedPlantUncertainty, generalized_plant, nominal_plant
-    from .mu import frequency_response, mu_sweep
+    from .mu import frequency_response, mu_sweep, response_function
 
     unc = SpeedPlantUncertainty() if unc is None else unc
     weights = PerformanceWeights() if weights is None else weights
@@ -102,9 +106,13 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
     H = frequency_response(N, omega)
     H0 = frequency_response(N, [0.0])
     sweeps = {}
+    say = progress if progress is not None else (lambda line: None)
     for kind in ("RS", "NP", "RP"):
         i, o = gp.channels(kind)
-        sw = mu_sweep(H[:, o][:, :, i], gp.structure(kind), omega, lower=lower)
+        t0 = time.perf_counter()
+        say(f"{name}: μ {kind}, {len(omega)} frequencies{' with lower bounds' if lower else ''} ...")
+        sw = mu_sweep(H[:, o][:, :, i], gp.structure(kind), omega, lower=lower,
+                      response=response_function(N, rows=o, cols=i))
         # ω = 0 as well: there the real-parameter entries are exactly real and
         # the lower bound finds the k -> 0 vertex that the log grid only approaches
         sw0 = mu_sweep(H0[:, o][:, :, i], gp.structure(kind), [0.0], lower=lower)
@@ -113,6 +121,8 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
         if lower and sw0.peak_lower > sw.peak_lower:
             sw = replace(sw, peak_lower=sw0.peak_lower, omega_peak_lower=0.0)
         sweeps[kind] = sw
+        say(f"{name}: μ {kind} done in {time.perf_counter() - t0:.1f} s (peak {sw.peak_upper:.4f} "
+            f"at {sw.omega_peak:.3g} rad/s)")
     rp = sweeps["RP"]
     dp = np.diag(rp.delta_peak[:3, :3]) if rp.delta_peak.size else np.zeros(3)
     kp = int(np.argmax(rp.upper))
@@ -200,9 +210,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--plots", default=None, metavar="DIR", help="write PNG plots into DIR")
     parser.add_argument("--points", type=int, default=200, help="frequency grid points (default 200)")
     parser.add_argument("--no-lower", action="store_true", help="skip the (slower) lower bounds")
-    parser.add_argument("--weights", choices=("paper", "design"), default="paper",
-                        help="performance weights: the paper's eq. 21 (default) or those of "
-                             "drive-ecu design (controller/design/synthesis.py)")
+    parser.add_argument("--weights", choices=("paper", "design"), default=None,
+                        help="performance weights: the paper's eq. 21 or those of drive-ecu design "
+                             "(controller/design/synthesis.py); default: the preset's [design] weights "
+                             "(paper for --paper)")
 
 
 #: what a non-finite value of a margin means (a null's reason in the JSON output)
@@ -260,6 +271,8 @@ def main(args) -> int:
         unc = SpeedPlantUncertainty(J=preset.motor.J, fv=preset.motor.fv)
         items = [("K1", _lti_from_spec(preset.K1)), ("K2", _lti_from_spec(preset.K2))]
         roles = [False, True]
+    if args.weights is None:
+        args.weights = "paper" if args.paper else preset.design_weights
     omega = default_grid(args.points)
     if args.weights == "design":
         from .synthesis import K1_SPEC, K2_SPEC
@@ -272,7 +285,9 @@ def main(args) -> int:
     results = []
     for (name, K), with_fault, W in zip(items, roles, wts):
         res = analyze_controller(K, name=name, unc=unc, weights=W, with_fault=with_fault, omega=omega,
-                                 lower=not args.no_lower)
+                                 lower=not args.no_lower,
+                                 progress=lambda line: print(f"drive-ecu analyze: {line}", file=sys.stderr,
+                                                             flush=True))
         results.append(res)
         if args.plots:
             from pathlib import Path

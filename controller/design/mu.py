@@ -30,12 +30,12 @@ Conventions: N maps w (inputs) to z (outputs); a block Δ_i maps its
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
 
 __all__ = [
+    "CLIP_TOL",
     "Block",
     "BlockStructure",
     "MuPoint",
@@ -44,7 +44,13 @@ __all__ = [
     "mu_lower",
     "mu_sweep",
     "frequency_response",
+    "response_function",
 ]
+
+
+#: Relative excess of a verified lower bound over AB13MD's upper bound that is
+#: put down to round-off and clipped (lower := upper).
+CLIP_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -198,166 +204,33 @@ def mu_upper(M, structure: BlockStructure, x=None):
     return float(bound), dblk, xout
 
 
-def _complex_lower(M, structure: BlockStructure, iters: int = 60, restarts: int = 2, rng=None):
-    """Power-iteration lower bound for complex full blocks; returns (bound, Δ)."""
-    M = np.asarray(M, dtype=complex)
-    rs, cs = structure.row_slices(), structure.col_slices()
-    nz, nw = M.shape
-    rng = np.random.default_rng(0) if rng is None else rng
-    best, best_delta = 0.0, np.zeros((nw, nz), dtype=complex)
-    # start vectors: the top right singular vector, then random ones
-    U, s, Vh = np.linalg.svd(M)
-    starts = [Vh[0].conj()]
-    for _ in range(restarts):
-        starts.append(rng.standard_normal(nw) + 1j * rng.standard_normal(nw))
-    for b in starts:
-        b = b / max(np.linalg.norm(b), 1e-300)
-        w = b.copy()
-        for _ in range(iters):
-            a = M @ b
-            # verified bound for this b
-            ratios = []
-            for r, c in zip(rs, cs):
-                nb = np.linalg.norm(b[c])
-                ratios.append(np.inf if nb == 0 else np.linalg.norm(a[r]) / nb)
-            lb = min(ratios)
-            if np.isfinite(lb) and lb > best:
-                delta = np.zeros((nw, nz), dtype=complex)
-                for r, c in zip(rs, cs):
-                    na2 = np.vdot(a[r], a[r]).real
-                    if na2 > 0:
-                        delta[c, r] = np.outer(b[c], a[r].conj()) / na2
-                best, best_delta = lb, delta
-            # Packard-Fan-Doyle update
-            z = np.zeros(nz, dtype=complex)
-            for r, c in zip(rs, cs):
-                na = np.linalg.norm(a[r])
-                nwn = np.linalg.norm(w[c])
-                z[r] = (nwn / na) * a[r] if na > 0 else 0.0
-            w = M.conj().T @ z
-            nrm = np.linalg.norm(w)
-            if nrm == 0:
-                break
-            w = w / nrm
-            bn = np.zeros(nw, dtype=complex)
-            for r, c in zip(rs, cs):
-                nwn = np.linalg.norm(w[c])
-                bn[c] = (np.linalg.norm(a[r]) / nwn) * w[c] if nwn > 0 else 0.0
-            nb = np.linalg.norm(bn)
-            if nb == 0:
-                break
-            b = bn / nb
-    return best, best_delta
-
-
-def _real_directions(nr: int):
-    """Grid of the real unit box [-1, 1]^nr (vertices first)."""
-    levels = (-1.0, 1.0) if nr > 3 else (-1.0, -0.5, 0.0, 0.5, 1.0)
-    verts = list(itertools.product((-1.0, 1.0), repeat=nr))
-    rest = [p for p in itertools.product(levels, repeat=nr) if p not in verts and any(p)]
-    return [np.array(p) for p in verts + rest]
-
-
-def mu_lower(M, structure: BlockStructure, upper: float | None = None):
+def mu_lower(M, structure: BlockStructure, upper: float | None = None, d_upper=None, warm_real=None):
     """Verified lower bound of mu with the perturbation that attains it.
+
+    See :mod:`controller.design.mu_lower_bound` (mixed power iteration,
+    closing the real loops, exact real roots).
 
     Parameters
     ----------
     M : (n_z, n_w) array_like
     structure : BlockStructure
     upper : float, optional
-        Known upper bound (limits the search for mixed structures).
+        Known upper bound (the search stops when it gets within 1e-6 of it).
+    d_upper : array_like, optional
+        D scaling of the upper bound per block (starts the power iteration).
+    warm_real : array_like, optional
+        Real-block values of a nearby solution (the previous frequency).
 
     Returns
     -------
     bound : float
     delta : (n_w, n_z) ndarray
-        Perturbation with ||Δ_i|| <= 1/bound and det(I - M Δ) = 0.
+        Perturbation with ||Δ_i|| <= 1/bound and det(I - M Δ) = 0 (zeros if bound is 0).
     """
-    M = np.asarray(M, dtype=complex)
-    nz, nw = M.shape
-    if not structure.has_real:
-        return _complex_lower(M, structure)
-    rs, cs = structure.row_slices(), structure.col_slices()
-    ridx = [i for i, b in enumerate(structure.blocks) if b.real]
-    cidx = [i for i, b in enumerate(structure.blocks) if not b.real]
-    rrows = np.array([rs[i].start for i in ridx])
-    rcols = np.array([cs[i].start for i in ridx])
-    best, best_delta = 0.0, np.zeros((nw, nz), dtype=complex)
-    # real blocks alone (complex blocks zero): real eigenvalues of Mrr diag(s)
-    Mrr = M[np.ix_(rrows, rcols)]
-    for s in _real_directions(len(ridx)):
-        lam = np.linalg.eigvals(Mrr @ np.diag(s))
-        for lv in lam:
-            if abs(lv.imag) <= 1e-9 * max(abs(lv), 1e-300) and lv.real > best:
-                best = float(lv.real)
-                best_delta = np.zeros((nw, nz), dtype=complex)
-                best_delta[rcols, rrows] = s / best
-    if not cidx:
-        return best, best_delta
-    crow = np.concatenate([np.arange(rs[i].start, rs[i].stop) for i in cidx])
-    ccol = np.concatenate([np.arange(cs[i].start, cs[i].stop) for i in cidx])
-    cstruct = BlockStructure(tuple(structure.blocks[i] for i in cidx))
-    Mrr, Mrc = M[np.ix_(rrows, rcols)], M[np.ix_(rrows, ccol)]
-    Mcr, Mcc = M[np.ix_(crow, rcols)], M[np.ix_(crow, ccol)]
-    # complex part alone (real deltas zero) is a valid start
-    lb0, dc0 = _complex_lower(Mcc, cstruct, iters=30, restarts=0)
-    if lb0 > best:
-        best = lb0
-        best_delta = np.zeros((nw, nz), dtype=complex)
-        best_delta[np.ix_(ccol, crow)] = dc0
-    hi = upper if upper is not None else float(np.linalg.svd(M, compute_uv=False)[0])
-    if hi <= 0:
-        return best, best_delta
+    from .mu_lower_bound import mixed_lower_bound
 
-    def level(beta, s):
-        S = np.diag(s / beta)
-        X = np.eye(len(s)) - Mrr @ S
-        try:
-            Mc = Mcc + Mcr @ S @ np.linalg.solve(X, Mrc)
-        except np.linalg.LinAlgError:
-            return None
-        lb, dc = _complex_lower(Mc, cstruct, iters=25, restarts=0)
-        return lb, dc
-
-    def record(beta, s, dc, lbc):
-        nonlocal best, best_delta
-        # complex part scaled to norm 1/beta (dc has norm 1/lbc <= 1/beta)
-        delta = np.zeros((nw, nz), dtype=complex)
-        delta[rcols, rrows] = s / beta
-        delta[np.ix_(ccol, crow)] = dc
-        best, best_delta = beta, delta
-
-    base = hi * np.geomspace(1.0, 0.05, 10)
-    for s in _real_directions(len(ridx))[: 2 ** len(ridx) + 4]:
-        # near-real eigenvalues of Mrr diag(s): the levels where the real loop
-        # alone is close to singular, where a small complex part closes it
-        lam = np.abs(np.linalg.eigvals(Mrr @ np.diag(s)))
-        extra = [m * f for m in lam if 0 < m <= hi for f in 1.0 - np.geomspace(1e-9, 0.1, 9)]
-        betas = np.array(sorted(set(base.tolist() + extra), reverse=True))
-        passed, failed_above = None, hi
-        for beta in betas:
-            if beta <= best:
-                break
-            res = level(beta, s)
-            if res is not None and res[0] >= beta:
-                passed = beta
-                record(beta, s, res[1], res[0])
-                break
-            failed_above = beta
-        if passed is None:
-            continue
-        lo_b, hi_b = passed, min(failed_above, hi)
-        for _ in range(8):
-            mid = 0.5 * (lo_b + hi_b)
-            res = level(mid, s)
-            if res is not None and res[0] >= mid:
-                lo_b = mid
-                if mid > best:
-                    record(mid, s, res[1], res[0])
-            else:
-                hi_b = mid
-    return best, best_delta
+    lb = mixed_lower_bound(M, structure, upper=upper, d_upper=d_upper, warm_real=warm_real)
+    return lb.bound, lb.delta
 
 
 def frequency_response(sys, omega):
@@ -377,6 +250,26 @@ def frequency_response(sys, omega):
     return out
 
 
+def response_function(sys, rows=None, cols=None):
+    """ω (rad/s) -> N(jω) restricted to ``rows`` x ``cols``, for refining a peak between grid points."""
+    import control
+
+    sys = control.ss(sys)
+    A, B, C, D = (np.asarray(x, dtype=float) for x in (sys.A, sys.B, sys.C, sys.D))
+    if rows is not None:
+        C, D = C[rows], D[rows]
+    if cols is not None:
+        B, D = B[:, cols], D[:, cols]
+    I = np.eye(A.shape[0])
+
+    def at(w):
+        if not A.shape[0]:
+            return D.astype(complex)
+        return C @ np.linalg.solve(1j * w * I - A, B) + D
+
+    return at
+
+
 @dataclass(frozen=True)
 class MuSweep:
     """Mu bounds over a frequency grid.
@@ -390,12 +283,19 @@ class MuSweep:
     d : ndarray
         D scales per frequency and block, shape (n_omega, n_blocks).
     peak_upper, peak_lower : float
-        Maxima over the grid.
+        Peak of the upper bound, refined between grid points when the
+        response is known (:func:`mu_sweep`), and the largest lower bound.
     omega_peak : float
         Frequency of the upper-bound peak.
     delta_peak : ndarray
         Worst-case perturbation found at the peak (from the lower bound;
         its norm is 1/lower there).
+    n_clipped : int
+        Frequencies where the verified lower bound exceeded the upper bound
+        by at most ``CLIP_TOL`` (relative; round-off) and was set to it.
+    n_upper_raised : int
+        Frequencies where it exceeded the upper bound by more, so that the
+        upper bound (AB13MD) was not valid there and was raised to it.
     """
 
     omega: np.ndarray
@@ -407,6 +307,8 @@ class MuSweep:
     omega_peak: float
     omega_peak_lower: float
     delta_peak: np.ndarray
+    n_clipped: int = 0
+    n_upper_raised: int = 0
 
     @property
     def gap(self) -> float:
@@ -424,8 +326,36 @@ class MuSweep:
         }
 
 
-def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True) -> MuSweep:
-    """Upper and lower bounds of mu of N(jω) on a frequency grid.
+def _refine_peaks(response, structure, omega, up, n_peaks: int = 3, xtol: float = 1e-6,
+                  within: float = 0.9):
+    """Largest upper bound near the grid's local maxima (bounded Brent search on log10 ω).
+
+    Each of the ``n_peaks`` highest interior local maxima of ``up`` that
+    reach ``within`` times the grid's maximum is bracketed by its neighbours
+    (a lower one cannot overtake it between two grid points of a smooth
+    curve unless the grid is far too coarse); a maximum at a grid end stays
+    there.  ``xtol`` is in log10 ω: 2.3e-6 relative in ω, far below what
+    moves a smooth peak's value by 1e-9.
+    Returns ``(omega, upper)`` of the best point found (the grid's if none is higher).
+    """
+    from scipy.optimize import minimize_scalar
+
+    k_best = int(np.argmax(up))
+    best_w, best_u = float(omega[k_best]), float(up[k_best])
+    interior = [k for k in range(1, len(omega) - 1)
+                if up[k] >= up[k - 1] and up[k] >= up[k + 1] and up[k] >= within * best_u]
+    interior.sort(key=lambda k: -up[k])
+    lw = np.log10(omega)
+    for k in interior[:n_peaks]:
+        res = minimize_scalar(lambda x: -mu_upper(response(10.0 ** x), structure)[0],
+                              bounds=(lw[k - 1], lw[k + 1]), method="bounded", options={"xatol": xtol})
+        if -res.fun > best_u:
+            best_w, best_u = float(10.0 ** res.x), float(-res.fun)
+    return best_w, best_u
+
+
+def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=None) -> MuSweep:
+    """Upper and lower bounds of mu of N(jω) on a frequency grid, the peak refined between grid points.
 
     Parameters
     ----------
@@ -433,31 +363,68 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True) -> MuSweep
         System (n_z x n_w) or precomputed response of shape (n_omega, n_z, n_w).
     structure : BlockStructure
     omega : array_like
-        Frequencies (rad/s).
+        Frequencies (rad/s), increasing.
     lower : bool
         Also compute the lower bound (slower for mixed structures).
+    response : callable, optional
+        ω -> N(jω) (see :func:`response_function`); built from N if N is a
+        system.  Without it (N an array) the peak is the grid's.
 
     Returns
     -------
     MuSweep
+        ``peak_upper``/``omega_peak`` are the refined peak (a bounded search on
+        log ω around the highest local maxima of the grid), ``peak_lower`` the
+        larger of the grid's lower bounds and the lower bound at that peak.
     """
     omega = np.asarray(omega, dtype=float)
+    if response is None and not isinstance(N, np.ndarray):
+        response = response_function(N)
     H = N if isinstance(N, np.ndarray) else frequency_response(N, omega)
     nb = len(structure.blocks)
     up = np.zeros(len(omega))
     lo = np.zeros(len(omega))
     dd = np.ones((len(omega), nb))
     deltas = []
+    clipped = raised = 0
     for k in range(len(omega)):
         # no warm start: AB13MD is fast on these sizes and a stale x can stall it
         up[k], dd[k], _ = mu_upper(H[k], structure)
-        if lower:
-            lo[k], delta = mu_lower(H[k], structure, upper=up[k])
+    if lower:
+        from .mu_lower_bound import sweep_lower_bounds
+
+        for k, lb in enumerate(sweep_lower_bounds(H, structure, up, dd)):
+            lo[k], delta = lb.bound, lb.delta
+            if lo[k] > up[k]:
+                # the lower bound is verified by its perturbation; above the upper
+                # bound by round-off it is clipped, beyond that AB13MD's bound is
+                # not valid here and is raised to the verified value
+                if lo[k] <= up[k] * (1 + CLIP_TOL):
+                    lo[k] = up[k]
+                    clipped += 1
+                else:
+                    up[k] = lo[k]
+                    raised += 1
             deltas.append(delta)
     kp = int(np.argmax(up))
     kl = int(np.argmax(lo)) if lower else kp
     delta_peak = deltas[kp] if lower else np.zeros((structure.n_w, structure.n_z))
-    return MuSweep(omega=omega, upper=up, lower=lo, d=dd, peak_upper=float(up[kp]),
-                   peak_lower=float(lo[kl]) if lower else float("nan"),
-                   omega_peak=float(omega[kp]), omega_peak_lower=float(omega[kl]),
-                   delta_peak=delta_peak)
+    peak_u, w_peak = float(up[kp]), float(omega[kp])
+    peak_l, w_peak_l = (float(lo[kl]) if lower else float("nan")), float(omega[kl])
+    if response is not None and len(omega) >= 3:
+        w_peak, peak_u = _refine_peaks(response, structure, omega, up)
+        if lower and w_peak != float(omega[kp]):
+            from .mu_lower_bound import mixed_lower_bound
+
+            Mp = response(w_peak)
+            u_p, d_p, _ = mu_upper(Mp, structure)
+            lb = mixed_lower_bound(Mp, structure, upper=u_p, d_upper=d_p,
+                                   warm_real=None)
+            delta_peak = lb.delta
+            if lb.bound > peak_u * (1 + CLIP_TOL):
+                peak_u = lb.bound  # AB13MD not valid there (as in the grid loop)
+            if lb.bound > peak_l:
+                peak_l, w_peak_l = min(lb.bound, peak_u), w_peak
+    return MuSweep(omega=omega, upper=up, lower=lo, d=dd, peak_upper=peak_u, peak_lower=peak_l,
+                   omega_peak=w_peak, omega_peak_lower=w_peak_l,
+                   delta_peak=delta_peak, n_clipped=clipped, n_upper_raised=raised)

@@ -55,7 +55,9 @@ def test_rs_mu_is_e_k_at_dc_with_both_bounds():
     a = analyze.analyze_controller(K, unc=unc, omega=np.geomspace(1e-2, 1e3, 20))
     L0 = complex(K(0.0)) * complex(nominal_plant(unc)(0.0))
     T0 = abs(L0 / (1 + L0))
-    assert a.rs.peak_lower == pytest.approx(0.15 * T0, rel=1e-4)
+    # the lower bound reaches the δk vertex; closing the weak δa loop as well may add
+    # a little (verified), never past the upper bound
+    assert a.rs.peak_lower >= 0.15 * T0 * (1 - 1e-4)
     assert a.rs.peak_lower <= a.rs.peak_upper * (1 + 1e-9)
     assert a.rs.peak_upper == pytest.approx(0.15 * T0, rel=1e-3)
 
@@ -93,3 +95,11 @@ def test_a_bad_preset_is_one_line_on_stderr(capsys):
     cap = capsys.readouterr()
     assert cap.out == ""
     assert len(cap.err.strip().splitlines()) == 1 and "no-such-preset" in cap.err
+
+
+def test_preset_design_weights_are_the_default(capsys):
+    """designed.toml says [design] weights = "design": analyze uses them unless told otherwise."""
+    rc, out = _run(["--preset", "designed", "--points", "8", "--no-lower"], capsys)
+    assert rc == 0 and "weights: design" in out
+    rc, out = _run(["--preset", "paper", "--points", "8", "--no-lower"], capsys)
+    assert rc == 0 and "weights: paper" in out
