@@ -69,7 +69,7 @@ EXIT_CODES = {
     "invalid": 3,        # ran to the end, but someone else was on the drive's identifiers
     "ecu_exited": 4,     # incomplete: the ECU process exited (or was killed) during the run
     "no_period": 5,      # incomplete: the run ended before period 0 completed
-    "output_lost": 6,    # completed, but an output could not be written (the Rerun sink)
+    "output_lost": 6,    # ran, but an output could not be written (the Rerun sink, a full disk)
     "interrupted": 130,  # incomplete: Ctrl-C
 }
 
@@ -566,7 +566,14 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
     else:
         ecu_rows = _read_ecu_trace(ecu_trace_path, err)
     cols = join_columns(truth_rows, ecu_rows)
-    write_parquet(cols, out / "trace.parquet")
+    # A writer that fails (disk full, a folder gone) costs its own file, not the
+    # others: every such failure is collected and the run marked incomplete.
+    lost: list[str] = []
+    try:
+        write_parquet(cols, out / "trace.parquet")
+    except OSError as exc:
+        lost.append(f"trace.parquet could not be written: {exc}")
+        print(f"bench: {lost[-1]}", file=err)
     from emulator.rerun_log import decision_events
     from emulator.scenario import Event
 
@@ -585,6 +592,8 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
         print(f"bench: {output_error}", file=err)
     else:
         output_error = None
+    if lost:
+        output_error = "; ".join(lost + ([output_error] if output_error else []))
     if output_error is not None:
         state.status = "incomplete"
         state.error = output_error if state.error is None else f"{state.error}; {output_error}"
@@ -610,7 +619,15 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
         "limit_counters": _limit_counts(cols, node.plant.power_stage),
         "clamped_on_send": node.injector.clamped,
     }
-    files = write_report(out, cols, events, meta, plots=plots)
+    try:
+        files = write_report(out, cols, events, meta, plots=plots)
+    except OSError as exc:
+        # nothing more can be written; bus.log (and the trace, if it made it) stay
+        print(f"bench: the report could not be written: {exc}", file=err)
+        print(f"bench: incomplete: {len(truth_rows)} periods run, outputs lost", file=err)
+        return BenchOutcome("incomplete", EXIT_CODES["output_lost"],
+                            f"the report could not be written: {exc}", out, out / "report.json",
+                            out / "trace.parquet", out / "bus.log", False)
     print(kpi_table(_load_json(files.json)), file=stdout)
     from emulator.verdict_report import write_verdicts
 

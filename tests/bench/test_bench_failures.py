@@ -87,3 +87,39 @@ def test_run_that_ends_before_period_0_keeps_a_report_with_exit_5(tmp_path, monk
     assert report["run"]["status"] == "incomplete" and report["run"]["periods"] == 0
     assert "no flux model" in report["run"]["error"]
     assert "incomplete" in (tmp_path / "report.md").read_text()
+
+
+def test_a_full_disk_for_the_trace_keeps_the_report_with_exit_6(tmp_path, monkeypatch, capsys):
+    """The trace writer fails (ENOSPC): the report, KPIs and bus.log are still written, the run
+    is incomplete and says which file was lost. It used to end in a traceback with no report."""
+    import errno
+
+    def full(cols, path):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(bench, "write_parquet", full)
+    assert run(tmp_path) == bench.EXIT_CODES["output_lost"]
+    captured = capsys.readouterr()
+    assert "Traceback" not in captured.err
+    assert "trace.parquet could not be written" in captured.err
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["run"]["status"] == "incomplete"
+    assert "No space left on device" in report["run"]["error"]
+    assert (tmp_path / "bus.log").stat().st_size > 0
+    assert "detection" in captured.out  # the KPI table still printed
+
+
+def test_a_report_that_cannot_be_written_is_one_line_and_exit_6(tmp_path, monkeypatch, capsys):
+    import errno
+
+    from emulator import report as report_module
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(report_module, "write_report", full)
+    assert run(tmp_path) == bench.EXIT_CODES["output_lost"]
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert "the report could not be written: [Errno 28] No space left on device" in err
+    assert (tmp_path / "trace.parquet").exists() and (tmp_path / "bus.log").stat().st_size > 0
