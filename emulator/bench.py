@@ -561,6 +561,9 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
                                           len(truth_rows), ecu_exited, state.interrupted)
 
     # --- outputs: whatever the run got to ---------------------------------
+    # Ctrl-C from here on is held until the report is written: it would cost
+    # the very files it is meant to keep. The run then exits 130 as usual.
+    late_interrupt = _LateInterrupt()
     if ecu is not None:
         ecu_rows: Any = ecu.signals
     else:
@@ -625,6 +628,7 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
         # nothing more can be written; bus.log (and the trace, if it made it) stay
         print(f"bench: the report could not be written: {exc}", file=err)
         print(f"bench: incomplete: {len(truth_rows)} periods run, outputs lost", file=err)
+        late_interrupt.release()
         return BenchOutcome("incomplete", EXIT_CODES["output_lost"],
                             f"the report could not be written: {exc}", out, out / "report.json",
                             out / "trace.parquet", out / "bus.log", False)
@@ -648,8 +652,32 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
               file=err)
     if exit_code == 0 and not verdicts_passed:
         exit_code = EXIT_CODES["requirement_failed"]
+    if late_interrupt.release():
+        print("bench: interrupted (Ctrl-C) while the outputs were written; they are complete",
+              file=err)
+        exit_code = EXIT_CODES["interrupted"]
     return BenchOutcome(state.status, exit_code, state.error, out, Path(files.json),
                         out / "trace.parquet", out / "bus.log", verdicts_passed)
+
+
+class _LateInterrupt:
+    """Holds SIGINT while the outputs are written (main thread only: Dask runs benches in threads)."""
+
+    def __init__(self) -> None:
+        self.seen = False
+        self._previous = None
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._hold)
+
+    def _hold(self, signum, frame) -> None:
+        self.seen = True
+
+    def release(self) -> bool:
+        """Restore the previous handler; True when a Ctrl-C came meanwhile."""
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+        return self.seen
 
 
 def _check_outputs(out: Path, record: str | None) -> str | None:

@@ -123,3 +123,24 @@ def test_a_report_that_cannot_be_written_is_one_line_and_exit_6(tmp_path, monkey
     assert "Traceback" not in err
     assert "the report could not be written: [Errno 28] No space left on device" in err
     assert (tmp_path / "trace.parquet").exists() and (tmp_path / "bus.log").stat().st_size > 0
+
+
+def test_ctrl_c_while_the_report_is_written_finishes_it_and_exits_130(tmp_path, monkeypatch):
+    """Ctrl-C during the output stage is held until the report is written, then exit 130."""
+    import os
+    import signal
+
+    from emulator import report as report_module
+
+    original = report_module.write_report
+
+    def interrupted(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)  # delivered before the next bytecode runs
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(report_module, "write_report", interrupted)
+    assert run(tmp_path) == 130
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["run"]["periods"] > 0 and (tmp_path / "report.md").exists()
+    assert (tmp_path / "verdicts.json").exists()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
