@@ -501,18 +501,23 @@ def run_realtime(
         overrun = time.monotonic() > end
         received: list[can.Message] = []
         complete = False
+        late_reads = 0
         while True:
             now = time.monotonic()
             remaining = end - now
             if remaining > 0.0:
                 msg = bus.recv(timeout=remaining)
-            elif complete or now > end + Ts:
+            elif complete or late_reads >= MAX_FRAMES_PER_PERIOD:
                 break
             else:
                 # Overrun: what has already arrived is still taken, without
-                # waiting and for at most one more period, so that a plant that
-                # cannot keep up applies late commands instead of never reading
-                # the bus (and cannot be kept here by a stream of frames).
+                # waiting and at most MAX_FRAMES_PER_PERIOD frames, so that a
+                # plant that cannot keep up applies late commands instead of
+                # never reading the bus, and cannot be kept here by a stream of
+                # frames. (A bound in time, "one more period", read nothing at
+                # all once a period's own work took longer than two periods,
+                # as in an emulated guest: the plant never took a command.)
+                late_reads += 1
                 msg = bus.recv(timeout=0.0)
             if msg is None:
                 break

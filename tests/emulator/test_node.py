@@ -292,3 +292,48 @@ def test_start_up_wait_ends_when_the_ecu_process_is_gone():
     finally:
         emu.shutdown()
     assert node.k == 0 and len(polls) == 3
+
+
+def test_realtime_plant_whose_work_outlasts_two_periods_still_takes_commands(monkeypatch):
+    """Each period's own work takes 2.5 Ts (an emulated guest): the plant must still take the
+    ECU's commands that have arrived. The old bound ("at most one more period" after the
+    period's end) had already passed when reading began, so it read nothing and applied no
+    command in a whole run."""
+    import types
+
+    from controller.core import EcuCore
+    from emulator import node as node_mod
+
+    clock = _FakeClock()
+    monkeypatch.setattr(node_mod, "time", types.SimpleNamespace(monotonic=clock.monotonic,
+                                                                 time=clock.time))
+    contract = load_contract()
+    scenario = load_scenario("short-noise", contract)
+    node = PlantNode(scenario, contract)
+    Ts = scenario.control_period
+    core = EcuCore(load_preset("default"), contract, Ts)
+    queue: list = []
+
+    class AnsweringBus(_SilentBus):
+        """The ECU answers every feedback at once; its frames wait in the queue."""
+
+        def send(self, msg, timeout=None):
+            if msg.arbitration_id == contract.frame_id("PhaseCurrents"):
+                queue.extend(core.step(node.t, [msg]).frames)
+
+        def recv(self, timeout=None):
+            if queue:
+                return queue.pop(0)
+            return super().recv(timeout)
+
+    outgoing = node.outgoing
+
+    def slow_outgoing():
+        clock.now += 2.5 * Ts
+        return outgoing()
+
+    node.outgoing = slow_outgoing
+    periods = 30
+    node_mod.run_realtime(node, AnsweringBus(clock), should_stop=lambda: node.k >= periods)
+    assert node.stats.overruns == periods  # the premise: every period overran
+    assert node.stats.received >= periods  # and the commands were still taken
