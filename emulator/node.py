@@ -240,6 +240,15 @@ class PlantNode:
             return False  # other ECU traffic (status frames) is for the bench, not the plant
         res = self.rx.check(msg)
         if not res.usable:
+            if not strict and res.status.name in ("WRONG_SEQUENCE", "REPEATED"):
+                # Realtime: a plant that falls behind loses frames in its own
+                # socket queue, and the receiver then refuses up to 14 frames
+                # until the counter is back in its window (P01 does not
+                # resynchronise). That gap is the plant's own loss, not a frame
+                # that is not the ECU's: counted, the command held, the run not
+                # invalid. A CRC, length or foreign-identifier failure still is.
+                stats.ignore("sequence_gap")
+                return False
             key = res.status.name
             stats.rejected[key] = stats.rejected.get(key, 0) + 1
             return False

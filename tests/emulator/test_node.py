@@ -337,3 +337,21 @@ def test_realtime_plant_whose_work_outlasts_two_periods_still_takes_commands(mon
     node_mod.run_realtime(node, AnsweringBus(clock), should_stop=lambda: node.k >= periods)
     assert node.stats.overruns == periods  # the premise: every period overran
     assert node.stats.received >= periods  # and the commands were still taken
+
+
+def test_a_counter_gap_is_the_plants_own_loss_in_realtime_but_corrupts_lockstep():
+    """Realtime: frames lost in the plant's queue leave a counter gap; that is counted as a
+    sequence gap and does not make the run invalid. In lockstep nothing can be lost, so the
+    same gap is a frame that is not the ECU's command of the period."""
+    contract = load_contract()
+    scenario = load_scenario("short-noise", contract)
+    tx = contract.transmitter("DriveFrame")
+    frames = [tx.pack({"OmegaFrame": 0.0, "TorqueRef": 0.0, "FluxRef": 1.0}) for _ in range(8)]
+    for strict in (False, True):
+        node = PlantNode(scenario, contract)
+        node.accept(frames[0], strict=strict)
+        node.accept(frames[7], strict=strict)  # six frames lost: beyond the receiver's window
+        if strict:
+            assert node.stats.corrupted
+        else:
+            assert not node.stats.corrupted and node.stats.ignored["sequence_gap"] == 1
