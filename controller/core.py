@@ -172,15 +172,18 @@ class RejectCounts:
     fd_frame: int = 0
     #: frames beyond MAX_FRAMES_PER_PERIOD in a period, dropped unchecked
     overflow: int = 0
+    #: feedback frames that passed E2E but carry an old period index
+    #: (dbc.freshness: a replay, or a plant further off than the window)
+    stale: int = 0
 
     @property
     def e2e_errors(self) -> int:
-        """Frames of received messages dropped by E2E, length, range or frame-type checks.
+        """Frames of received messages dropped by E2E, freshness, length, range or frame-type checks.
 
         Unknown identifiers and the flood overflow are not in it.
         """
         return (self.wrong_crc + self.repeated + self.wrong_sequence + self.wrong_length
-                + self.out_of_range + self.decode_error + self.fd_frame)
+                + self.out_of_range + self.decode_error + self.fd_frame + self.stale)
 
 
 @dataclass
@@ -244,10 +247,19 @@ class EcuCore:
         The wire contract (``dbc.load_contract()``).
     control_period : float
         Ts (s), 1e-3 by default.
+    freshness_window : int
+        Periods the feedback's period index may be off the ECU's own count
+        (:class:`dbc.freshness.FreshnessCheck`): 0, the default, in lockstep
+        (the ECU steps on the plant's SimSync, so the counts agree exactly);
+        the realtime node passes ``safety.freshness_window_periods``, and
+        then a reference older than ``feedback_timeout_periods`` is given up
+        (the drive is in the safe state by then).
     """
 
-    def __init__(self, preset: Preset, contract, control_period: float = 1e-3) -> None:
+    def __init__(self, preset: Preset, contract, control_period: float = 1e-3,
+                 freshness_window: int = 0) -> None:
         from dbc import FrameStatus
+        from dbc.freshness import FreshnessCheck
 
         Ts = float(control_period)
         if not Ts > 0.0:
@@ -274,6 +286,9 @@ class EcuCore:
         self.rejects = RejectCounts()
         self._e2e_errors = 0
         self.plausibility = PlausibilityCounts()
+        reanchor = preset.safety.feedback_timeout_periods if freshness_window else None
+        self._fresh_enc = FreshnessCheck(freshness_window, reanchor)
+        self._fresh_cur = FreshnessCheck(freshness_window, reanchor)
 
         m = preset.motor
         self._k_t = m.torque_per_flux_current
@@ -363,10 +378,10 @@ class EcuCore:
                 name = res.name
                 v = res.values
                 if name == "EncoderFeedback":
-                    encoder = (v["Speed"], v["Position"])
+                    encoder = (v["Speed"], v["Position"], v["Counter"], v["Freshness"])
                 elif name == "PhaseCurrents":
-                    currents = (v["Ia"], v["Ib"], v["Ic"])
-                else:  # BenchSetpoint
+                    currents = (v["Ia"], v["Ib"], v["Ic"], v["Counter"], v["Freshness"])
+                else:  # BenchSetpoint (E2E protected: only a checked frame gets here)
                     reset_edge |= self._apply_setpoint(
                         v["SpeedRef"], v["FluxRef"], v["Enable"], v["ControllerMode"],
                         v["FdiEnable"], v["ResetSafeState"])
@@ -380,8 +395,38 @@ class EcuCore:
             rx.no_new_data("EncoderFeedback", 0.0)  # FEEDBACK
         if currents is None:
             rx.no_new_data("PhaseCurrents", 0.0)
-        enc, cur = self._take_feedback(encoder, currents)
+        enc, cur = self._take_feedback(*self._fresh(encoder, currents))
         return enc, cur, reset_edge
+
+    def _fresh(self, encoder: tuple | None, currents: tuple | None
+               ) -> tuple[tuple[float, float] | None, tuple[float, float, float] | None]:
+        """Freshness of the period's last E2E-valid feedback (:mod:`dbc.freshness`).
+
+        *encoder* is ``(Speed, Position, Counter, Freshness)``, *currents*
+        ``(Ia, Ib, Ic, Counter, Freshness)``. A stale frame is dropped and
+        counted (``RejectCounts.stale``): the watchdog sees a missing frame,
+        so a replay that lasts ends in the safe state after
+        ``feedback_timeout_periods``, as an E2E error does. Its alive counter
+        was consumed by the E2E check. Returns the values without the
+        freshness fields, None for a frame dropped here.
+        """
+        k = self.k
+        enc = cur = None
+        if encoder is not None:
+            if self._fresh_enc.check(int(encoder[2]), int(encoder[3]), k):
+                enc = encoder[:2]
+            else:
+                self._stale()
+        if currents is not None:
+            if self._fresh_cur.check(int(currents[3]), int(currents[4]), k):
+                cur = currents[:3]
+            else:
+                self._stale()
+        return enc, cur
+
+    def _stale(self) -> None:
+        self.rejects.stale += 1
+        self._e2e_errors = self.rejects.e2e_errors
 
     def _take_feedback(self, encoder: tuple[float, float] | None,
                        currents: tuple[float, float, float] | None) -> tuple[bool, bool]:
@@ -459,8 +504,8 @@ class EcuCore:
         self.fdi_enable = fdi_enable >= 0.5
         # The reset is a request that must be repeated: the bit set in
         # RESET_CONFIRM_FRAMES consecutive checked BenchSetpoint frames after
-        # a frame without it (one corrupted frame, BenchSetpoint having no E2E
-        # protection, can never release the safe state). The supervisor then
+        # a frame without it (one frame, even one that passed E2E by a CRC
+        # collision, can never release the safe state). The supervisor then
         # honours it only when the cause is gone.
         if reset < 0.5:
             self._reset_run = 0
@@ -517,12 +562,14 @@ class EcuCore:
         ----------
         t : float
             Scenario time of the period start (s).
-        encoder : (float, float) or None
-            EncoderFeedback Speed (rad/s) and Position (counts) of the
-            period's last usable frame; None when the period had none (the
-            held values are used).
-        currents : (float, float, float) or None
-            PhaseCurrents Ia, Ib, Ic of the last usable frame (A), or None.
+        encoder : (float, float, int, int) or None
+            EncoderFeedback Speed (rad/s), Position (counts), Counter and
+            Freshness of the period's last E2E-valid frame; None when the
+            period had none (the held values are used). Its freshness is
+            checked here, as in :meth:`step`.
+        currents : (float, float, float, int, int) or None
+            PhaseCurrents Ia, Ib, Ic (A), Counter and Freshness of the last
+            E2E-valid frame, or None.
         setpoints : sequence of tuple
             The usable BenchSetpoint frames of the period, in order, each
             ``(SpeedRef, FluxRef, Enable, ControllerMode, FdiEnable,
@@ -538,7 +585,7 @@ class EcuCore:
         """
         for status in rejects:
             self._reject(status)
-        enc, cur = self._take_feedback(encoder, currents)
+        enc, cur = self._take_feedback(*self._fresh(encoder, currents))
         reset_edge = False
         for v in setpoints:
             reset_edge |= self._apply_setpoint(*v)

@@ -238,7 +238,11 @@ def main(args) -> int:
                                                                               PHASE_CURRENTS_ID):
         print("drive-ecu: dbc SimSync or PhaseCurrents identifier differs from the node's", file=sys.stderr)
         return 2
-    core = EcuCore(preset, contract, args.period)
+    # Lockstep steps on the plant's SimSync, so the feedback's period index
+    # must match the ECU's count exactly; realtime allows the preset's window.
+    core = EcuCore(preset, contract, args.period,
+                   freshness_window=(preset.safety.freshness_window_periods
+                                     if args.mode == "realtime" else 0))
     try:
         bus = open_bus(args.bus)
     except BusSpecError as exc:

@@ -114,6 +114,9 @@ discretised with ``fdi.method``.
     max_delta_counter? = 1         # int >= 1, E2E Profile 1 alive-counter delta
     current_sum_tolerance? = 0.5 (A)  # |i_a + i_b + i_c| above -> PhaseCurrents frame
                                    # implausible, dropped like an E2E error (docs/safety.md)
+    freshness_window_periods? = 2  # int 0..119, realtime only: how far the feedback's
+                                   # period index may be off the ECU's count
+                                   # (dbc/freshness.py; lockstep is exact)
 
 ``[design]`` (optional) — how the speed controllers were designed; read by
 ``drive-ecu analyze`` only, never by the ECU::
@@ -269,6 +272,8 @@ class SafetySpec:
     max_delta_counter: int = 1
     #: A: largest |i_a + i_b + i_c| of a plausible PhaseCurrents frame (docs/safety.md)
     current_sum_tolerance: float = 0.5
+    #: realtime: periods the feedback's period index may be off the ECU's count
+    freshness_window_periods: int = 2
 
 
 @dataclass(frozen=True)
@@ -368,6 +373,18 @@ def _int(ctx: _Ctx, tbl: dict, prefix: str, key: str, default: int | None, minim
     if v < minimum:
         raise ctx.fail(full, f"must be >= {minimum}, got {v}")
     return v
+
+
+def _freshness_window(ctx: _Ctx, sf: dict) -> int:
+    """``safety.freshness_window_periods``: below half the 240-period cycle the frame carries."""
+    from dbc.freshness import CYCLE
+
+    w = _int(ctx, sf, "safety", "freshness_window_periods", 2, 0)
+    if w >= CYCLE // 2:
+        raise ctx.fail("safety.freshness_window_periods",
+                       f"must be < {CYCLE // 2} (half the {CYCLE}-period cycle of the feedback's "
+                       f"period index), got {w}")
+    return w
 
 
 def _bool(ctx: _Ctx, tbl: dict, prefix: str, key: str, default: bool) -> bool:
@@ -582,14 +599,16 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
 
     sf = _table(ctx, data, "safety", {"feedback_timeout_periods", "speed_max", "current_trip",
                                       "torque_ramp_rate", "max_delta_counter",
-                                      "current_sum_tolerance"}, required=False)
+                                      "current_sum_tolerance", "freshness_window_periods"},
+                required=False)
     safety = SafetySpec(
         _int(ctx, sf, "safety", "feedback_timeout_periods", 5, 1),
         _float(ctx, sf, "safety", "speed_max", 250.0, positive=True),
         _float(ctx, sf, "safety", "current_trip", 30.0, positive=True),
         _float(ctx, sf, "safety", "torque_ramp_rate", 500.0, positive=True),
         _int(ctx, sf, "safety", "max_delta_counter", 1, 1),
-        _float(ctx, sf, "safety", "current_sum_tolerance", 0.5, positive=True))
+        _float(ctx, sf, "safety", "current_sum_tolerance", 0.5, positive=True),
+        _freshness_window(ctx, sf))
 
     df = _table(ctx, data, "defaults", {"enable", "speed_ref", "flux_ref", "controller_mode",
                                         "fdi_enable"}, required=False)

@@ -1233,7 +1233,7 @@ def run_replay(args) -> dict[str, Any]:
         m.arbitration_id == sync_id and not m.is_extended_id for m in head)
     epoch, epoch_source = _epoch(args.epoch, head[0].timestamp, has_sync)
     Ts, ts_source = _period_choice(args, has_sync and _infer_period(head, sync_id), mapping)
-    core = _core(preset, contract, Ts)
+    core = _core(preset, contract, Ts, has_sync)
     comparator = Comparator(contract, tol, epoch) if translator is None else None
     import can
 
@@ -1296,12 +1296,14 @@ def _period_choice(args, inferred: float | None, mapping) -> tuple[float, str]:
     return 1e-3, "default"
 
 
-def _core(preset, contract, Ts: float):
+def _core(preset, contract, Ts: float, has_sync: bool = True):
+    """The core of a replay: a SimSync log is lockstep (exact freshness), any other realtime."""
     from controller.core import EcuCore
     from dbc import DbcError
 
     try:
-        return EcuCore(preset, contract, Ts)
+        return EcuCore(preset, contract, Ts, freshness_window=(
+            0 if has_sync else preset.safety.freshness_window_periods))
     except (ValueError, DbcError) as exc:
         raise ReplayInputError(f"cannot build the ECU core: {exc}") from None
 

@@ -247,7 +247,7 @@ class ColumnarStepper:
             pre[sub.dlc[rows] != cols.length] = _WRONG_LENGTH
             if cols.protected:
                 usable, status = self._sequence(name, step[rows], pre, counter, in_range, n)
-            else:  # no E2E state: length, then range (BenchSetpoint)
+            else:  # no E2E state: length, then range (a message without protection)
                 usable = (pre == _PASS) & in_range
                 status = np.where(pre == _PASS, fs.OUT_OF_RANGE, fs.WRONG_LENGTH)
             dropped[rows] = ~usable
@@ -263,14 +263,18 @@ class ColumnarStepper:
             last = np.ones(len(pick), bool)
             last[:-1] = periods[1:] != periods[:-1]
             pick, periods = pick[last], periods[last]
+            # with the alive counter and the freshness: the core checks the
+            # period index of this frame (EcuCore._fresh), as step() does
+            age = (values["Counter"][pick].astype(np.int64).tolist(),
+                   values["Freshness"][pick].astype(np.int64).tolist())
             if name == "EncoderFeedback":
                 for p, v in zip(periods.tolist(), zip(values["Speed"][pick].tolist(),
-                                                      values["Position"][pick].tolist())):
+                                                      values["Position"][pick].tolist(), *age)):
                     encoders[p] = v
             else:
                 for p, v in zip(periods.tolist(), zip(values["Ia"][pick].tolist(),
                                                       values["Ib"][pick].tolist(),
-                                                      values["Ic"][pick].tolist())):
+                                                      values["Ic"][pick].tolist(), *age)):
                     currents[p] = v
         rejects: dict[int, list] = {}
         for i in np.flatnonzero(dropped).tolist():

@@ -16,7 +16,13 @@ Sending side (:class:`Transmitter`)
     is not an error because a saturating sensor or actuator is normal
     operation and the receiver must see a valid frame.  NaN is an
     :class:`~dbc.errors.EncodeError` (no limit is nearer).  Protected
-    messages get the alive counter and the Profile 1 CRC.
+    messages get the alive counter and the Profile 1 CRC. A protected
+    message with a ``Freshness`` signal (the plant's feedback,
+    :mod:`dbc.freshness`) gets, unless the caller gives it, the index of the
+    frame in the transmitter's own sequence mod 16, the same index as its
+    alive counter's (mod 15): for a sender of one frame a period from
+    period 0 that is the period index. A sender that may skip a period (the
+    plant's fault injector) gives both from its period index.
 
 Receiving side (:class:`Receiver`)
     :meth:`Receiver.check` never raises: every unusable frame comes back as
@@ -570,6 +576,11 @@ class Transmitter:
         self._next = 0
         self._last: int | None = None
         self._columns = None  # dbc.columns.MessageColumns, made on first pack_columns
+        # frames sent with the internal counter (its index: counter = n mod 15)
+        self._sequence = 0
+        fresh = codec.pack_table.get("Freshness") if codec.crc_start >= 0 else None
+        # (modulus, start, mask, clear) of the Freshness field, or None
+        self._fresh = None if fresh is None else (fresh[6] + 1, fresh[5], fresh[6], fresh[7])
 
     def __repr__(self) -> str:
         return f"Transmitter({self.name!r}, next counter {self._next}, clamped {self.clamped})"
@@ -608,6 +619,10 @@ class Transmitter:
             if counter is not None:
                 raise EncodeError(f"{self.name} has no alive counter (not E2E protected)")
             return bytearray(word.to_bytes(self._length, "little"))
+        fresh = self._fresh
+        if fresh is not None and "Freshness" not in values:
+            modulus, start, mask, clear = fresh
+            word = (word & clear) | ((self._sequence % modulus) << start)
         counter = self._take_counter(counter)
         raw = ((word & _NOT_COUNTER) | (counter << 8)).to_bytes(self._length, "little")
         crc = self._crc_start
@@ -642,6 +657,8 @@ class Transmitter:
             if counter is not None:
                 raise EncodeError(f"{self.name} has no alive counter (not E2E protected)")
             return bytearray(self._encode(raw, scaling=False, strict=False))
+        if self._fresh is not None and "Freshness" not in values:
+            raw[table["Freshness"][0]] = self._sequence % self._fresh[0]
         counter = self._take_counter(counter)
         data = bytearray(self._encode(raw, scaling=False, strict=False))
         data[1] = (data[1] & 0xF0) | counter
@@ -660,6 +677,7 @@ class Transmitter:
             # forced counter (fault injection) leaves it alone so that the
             # next normal frame continues the sequence the receiver expects.
             self._next = 0 if counter == COUNTER_MAX else counter + 1
+            self._sequence += 1
         elif not 0 <= counter <= 15:
             raise EncodeError(f"{self.name}: forced counter must be 0..15, got {counter}")
         self._last = counter
@@ -720,11 +738,15 @@ class Transmitter:
         counters = None
         if columns.protected:
             counters = (self._next + np.arange(n)) % (COUNTER_MAX + 1)
+            if self._fresh is not None and "Freshness" not in values:
+                values = {**values,
+                          "Freshness": (self._sequence + np.arange(n)) % self._fresh[0]}
         data, clamped = columns.pack(values, counters, n)
         self.clamped += clamped
         if counters is not None and n:
             self._last = int(counters[-1])
             self._next = (self._last + 1) % (COUNTER_MAX + 1)
+            self._sequence += n
         return data
 
     def _unknown(self, short: str) -> str:

@@ -57,6 +57,7 @@ from typing import Any, Callable, Iterable, Mapping, Protocol
 import can
 import numpy as np
 
+from dbc.freshness import FRESHNESS_MODULUS
 from emulator.scenario import REQUIRED, Fault
 
 __all__ = [
@@ -238,10 +239,12 @@ class FaultInjector:
 
     Notes
     -----
-    The injector keeps the alive counter of each message itself and forces it
-    on every frame (``tx.pack(counter=N)``): the counter advances once per
-    control period whatever a fault does, so that after a fault the frames are
-    exactly the fault-free ones.
+    The alive counter of each frame is forced (``tx.pack(counter=N)``) to the
+    period index k mod 15, and the Freshness field is k mod 16
+    (:mod:`dbc.freshness`): both follow the period whatever a fault does, so
+    that after a fault the frames are exactly the fault-free ones, and the
+    ECU can tell a frame's age (a ``delay`` fault's frames carry the period
+    they were made in).
     """
 
     def __init__(self, faults: Iterable[Fault], seed: int, *, contract: Any = None) -> None:
@@ -258,7 +261,6 @@ class FaultInjector:
                 raise ValueError(f"{f.name}: the injector does not send {f.message!r}")
         self._tx = {name: contract.transmitter(name) for name in SIGNAL_SOURCES}
         self._states = [_State(f, seed) for f in self.faults]
-        self._sent = {name: 0 for name in SIGNAL_SOURCES}
         # per message, prepared once (frames() runs every period): its signal
         # sources, the fault states acting on it by layer, its wrapping signals
         self._plan = tuple(
@@ -291,7 +293,8 @@ class FaultInjector:
         Parameters
         ----------
         k : int
-            Control period index (kept for the trace; the windows use *t*).
+            Control period index, >= 0: the alive counter (k mod 15) and the
+            Freshness (k mod 16) of the frames. The windows use *t*.
         t : float
             Simulated time of the period, s; also the frames' timestamp.
         measurements : Measurements
@@ -304,16 +307,16 @@ class FaultInjector:
             EncoderFeedback then PhaseCurrents, minus dropped or delayed
             frames, plus delayed frames that are due.
         """
-        del k  # the windows are defined in time, the counters by transmissions
         out: list[can.Message] = []
+        freshness = k % FRESHNESS_MODULUS
         for name, sources, signal_states, counter_states, frame_states, wrapping in self._plan:
             values = {sig: float(getattr(measurements, attr)) for sig, attr in sources}
             for st in signal_states:
                 self._signal_fault(st, t, values)
             for sig, modulo in wrapping:
                 values[sig] = float(int(round(values[sig])) % modulo)
-            counter = self._sent[name] % _COUNTER_MODULO
-            self._sent[name] += 1
+            values["Freshness"] = freshness
+            counter = k % _COUNTER_MODULO
             for st in counter_states:
                 counter = self._counter_fault(st, t, counter)
             frame: can.Message | None = self._tx[name].pack(values, timestamp=t, counter=counter)

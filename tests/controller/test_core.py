@@ -4,6 +4,7 @@ from __future__ import annotations
 
 
 import can
+
 import pytest
 
 from controller.core import EcuCore
@@ -11,6 +12,7 @@ from controller.ftc import SwitchReason
 from controller.preset import load_preset
 from controller.safety import EcuState, FaultCode
 from dbc import load_contract
+from dbc.e2e import protect_p01
 
 TS = 1e-3
 N_TIMEOUT = load_preset("default").safety.feedback_timeout_periods
@@ -41,11 +43,10 @@ class Feeder:
         return self.bench.pack({**self.setpoint, **over}, timestamp=t)
 
     def period(self, t, k, encoder=True, currents=True):
-        frames = []
-        if encoder:
-            frames.append(self.encoder(t))
-        if currents:
-            frames.append(self.currents(t))
+        # a frame that is missing was lost on the wire: the plant made it (its
+        # period index, counter and freshness, went on), the ECU never sees it
+        frames = [self.encoder(t), self.currents(t)]
+        frames = [f for f, sent in zip(frames, (encoder, currents)) if sent]
         if k % 10 == 0:
             frames.append(self.setpoints(t))
         return frames
@@ -118,7 +119,8 @@ def test_bad_frames_are_counted_and_never_reach_the_control_law(rig):
                         is_extended_id=False, timestamp=t)
     foreign = can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False, timestamp=t)
     out_of_range = feeder.setpoints(t, SpeedRef=bad_speed)
-    out_of_range.data[4] |= 0b1100   # ControllerMode raw 3, outside 0..2
+    out_of_range.data[6] |= 0b1100   # ControllerMode raw 3, outside 0..2, CRC made valid
+    out_of_range.data[:] = protect_p01(out_of_range.data, wc.data_id("BenchSetpoint"))
     frames = [good, crc, repeated, short, foreign, out_of_range, feeder.currents(t)]
     s = core.step(t, frames).signals
     assert s.speed_meas == pytest.approx(100.0) and s.speed_ref == pytest.approx(100.0)
@@ -128,6 +130,7 @@ def test_bad_frames_are_counted_and_never_reach_the_control_law(rig):
         == (1, 1, 1, 1, 1)
     # Skipped counters: a jump beyond max_delta_counter is WRONG_SEQUENCE.
     k = 51
+    feeder.encoder(k * TS)  # the plant's frame of period 51, replaced on the wire by:
     skipped = feeder.encoder(k * TS, Speed=bad_speed, counter=(feeder.enc.counter + 5) % 15)
     s = core.step(k * TS, [skipped, feeder.currents(k * TS)]).signals
     assert rej.wrong_sequence == 1 and s.speed_meas == pytest.approx(100.0)

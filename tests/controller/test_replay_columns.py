@@ -205,9 +205,13 @@ def test_frame_faults_and_a_reset_out_of_the_safe_state(tmp_path, frame_faults_r
             if msg.arbitration_id == sp_id and msg.timestamp > 1000.9:
                 v = CONTRACT.decode(msg)
                 v["ResetSafeState"] = 1.0
+                # BenchSetpoint is E2E protected: the edit keeps the frame's counter
+                # and writes a valid CRC (an edited frame without it is never acted on)
+                counter = int(v.pop("Counter"))
+                del v["CRC"]
                 msg = can.Message(timestamp=msg.timestamp, arbitration_id=sp_id,
-                                  is_extended_id=False, data=tx.pack_data(v), is_rx=msg.is_rx,
-                                  channel=msg.channel)
+                                  is_extended_id=False, data=tx.pack_data(v, counter=counter),
+                                  is_rx=msg.is_rx, channel=msg.channel)
             writer.on_message_received(msg)
     col, stream = replay_both(edited, tmp_path / "edited")
     assert col == stream and col["status"] == "fail"

@@ -25,8 +25,8 @@ from dbc import (
 from dbc.e2e import protect_p01
 
 PROTECTED = ("EncoderFeedback", "PhaseCurrents", "DriveCommand", "DriveFrame",
-             "EcuStatus", "EcuFdi", "EcuDiagnostics")
-PLAIN = ("BenchSetpoint", "SimSync")
+             "EcuStatus", "EcuFdi", "EcuDiagnostics", "BenchSetpoint")
+PLAIN = ("SimSync",)
 
 
 @pytest.fixture(scope="module")
@@ -87,13 +87,18 @@ def test_api_lookups(wc) -> None:
     assert wc.frame_id("EncoderFeedback") == 0x100
     assert wc.cycle_time("EcuStatus") == pytest.approx(0.010)
     assert wc.data_id("EncoderFeedback") == 4353
-    assert wc.is_protected("DriveCommand") and not wc.is_protected("BenchSetpoint")
+    assert wc.is_protected("DriveCommand") and not wc.is_protected("SimSync")
+    # every message that can change the drive's state has its own data ID
+    assert wc.data_id("BenchSetpoint") == 5121
+    ids = [wc.data_id(n) for n in PROTECTED]
+    assert len(set(ids)) == len(ids)
     assert wc.name_of(0x90) == "DriveCommand" and wc.name_of(0x90, True) is None
     assert set(wc.sent_by("ECU")) == {"DriveCommand", "DriveFrame", "EcuStatus", "EcuFdi",
                                       "EcuDiagnostics"}
-    assert wc.signal_names("EncoderFeedback") == ("CRC", "Counter", "Position", "Speed", "Edges")
+    assert wc.signal_names("EncoderFeedback") == ("CRC", "Counter", "Freshness", "Position",
+                                                  "Speed", "Edges")
     with pytest.raises(DbcError):
-        wc.data_id("BenchSetpoint")
+        wc.data_id("SimSync")
     with pytest.raises(UnknownMessageError):
         wc.frame_id("NoSuchMessage")
     with pytest.raises(KeyError):  # UnknownMessageError is a KeyError too
@@ -188,7 +193,7 @@ def test_pack_errors(wc) -> None:
     with pytest.raises(EncodeError):
         tx.pack({}, counter=16)
     with pytest.raises(EncodeError):
-        wc.transmitter("BenchSetpoint").pack({}, counter=1)
+        wc.transmitter("SimSync").pack({}, counter=1)
     with pytest.raises(ValueError):  # EncodeError is a ValueError
         tx.pack({"Speed": float("nan")})
 
@@ -280,7 +285,7 @@ def test_no_new_data(wc) -> None:
     with pytest.raises(UnknownMessageError):
         rx.no_new_data("Nope")
     # unprotected messages accept the call too
-    assert rx.no_new_data("BenchSetpoint").status is FrameStatus.NO_NEW_DATA
+    assert rx.no_new_data("SimSync").status is FrameStatus.NO_NEW_DATA
 
 
 def test_receivers_are_independent(wc) -> None:
@@ -326,9 +331,13 @@ def test_each_bad_frame_class_yields_its_result(wc) -> None:
     data = bytearray(good.data)
     data[1] = 4
     cases.append((_reprotect(wc, "EcuStatus", data), FrameStatus.OUT_OF_RANGE))
-    # unprotected message out of range: ControllerMode = 3
-    cases.append((can.Message(arbitration_id=0x300, is_extended_id=False,
-                              data=bytes([0, 0, 0, 0, 0x0C, 0, 0, 0])), FrameStatus.OUT_OF_RANGE))
+    # BenchSetpoint (E2E protected) out of range: ControllerMode = 3 (bits 50..51) with a
+    # valid CRC; the same payload without its CRC is WRONG_CRC
+    data = bytearray(8)
+    data[6] = 0x0C
+    cases.append((_reprotect(wc, "BenchSetpoint", data), FrameStatus.OUT_OF_RANGE))
+    cases.append((can.Message(arbitration_id=0x300, is_extended_id=False, data=bytes(data)),
+                  FrameStatus.WRONG_CRC))
     cases.append((can.Message(arbitration_id=0x200, is_extended_id=False, is_remote_frame=True,
                               dlc=8), FrameStatus.DECODE_ERROR))
     cases.append((can.Message(arbitration_id=0x200, is_error_frame=True), FrameStatus.DECODE_ERROR))
