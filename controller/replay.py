@@ -1233,6 +1233,11 @@ def run_replay(args) -> dict[str, Any]:
         m.arbitration_id == sync_id and not m.is_extended_id for m in head)
     epoch, epoch_source = _epoch(args.epoch, head[0].timestamp, has_sync)
     Ts, ts_source = _period_choice(args, has_sync and _infer_period(head, sync_id), mapping)
+    if translator is None:
+        problem = _old_wire_problem(Path(args.log).name, contract, (
+            (m.arbitration_id, m.is_extended_id, bytes(m.data)) for m in head))
+        if problem:
+            raise ReplayInputError(problem)
     core = _core(preset, contract, Ts, has_sync)
     comparator = Comparator(contract, tol, epoch) if translator is None else None
     import can
@@ -1294,6 +1299,44 @@ def _period_choice(args, inferred: float | None, mapping) -> tuple[float, str]:
     if mapping is not None and mapping.control_period:
         return mapping.control_period, "mapping"
     return 1e-3, "default"
+
+
+#: CRC-valid EncoderFeedback frames in a log's head, all with Freshness 0, that mark a log
+#: recorded before the feedback carried its period index (a new log has every
+#: value 0..15 in 16 consecutive frames)
+_OLD_WIRE_FRAMES = 16
+
+
+def _old_wire_problem(name: str, contract, frames) -> str | None:
+    """Why a log from before the feedback's freshness field cannot be replayed; None if it can.
+
+    *frames* are ``(arbitration_id, is_extended_id, data)`` of the log's head.
+    Such a log (the plant wrote bits 12..15 of its feedback as 0, and its
+    BenchSetpoint had no E2E protection) would be refused frame by frame:
+    every feedback frame stale and every set-point a CRC error, and the
+    replay would compare a safe state with a run. So it is refused whole,
+    in one line (docs/safety.md, "Logs recorded before").
+    """
+    from dbc.e2e import check_p01_crc
+
+    fid = contract.frame_id("EncoderFeedback")
+    data_id = contract.data_id("EncoderFeedback")
+    length = contract.message("EncoderFeedback").length
+    seen = 0
+    for arbitration_id, extended, data in frames:
+        if arbitration_id != fid or extended or len(data) != length:
+            continue
+        if not check_p01_crc(data, data_id):
+            continue
+        if data[1] >> 4:
+            return None
+        seen += 1
+        if seen >= _OLD_WIRE_FRAMES:
+            return (f"{name}: recorded with the wire contract before the feedback carried its "
+                    f"period index (EncoderFeedback_Freshness is 0 in its first {seen} frames; "
+                    f"BenchSetpoint had no E2E protection then), so this ECU would refuse its "
+                    f"frames: record the log again with this version")
+    return None
 
 
 def _core(preset, contract, Ts: float, has_sync: bool = True):
@@ -1420,6 +1463,11 @@ def _columnar_start(args, preset, contract, tol, head, run, channel):
     ends = [(int.from_bytes(head.data[r, :4].tobytes(), "little"), float(head.timestamp[r]))
             for r in rows[[0, -1]]] if len(rows) else [None, None]
     Ts, ts_source = _period_choice(args, _period_between(*ends), None)
+    problem = _old_wire_problem(Path(args.log).name, contract, (
+        (int(head.arbitration_id[r]), bool(head.is_extended[r]),
+         head.data[r, :int(head.dlc[r])].tobytes()) for r in range(min(len(head), _HEAD_FRAMES))))
+    if problem:
+        raise ReplayInputError(problem)
     core = _core(preset, contract, Ts)
     comparator = Comparator(contract, tol, epoch)
     out_file = _out_file(args, lambda path: open(path, "w"))

@@ -10,7 +10,10 @@ Prints, for docs/safety.md:
    and counter forced valid, as a CRC collision would be) fed to an ECU
    running at speed, the fraction each check rejects and the fraction that
    still reaches the control law, for EncoderFeedback and PhaseCurrents;
-3. the E2E acceptance rate of plain random payloads (no forcing), measured.
+3. the E2E acceptance rate of plain random payloads (no forcing), measured;
+4. of random payloads forced E2E-valid (a collision), the fraction that also
+   passes the feedback's freshness check (dbc/freshness.py), in lockstep
+   (window 0) and with the realtime window of the default preset.
 
 Usage: ``python tools/plausibility_rates.py [--scenario NAME ...] [--trials N]``.
 """
@@ -136,6 +139,32 @@ def e2e_random_acceptance(trials: int, seed: int = 2) -> float:
     return passed / trials
 
 
+def freshness_acceptance(trials: int, window: int, seed: int = 3) -> float:
+    """Fraction of E2E-valid random EncoderFeedback payloads that also pass the freshness check.
+
+    The receiver and the check hold the reference of a genuine frame of
+    period k; the random payload, with its CRC and the next counter forced
+    valid, arrives in period k + 1.
+    """
+    from dbc.freshness import FreshnessCheck
+
+    contract = load_contract()
+    rng = np.random.default_rng(seed)
+    fid = contract.frame_id("EncoderFeedback")
+    data_id = contract.data_id("EncoderFeedback")
+    passed = 0
+    for _ in range(trials):
+        k = int(rng.integers(0, 10_000))
+        check = FreshnessCheck(window, None if window == 0 else 5)
+        check.check(k % 15, k % 16, k)  # the genuine frame of period k
+        payload = bytearray(rng.integers(0, 256, 8, dtype=np.uint8).tobytes())
+        frame = protect_p01(payload, data_id, counter=(k + 1) % 15)
+        res = contract.receiver(1, names=("EncoderFeedback",)).check(_msg(fid, frame))
+        v = res.values
+        passed += check.check(int(v["Counter"]), int(v["Freshness"]), k + 1)
+    return passed / trials
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", nargs="*", default=["short-noise", "paper-test2"])
@@ -155,6 +184,10 @@ def main() -> None:
     n = 200_000
     print(f"plain random payloads passing E2E (CRC + counter, max delta 1): "
           f"{e2e_random_acceptance(n):.2e} of {n}")
+    window = load_preset(args.preset).safety.freshness_window_periods
+    for w in (0, window):
+        print(f"E2E-valid random payloads also passing freshness, window {w}: "
+              f"{freshness_acceptance(20_000, w):.4f} of 20000")
 
 
 if __name__ == "__main__":

@@ -293,3 +293,49 @@ def test_a_flood_in_a_period_is_counted_and_the_run_goes_on(clean):
     r = ecu.core.rejects
     assert r.unknown_id <= MAX_FRAMES_PER_PERIOD and r.unknown_id + r.overflow == 2000
     np.testing.assert_array_equal(speed, clean)
+
+
+@pytest.mark.parametrize("d", [15, 16])
+def test_a_gateway_replaying_the_feedback_late_ends_in_the_safe_state(d):
+    """D10 on the bench path: a gateway between plant and ECU hands the ECU the genuine
+    feedback of period k - d (15: one alive-counter cycle, 16: one freshness cycle).
+    The plant cannot see it; the ECU drops the old frames and its watchdog trips in
+    the 5th period of the replay (with P01 alone it stayed in RUN for ever)."""
+    from controller.safety import EcuState
+
+    contract = load_contract()
+    feedback = {contract.frame_id("EncoderFeedback"), contract.frame_id("PhaseCurrents")}
+    sync = contract.frame_id("SimSync")
+    start = 340  # in RUN: pre-magnetisation ends at period 300
+    history: dict[int, list] = {}
+    held: list = []
+
+    def gateway(real_drain):
+        def drain():
+            out = []
+            for m in real_drain():
+                if m.arbitration_id in feedback:
+                    held.append(m)
+                    continue
+                if m.arbitration_id == sync:
+                    p = int.from_bytes(bytes(m.data[:4]), "little")
+                    history[p] = list(held)
+                    held.clear()
+                    out.extend(history[p - d] if p >= start else history[p])
+                out.append(m)
+            return out
+        return drain
+
+    def attack(_k, _intruder, ecu):
+        if not getattr(ecu, "behind_gateway", False):
+            ecu.bus.drain = gateway(ecu.bus.drain)
+            ecu.behind_gateway = True
+
+    node, ecu, _ = _run(f"attack-gateway-{d}", attack, periods=start + 30)
+    states = [EcuState(int(s.state)) for s in ecu.signals]
+    assert all(st == EcuState.RUN for st in states[start - 30:start])
+    first_safe = states.index(EcuState.SAFE_STATE)
+    assert first_safe == start + load_preset("default").safety.feedback_timeout_periods - 1
+    assert all(st == EcuState.SAFE_STATE for st in states[first_safe:])
+    assert ecu.core.rejects.e2e_errors >= 2 * 5
+    assert not node.stats.corrupted  # invisible to the plant: the ECU's safe state is the outcome

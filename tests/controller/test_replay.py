@@ -729,3 +729,39 @@ def test_plotted_series_are_the_logs_frames_decoded_by_cantools(contract):
     expected = [db.decode_message(m.arbitration_id, m.data)["DriveCommand_IsqRef"] for m in frames]
     assert np.allclose(values["IsqRef"], expected, rtol=0, atol=1e-9)
     assert np.allclose(t, [m.timestamp - 1000.0 for m in frames])
+
+
+# --------------------------------------------------------------------------- old logs
+
+
+def _old_wire(lines: list[str], contract) -> list[str]:
+    """*lines* as the plant wrote them before its feedback carried the period index:
+    bits 12..15 of EncoderFeedback and PhaseCurrents 0, the CRC over that."""
+    from dbc.e2e import protect_p01
+
+    ids = {f"{contract.frame_id(n):03X}": contract.data_id(n)
+           for n in ("EncoderFeedback", "PhaseCurrents")}
+    out = []
+    for line in lines:
+        head, sep, rest = line.partition("#")
+        fid = head.rsplit(" ", 1)[-1]
+        if sep and fid in ids:
+            payload, _, tail = rest.partition(" ")
+            data = bytearray(bytes.fromhex(payload))
+            data[1] &= 0x0F
+            line = f"{head}#{protect_p01(data, ids[fid]).hex().upper()} {tail}"
+        out.append(line)
+    return out
+
+
+@pytest.mark.parametrize("engine", [[], ["--stream"]])
+def test_a_log_from_before_the_feedback_freshness_is_refused_in_one_line(
+        tmp_path, short_log, contract, capsys, engine):
+    old = tmp_path / "old.log"
+    old.write_text("".join(_old_wire(candump_lines(short_log), contract)))
+    assert run([str(old), "--out", str(tmp_path / "out"), *engine]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("drive-ecu replay: old.log: recorded with the "
+                                               "wire contract before the feedback carried")
+    # the same log as recorded (with its freshness) replays
+    assert run([str(short_log), "--out", str(tmp_path / "new"), *engine]) == 0

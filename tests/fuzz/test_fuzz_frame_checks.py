@@ -50,13 +50,14 @@ def test_the_checker_never_raises_and_usable_values_are_in_range(msgs):
                     assert sig.minimum - 1e-9 <= res.values[short] <= sig.maximum + 1e-9
 
 
-#: received messages with E2E protection (a CRC signal); BenchSetpoint has none
+#: received messages with E2E protection (a CRC signal): all of them
 PROTECTED = tuple(n for n in RECEIVED
                   if any(sig.name.endswith("_CRC") for sig in DB.get_message_by_name(n).signals))
 
 
-def test_the_feedback_is_protected():
-    assert PROTECTED == ("EncoderFeedback", "PhaseCurrents")
+def test_every_received_message_is_protected():
+    # BenchSetpoint too (D09): it carries the safe-state reset request
+    assert PROTECTED == ("EncoderFeedback", "PhaseCurrents", "BenchSetpoint")
 
 
 @FAST
