@@ -104,9 +104,11 @@ def main() -> int:
     # the checked inputs of each period, as the ECU held them (for the control-law floor)
     core = EcuCore(preset, contract, Ts)
     held = []
-    for t, batch in batches:
+    for k, (t, batch) in enumerate(batches):
         core.step(t, batch)
-        held.append((t, (core.speed_meas, core.position), core.i_abc))
+        # with the period's alive counter and freshness (k mod 15, k mod 16): fresh
+        age = (k % 15, k % 16)
+        held.append((t, (core.speed_meas, core.position, *age), (*core.i_abc, *age)))
 
     for i in range(args.repeat):
         print(f"bench_replay: run {i + 1} of {args.repeat}", file=sys.stderr)

@@ -176,3 +176,17 @@ def test_design_weights_section(tmp_path):
     bad.write_text(text.replace('weights = "design"', 'weights = "hinf"'), encoding="utf-8")
     with pytest.raises(PresetError, match="design.weights"):
         load_preset(bad)
+
+
+@pytest.mark.parametrize("value, fragment", [(120, "must be < 120"), (-1, "must be >= 0"),
+                                             (1.5, "must be an integer")])
+def test_a_freshness_window_that_would_switch_the_check_off_is_refused(tmp_path, value, fragment):
+    text = DEFAULT_TEXT.replace("[safety]", f"[safety]\nfreshness_window_periods = {value}", 1)
+    msg = _refused(tmp_path, text, "safety.freshness_window_periods")
+    assert fragment in msg, msg
+
+
+def test_the_freshness_window_defaults_to_two_periods_and_can_be_set(tmp_path):
+    assert load_preset("default").safety.freshness_window_periods == 2
+    text = DEFAULT_TEXT.replace("[safety]", "[safety]\nfreshness_window_periods = 4", 1)
+    assert load_preset(_write(tmp_path, text, "ok.toml")).safety.freshness_window_periods == 4
