@@ -1512,7 +1512,7 @@ def _result(args, preset, log: LogRead, run: ReplayRun, core, comparison: dict, 
                 "ecu_state": core.state.name, "ecu_fault": core.fault_code.name,
                 "ecu_rejects": {k: getattr(r, k) for k in (
                     "wrong_crc", "repeated", "wrong_sequence", "wrong_length", "unknown_id",
-                    "out_of_range", "decode_error", "fd_frame", "overflow")},
+                    "out_of_range", "decode_error", "fd_frame", "overflow", "stale")},
                 "ecu_plausibility": dict(vars(core.plausibility))},
         "comparison": comparison,
     }

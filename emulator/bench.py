@@ -785,7 +785,7 @@ def _rejects(core) -> dict[str, int] | None:
     r = core.rejects
     return {name: getattr(r, name) for name in
             ("wrong_crc", "repeated", "wrong_sequence", "wrong_length", "unknown_id",
-             "out_of_range", "decode_error", "fd_frame", "overflow")}
+             "out_of_range", "decode_error", "fd_frame", "overflow", "stale")}
 
 
 def _limit_counts(cols: dict[str, np.ndarray], stage: Any) -> dict[str, int]:

@@ -27,8 +27,9 @@ optional ``stop``, ``name`` and ``intermittent = {period = s, duty = 0..1}``)::
       dropout        rate = 1.0          drop each frame with probability rate
                                          (1.0, the default: a burst, all dropped)
       delay          periods = 3         send each frame k periods late (stale
-                                         data, its own counter, the send time as
-                                         timestamp); the first k periods of the
+                                         data, its own counter and freshness, so
+                                         the ECU drops it as stale; the send time
+                                         as timestamp); the first k periods of the
                                          window send nothing, frames still queued
                                          at stop are lost
       counter_frozen value = 5           alive counter held at *value* (0..15);

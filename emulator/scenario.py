@@ -113,8 +113,9 @@ EMULATOR_NODE = "EMULATOR"
 #: s; control-period times within this of a fault boundary count as on it
 TIME_TOLERANCE = 1e-9
 
-#: E2E fields: set by the packer, faulted only through frame faults
-E2E_SIGNALS = ("CRC", "Counter")
+#: E2E fields and the feedback's freshness (the period index, dbc/freshness.py): set by
+#: the packer, faulted only through frame faults
+E2E_SIGNALS = ("CRC", "Counter", "Freshness")
 
 
 #: longest run or pre-magnetisation a scenario may ask for, s: a day. Far beyond any
