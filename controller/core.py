@@ -2,8 +2,8 @@
 
 ``EcuCore(preset, contract, control_period).step(t, frames)`` is called once
 per control period with every frame received in that period. It checks
-every frame (E2E Profile 1, length, range) before any value reaches the
-control law, holds the last good feedback for at most
+every frame (E2E Profile 1, length, range, and the feedback's freshness)
+before any value reaches the control law, holds the last good feedback for at most
 ``safety.feedback_timeout_periods`` periods, runs the field-oriented control,
 both speed controllers, the FDI and the switching law, and returns:
 
@@ -18,8 +18,10 @@ replays all drive this same object; it has no clock and no I/O of its own.
 Order inside a period k (measurements sampled at t_k):
 
 1. check frames (at most :data:`MAX_FRAMES_PER_PERIOD`, the newest; the rest
-   counted as ``overflow``); plausibility of the period's last usable
-   feedback (:class:`PlausibilityCounts`); update held values and watchdogs;
+   counted as ``overflow``); freshness (:mod:`dbc.freshness`: the period
+   index the feedback carries against the core's period count) and
+   plausibility (:class:`PlausibilityCounts`) of the period's last usable
+   feedback; update held values and watchdogs;
 2. state machine (INIT, MAGNETISING for t < 0, RUN, SAFE_STATE, DISABLED);
 3. (``[foc] angle_source = "encoder_position"``: theta_k = p theta_m,k +
    theta_slip,k from the position count); Clarke/Park of the phase currents
