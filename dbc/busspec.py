@@ -16,7 +16,9 @@ the bench may use.
 from __future__ import annotations
 
 import errno
+import logging
 import re
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -205,7 +207,10 @@ def open_bus(spec: str | BusSpec, **overrides: Any) -> Any:
     parsed = check_bus_spec(spec)
     kwargs = {**parsed.kwargs, **overrides}
     try:
-        return can.Bus(**kwargs)
+        with _held_driver_warnings() as held:
+            bus = can.Bus(**kwargs)
+        held.pass_on()
+        return bus
     except can.CanInterfaceNotImplementedError as exc:
         raise BusSpecError(f"{parsed}: interface not usable here: {_one_line(exc)}") from exc
     except OSError as exc:
@@ -215,6 +220,41 @@ def open_bus(spec: str | BusSpec, **overrides: Any) -> Any:
         raise BusSpecError(f"{parsed}: cannot open: {_one_line(exc)}") from exc
     except (can.CanError, ImportError, ValueError, TypeError) as exc:
         raise BusSpecError(f"{parsed}: cannot open: {_one_line(exc)}") from exc
+
+
+class _HeldRecords(logging.Handler):
+    """Log records of python-can held back while a bus is being opened."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.DEBUG)
+        self.records: list[logging.LogRecord] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records.append(record)
+
+    def pass_on(self) -> None:
+        """Pass the held records on, as if they had never been held."""
+        for record in self.records:
+            logging.getLogger(record.name).handle(record)
+        self.records.clear()
+
+
+@contextmanager
+def _held_driver_warnings():
+    # python-can's interface modules log warnings when they are imported
+    # (pcan: "uptime library not available ..."). When the bus then cannot be
+    # opened, the one-line BusSpecError says what matters and the warning is
+    # noise before it; when it opens, the caller gets the warnings afterwards.
+    logger = logging.getLogger("can")
+    held = _HeldRecords()
+    propagate = logger.propagate
+    logger.addHandler(held)
+    logger.propagate = False
+    try:
+        yield held
+    finally:
+        logger.removeHandler(held)
+        logger.propagate = propagate
 
 
 def _one_line(exc: BaseException) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import can
 import pytest
 
@@ -110,3 +111,30 @@ def test_overrides_win() -> None:
         assert bus.recv(timeout=1.0) is not None
     finally:
         bus.shutdown()
+
+
+def _bus_that_warns(opens: bool):
+    def fake_bus(**kwargs):
+        # what python-can's pcan module does on import when a library is missing
+        logging.getLogger("can.pcan").warning("uptime library not available")
+        if not opens:
+            raise can.CanError("pcanbasic library not found")
+        return "a bus"
+    return fake_bus
+
+
+def test_driver_warnings_are_not_printed_before_the_one_line_error(monkeypatch, caplog) -> None:
+    monkeypatch.setattr(can, "Bus", _bus_that_warns(opens=False))
+    caplog.set_level(logging.DEBUG)
+    with pytest.raises(BusSpecError, match="pcanbasic library not found"):
+        open_bus("pcan:PCAN_USBBUS1,bitrate=1000000")
+    assert not [r for r in caplog.records if r.name.startswith("can")]
+    assert logging.getLogger("can").propagate
+
+
+def test_driver_warnings_are_passed_on_when_the_bus_opens(monkeypatch, caplog) -> None:
+    monkeypatch.setattr(can, "Bus", _bus_that_warns(opens=True))
+    caplog.set_level(logging.DEBUG)
+    assert open_bus("pcan:PCAN_USBBUS1") == "a bus"
+    assert [r.getMessage() for r in caplog.records if r.name == "can.pcan"] == [
+        "uptime library not available"]
