@@ -19,10 +19,21 @@ rated load (slip 1.7/Tr, beyond a current-fed machine's pull-out) that is
 enough to lose the drive. SimSync frames, if any, are ignored. Late steps
 (more than a period after the previous one) are counted as overruns.
 
+A plant that goes silent in lockstep (killed, its host gone) sends no more
+SimSync, so no period passes and the feedback watchdog, which counts
+periods, would never fire. Once the run has started (first SimSync), the
+node therefore also watches the wall clock: after ``--plant-silence``
+seconds without a SimSync it steps on without feedback until the watchdog
+has put the core in the safe state (its commands, torque off, go out as
+usual), writes the trace and exits with status 3.
+
 Both modes send one EcuStatus when they start (the emulator waits for it
 before period 0), run until SIGINT/SIGTERM and shut down cleanly: the bus is
 closed and the ``--trace`` file (parquet: ``period`` plus every
-:class:`controller.core.EcuSignals` field) is written; exit status 0.
+:class:`controller.core.EcuSignals` field) is written.
+
+Exit status: 0 stopped by a signal or ``--max-periods``; 2 bad input (one
+line on stderr); 3 the plant went silent in lockstep (``--plant-silence``).
 """
 
 from __future__ import annotations
@@ -36,6 +47,11 @@ from pathlib import Path
 SIMSYNC_ID = 0x7F0
 #: the feedback frame the plant sends last in a period (realtime steps on it)
 PHASE_CURRENTS_ID = 0x101
+#: ``drive-ecu run`` exit status when the plant went silent in lockstep
+EXIT_PLANT_SILENT = 3
+#: default --plant-silence (s): far above any pause of a live plant, even in
+#: an emulated guest on a busy machine (periods there take milliseconds)
+PLANT_SILENCE_S = 60.0
 
 
 def add_arguments(parser) -> None:
@@ -53,6 +69,10 @@ def add_arguments(parser) -> None:
                         help="off | save:PATH | spawn | connect[=URL]: log the signals to Rerun")
     parser.add_argument("--recording-id", default=None,
                         help="Rerun recording id shared with the plant node (the bench passes it)")
+    parser.add_argument("--plant-silence", type=float, default=PLANT_SILENCE_S, metavar="S",
+                        help="lockstep: after S seconds without a SimSync once the run has "
+                             "started, take the plant as gone: step into the safe state and "
+                             f"exit {EXIT_PLANT_SILENT} (default {PLANT_SILENCE_S:g})")
 
 
 #: periods per Rerun batch (1 s at 1 ms)
@@ -88,12 +108,32 @@ class _Stop:
         self.flag = True
 
 
-def run_lockstep(core, bus, t0: float, Ts: float, stop, rows: list, max_periods: int | None) -> None:
-    """Step on every SimSync; ``rows`` receives ``(period, signals)``."""
+class PlantSilent(Exception):
+    """Lockstep: no SimSync for the plant-silence time once the run had started."""
+
+
+def run_lockstep(core, bus, t0: float, Ts: float, stop, rows: list, max_periods: int | None,
+                 plant_silence: float = PLANT_SILENCE_S, clock=time.monotonic) -> None:
+    """Step on every SimSync; ``rows`` receives ``(period, signals)``.
+
+    Raises
+    ------
+    PlantSilent
+        No SimSync for *plant_silence* seconds (of *clock*) after the first
+        one. The core has then been stepped without feedback into the safe
+        state (see :func:`step_into_safe_state`); its answers were sent.
+    """
     pending = []
     n = 0
+    k = None
+    last_sync = None
     while not stop.flag:
         msg = bus.recv(timeout=0.1)
+        if last_sync is not None and clock() - last_sync > plant_silence:
+            periods = step_into_safe_state(core, bus, t0, Ts, k + 1, rows)
+            raise PlantSilent(f"no SimSync for {plant_silence:g} s after period {k}: the plant "
+                              f"is gone; stepped {periods} periods without feedback into "
+                              f"{core.state.name}")
         if msg is None:
             continue
         if msg.arbitration_id != SIMSYNC_ID or msg.is_extended_id:
@@ -102,11 +142,30 @@ def run_lockstep(core, bus, t0: float, Ts: float, stop, rows: list, max_periods:
         if len(msg.data) < 4:
             continue  # a malformed marker cannot close a period
         k = int.from_bytes(bytes(msg.data[:4]), "little")
+        last_sync = clock()
         _step(core, bus, t0 + k * Ts, k, pending, rows)
         pending = []
         n += 1
         if max_periods is not None and n >= max_periods:
             return
+
+
+def step_into_safe_state(core, bus, t0: float, Ts: float, k: int, rows: list) -> int:
+    """Step from period *k* on without frames until the core is in its safe state; the count.
+
+    Each step is the period the silent plant would have closed: the feedback
+    watchdog counts them, as it would count lost frames, so the core reaches
+    its safe state the way it does for any loss of feedback. Bounded by the
+    watchdog's own length (plus the periods its state machine needs).
+    """
+    from controller.safety import EcuState
+
+    limit = core.preset.safety.feedback_timeout_periods + 10
+    for j in range(limit):
+        if core.state is EcuState.SAFE_STATE:
+            return j
+        _step(core, bus, t0 + (k + j) * Ts, k + j, [], rows)
+    return limit
 
 
 def _collect(core, pending: list, msg) -> None:
@@ -229,6 +288,10 @@ def main(args) -> int:
     if not args.period > 0:
         print(f"drive-ecu: --period must be > 0, got {args.period}", file=sys.stderr)
         return 2
+    if not 0 < args.plant_silence < float("inf"):
+        print(f"drive-ecu: --plant-silence must be a finite number of seconds > 0, "
+              f"got {args.plant_silence}", file=sys.stderr)
+        return 2
     problem = trace_path_problem(args.trace) if args.trace is not None else None
     if problem:
         print(f"drive-ecu: --trace {args.trace}: {problem}", file=sys.stderr)
@@ -257,12 +320,18 @@ def main(args) -> int:
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     rows = _Rows(rerun.log_rows if rerun is not None else None)
     overruns = 0
+    status = 0
     print(f"drive-ecu: running preset {preset.name} on {args.bus}, {args.mode}, "
           f"Ts = {args.period * 1e3:g} ms", file=sys.stderr, flush=True)
     try:
         bus.send(core.hello(args.t0))
         if args.mode == "lockstep":
-            run_lockstep(core, bus, args.t0, args.period, stop, rows, args.max_periods)
+            try:
+                run_lockstep(core, bus, args.t0, args.period, stop, rows, args.max_periods,
+                             plant_silence=args.plant_silence)
+            except PlantSilent as exc:
+                print(f"drive-ecu: {exc}", file=sys.stderr, flush=True)
+                status = EXIT_PLANT_SILENT
         else:
             overruns = run_realtime(core, bus, args.t0, args.period, stop, rows,
                                     args.max_periods)
@@ -280,4 +349,4 @@ def main(args) -> int:
           f"dropped frames {r.e2e_errors} (+{r.unknown_id} unknown ids, {r.overflow} over the "
           f"per-period limit), plausibility {vars(core.plausibility)}"
           + (f", {overruns} overruns" if args.mode == "realtime" else ""), file=sys.stderr)
-    return 0
+    return status

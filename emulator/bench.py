@@ -58,6 +58,8 @@ RERUN_ECU_COLUMNS = (
 )
 
 SETTLE_RERUN_EVERY = 1000  # periods per Rerun batch and progress line (1 s at 1 ms)
+#: lockstep: the ECU child's --plant-silence is this or 3x --timeout, the larger (s)
+ECU_PLANT_SILENCE_S = 30.0
 
 #: exit status of ``drive-emulator bench`` by outcome (README, "Exit codes"); the
 #: report's ``run.status`` is ``completed``, ``invalid`` or ``incomplete``
@@ -520,6 +522,10 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
                    "--t0", repr(scenario.time_of(0)), "--period", repr(scenario.control_period),
                    "--trace", str(ecu_trace_path), "--rerun", ecu_sink,
                    "--recording-id", recording_id]
+            if lockstep:
+                # should this process die, the child steps into its safe state and exits
+                # on its own instead of waiting for a SimSync for ever
+                cmd += ["--plant-silence", repr(max(ECU_PLANT_SILENCE_S, 3.0 * timeout))]
             print(f"bench: starting ECU: {' '.join(cmd[1:])}", file=err)
             ecu_proc = subprocess.Popen(cmd)
             clock[0] = time.perf_counter()

@@ -163,3 +163,50 @@ def test_realtime_node_that_is_always_late_still_reads_its_feedback(monkeypatch)
     assert overruns >= 45  # the premise: nearly every step was late
     assert sum(core.seen) >= 50  # and the feedback still reached the core
     assert all(n > 0 for n in core.seen[1:])
+
+
+def test_lockstep_node_whose_plant_goes_silent_steps_into_the_safe_state(monkeypatch):
+    """A killed plant sends no more SimSync, so in lockstep no period passes and the
+    period-counting watchdog could never fire: the old loop waited for ever with the last
+    command standing. After --plant-silence seconds (of a fake clock here) the node must step
+    on without feedback until the core is in its safe state, send those answers, and stop."""
+    from controller.core import EcuCore
+    from controller.preset import load_preset
+    from controller.safety import EcuState
+
+    wc = load_contract()
+    enc, cur = wc.transmitter("EncoderFeedback"), wc.transmitter("PhaseCurrents")
+    Ts, t0, live = 1e-3, -0.005, 40
+    clock = {"t": 0.0}
+    frames = []
+    for k in range(live):
+        t = t0 + k * Ts
+        frames += [enc.pack({"Position": 0, "Speed": 0.0, "Edges": 0}, timestamp=t),
+                   cur.pack({"Ia": 0.0, "Ib": 0.0, "Ic": 0.0}, timestamp=t),
+                   can.Message(arbitration_id=node.SIMSYNC_ID, is_extended_id=False,
+                               data=k.to_bytes(4, "little"), timestamp=t)]
+
+    class Bus:
+        sent: list = []
+
+        def recv(self, timeout):
+            if frames:
+                return frames.pop(0)
+            clock["t"] += timeout  # silence: the wall clock runs on
+            return None
+
+        def send(self, msg):
+            self.sent.append((clock["t"], msg))
+
+    core = EcuCore(load_preset("default"), wc, Ts)
+    rows: list = []
+    bus = Bus()
+    with pytest.raises(node.PlantSilent, match="no SimSync for 2 s after period 39"):
+        node.run_lockstep(core, bus, t0, Ts, argparse.Namespace(flag=False), rows, None,
+                          plant_silence=2.0, clock=lambda: clock["t"])
+    assert core.state is EcuState.SAFE_STATE
+    periods = [k for k, _ in rows]
+    assert periods == list(range(len(periods))) and len(periods) > live
+    assert 2.0 <= clock["t"] <= 2.2  # it waited the silence out, no more
+    commands = [wc.decode(m) for _, m in bus.sent if wc.name_of(m.arbitration_id) == "DriveCommand"]
+    assert commands[live - 1]["Enable"] == 1 and commands[-1]["Enable"] == 0
