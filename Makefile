@@ -24,7 +24,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 test-vcan: $(STAMP)
-	bash tools/run-with-vcan.sh $(BIN)/python -m pytest -q -m vcan tests/bench/test_vcan.py tests/bench/test_vcan_bench.py
+	bash tools/run-with-vcan.sh $(BIN)/python -m pytest -q -m vcan tests/bench/test_vcan.py tests/bench/test_vcan_bench.py tests/bench/test_vcan_attacks.py
 
 # Coverage-guided fuzzing (fuzz/README.md): FUZZ_SECONDS per harness, then
 # FUZZ_FRAMES mutated frames through the uninstrumented ECU core.

@@ -14,7 +14,8 @@
 #   merged, no stdin). The guest's TMPDIR is a private tmpfs.
 #
 # What the guest needs is installed with apt-get when missing (qemu-system-x86,
-# busybox-static, cpio); the newest linux-image-6.1.0-N-amd64 is fetched with
+# busybox-static, cpio; can-utils for the cangen traffic of the vcan tests,
+# on the host too, and optional: without it those tests skip and say why); the newest linux-image-6.1.0-N-amd64 is fetched with
 # `apt-get download` and unpacked, never installed. Kernel, modules and the
 # initramfs are cached in ${XDG_CACHE_HOME:-$HOME/.cache}/drive-hil-bench/vcan-guest
 # (override: RUN_WITH_VCAN_CACHE) and rebuilt when missing or outdated; the
@@ -122,6 +123,13 @@ ensure_tools() {
     find_busybox >/dev/null || unavailable "no static busybox after installing busybox-static"
 }
 
+# can-utils (cangen) for the vcan tests' foreign traffic: wanted, not needed.
+ensure_can_utils() {
+    command -v cangen >/dev/null 2>&1 && return 0
+    mkdir -p "$CACHE" 2>/dev/null || return 0
+    apt_install can-utils || say "can-utils could not be installed (log: $CACHE/apt.log): tests that need cangen will skip"
+}
+
 kernel_candidates() {  # newest first: linux-image-6.1.0-N-amd64 with a download candidate
     local pkgs p
     pkgs="$(apt-cache search --names-only '^linux-image-6\.1\.0-[0-9]+-amd64$' 2>/dev/null | awk '{print $1}' | sort -V -r)"
@@ -217,6 +225,7 @@ prepare_guest() {
     # Job folders left behind by killed runs (a normal run removes its own).
     find "$CACHE/jobs" -mindepth 1 -maxdepth 1 -mmin +1440 -exec rm -rf {} + 2>/dev/null || true
     ensure_tools
+    ensure_can_utils
     ensure_kernel
     ensure_initrd
     flock -u 9
@@ -294,6 +303,7 @@ if [ "$1" = --check ]; then CHECK=1; shift; fi
 case "$MODE" in
     auto|host)
         if host_vcan_up; then
+            ensure_can_utils
             if [ -n "$CHECK" ]; then say "vcan0 is up on the host"; exit 0; fi
             exec "$@"
         fi
