@@ -23,49 +23,7 @@ from __future__ import annotations
 
 import cmath
 
-try:  # numba is a dependency; the fallback keeps the bench usable where it cannot load
-    from numba import njit as _njit
-
-    def _compiled(fn):
-        # cache=True keeps the machine code next to the module (__pycache__),
-        # so only the first process on a machine pays the ~1 s compilation.
-        return _rebuild_damaged_entries(_njit(cache=True)(fn))
-
-    def _rebuild_damaged_entries(dispatcher):
-        """Make an unreadable cache entry of *dispatcher* a cache miss instead of an error.
-
-        numba writes a cache file to a temporary name and renames it, so
-        concurrent processes (campaign workers) never see half a file; but a
-        machine stopped before the data reached the disk (a guest killed
-        mid-run) can leave the renamed files empty, and numba then raises
-        ``EOFError`` at every first call. Here such a load writes an empty
-        index instead (numba's own ``Cache.flush``, atomic like any of its
-        writes) and returns no entry: numba compiles and saves a fresh one.
-        ``load_overload`` is numba's internal hook (numba 0.6x); without it
-        the dispatcher is left as it is.
-        """
-        cache = getattr(dispatcher, "_cache", None)
-        load = getattr(cache, "load_overload", None)
-        if load is None:  # pragma: no cover - another numba layout
-            return dispatcher
-
-        def load_or_rebuild(sig, target_context):
-            try:
-                return load(sig, target_context)
-            except Exception as exc:  # pickle's EOFError/UnpicklingError, or worse, on junk
-                import sys
-
-                print(f"numba cache of {dispatcher.py_func.__qualname__} unreadable "
-                      f"({type(exc).__name__}: {exc}); rebuilt in {cache.cache_path}",
-                      file=sys.stderr)
-                cache.flush()
-                return None
-
-        cache.load_overload = load_or_rebuild
-        return dispatcher
-except ImportError:  # pragma: no cover - exercised only without numba
-    def _compiled(fn):
-        return fn
+from dbc.jit import compiled as _compiled
 
 
 @_compiled
