@@ -23,8 +23,12 @@ bench: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
+# The guest's own time limit (RUN_WITH_VCAN_TIMEOUT) is set for a busy machine:
+# the suite takes about 20 minutes in an idle guest and three times that when
+# the machine is shared (two guests at once, CPU-bound jobs beside it).
+VCAN_TIMEOUT ?= 4200
 test-vcan: $(STAMP)
-	bash tools/run-with-vcan.sh $(BIN)/python -m pytest -q -m vcan tests/bench/test_vcan.py tests/bench/test_vcan_bench.py tests/bench/test_vcan_attacks.py
+	RUN_WITH_VCAN_TIMEOUT=$${RUN_WITH_VCAN_TIMEOUT:-$(VCAN_TIMEOUT)} bash tools/run-with-vcan.sh $(BIN)/python -m pytest -q -m vcan tests/bench/test_vcan.py tests/bench/test_vcan_bench.py tests/bench/test_vcan_attacks.py
 
 # Coverage-guided fuzzing (fuzz/README.md): FUZZ_SECONDS per harness, then
 # FUZZ_FRAMES mutated frames through the uninstrumented ECU core.

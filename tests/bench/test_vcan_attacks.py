@@ -1,8 +1,10 @@
 """The two-process bench over real SocketCAN under attack and with a node killed.
 
 ``make test-vcan`` runs these in the QEMU guest (or on a host with vcan). Each
-test runs ``drive-emulator bench --scenario short-noise`` over vcan0, with the
-ECU as its ``drive-ecu run`` child, and checks the documented outcome
+test runs ``drive-emulator bench`` over vcan0 on a short scenario
+(tests/data/scenarios/vcan-attacks.toml: run-up and rated load, no fault,
+requirements that the drive stays out of the safe state and raises no
+alarm), with the ECU as its ``drive-ecu run`` child, and checks the documented outcome
 (README, "Exit codes"; docs/safety.md):
 
 - ``cangen`` traffic on identifiers the drive does not use: ignored and
@@ -16,7 +18,11 @@ ECU as its ``drive-ecu run`` child, and checks the documented outcome
 
 Nothing here is timed: the guest runs Python several times slower than a
 host, so the waits are generous hang guards, and "mid-run" means "after the
-ECU's commands have been seen on the bus".
+ECU's commands have been seen on the bus". The foreign traffic is sparse
+(100 and 2 x 20 frames/s) because in an emulated guest each received frame
+costs both Python nodes about a millisecond: a cangen at full rate turns a
+two-minute run into most of an hour there without testing anything more
+(the flood bound is tested on the host: tests/bench/test_wire_attacks.py).
 """
 
 from __future__ import annotations
@@ -37,10 +43,12 @@ pytestmark = pytest.mark.vcan
 
 CHANNEL = os.environ.get("VCAN_CHANNEL", "vcan0")
 STARTUP_TIMEOUT_S = os.environ.get("VCAN_STARTUP_TIMEOUT", "900")
-#: hang guard for one bench run in the guest (a run takes 1-5 minutes there)
-RUN_TIMEOUT_S = 1800
-#: DriveCommand frames seen before a node is killed: well into the run (period
-#: 0 is at 0.3 s of pre-magnetisation; the load step comes at 800)
+#: hang guard for one bench run in the guest (a run takes 1-5 minutes there,
+#: up to 20 on a busy machine)
+RUN_TIMEOUT_S = 2400
+SCENARIO = Path(__file__).resolve().parents[1] / "data" / "scenarios" / "vcan-attacks.toml"
+#: DriveCommand frames seen before a node is killed: well into the run of 1300
+#: periods (0.3 s of pre-magnetisation, then 1 s)
 KILL_AFTER_COMMANDS = 300
 
 
@@ -58,8 +66,11 @@ def _cangen(*args: str) -> subprocess.Popen:
 
 
 def _bench(out: Path, *options: str) -> subprocess.Popen:
+    """The bench over vcan0; ``--timeout 30`` (the ECU's answer) unless *options* say otherwise."""
+    if "--timeout" not in options:
+        options = ("--timeout", "30", *options)
     return subprocess.Popen(
-        [sys.executable, "-m", "emulator", "bench", "--scenario", "short-noise",
+        [sys.executable, "-m", "emulator", "bench", "--scenario", str(SCENARIO),
          "--bus", f"socketcan:{CHANNEL}", "--out", str(out), "--rerun", "off",
          "--startup-timeout", STARTUP_TIMEOUT_S, "--quiet", *options],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -139,9 +150,9 @@ def _report(out: Path) -> dict:
 
 
 def test_cangen_traffic_on_other_identifiers_is_ignored_and_counted(tmp_path):
-    """Random DLC and data on 0x555 (no drive message), a frame every 2 ms."""
+    """Random DLC and data on 0x555 (no drive message), a frame every 10 ms."""
     _need_vcan()
-    gen = _cangen("-I", "555", "-L", "r", "-D", "r", "-g", "2")
+    gen = _cangen("-I", "555", "-L", "r", "-D", "r", "-g", "10")
     try:
         rc, stderr = _finish(_bench(tmp_path))
     finally:
@@ -162,8 +173,8 @@ def test_cangen_frames_on_the_drive_identifiers_mark_the_run_invalid(tmp_path):
     """Random 8-byte payloads on DriveFrame (0x091, the ECU's) and EncoderFeedback (0x100, the
     plant's): the plant refuses them and marks the run, the ECU drops what fails E2E."""
     _need_vcan()
-    gens = [_cangen("-I", "091", "-L", "8", "-D", "r", "-g", "20"),
-            _cangen("-I", "100", "-L", "8", "-D", "r", "-g", "20")]
+    gens = [_cangen("-I", "091", "-L", "8", "-D", "r", "-g", "50"),
+            _cangen("-I", "100", "-L", "8", "-D", "r", "-g", "50")]
     try:
         rc, stderr = _finish(_bench(tmp_path))
     finally:
