@@ -130,7 +130,9 @@ discretised with ``fdi.method``.
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -306,14 +308,205 @@ class Preset:
     design_weights: str = "paper"
 
 
+
+# --------------------------------------------------------------------------- ranges
+#
+# Every number a preset gives has a physical range, declared here and nowhere
+# else (docs/safety.md, "Configuration limits"). A value that would switch a
+# protection off (a trip the DBC field cannot carry, a watchdog that never
+# fires, a safe-state ramp that never reaches zero torque) or that the ECU
+# core cannot build and step is refused at load time with the range and why.
+
+#: s: longest FTC hold or clear time, a day, the same cap as a scenario's duration
+#: (emulator/scenario.py MAX_DURATION): beyond it the delay can never elapse in a run
+MAX_DURATION = 86400.0
+#: s: the safe state ramps the torque from ``limits.torque_max`` to zero within
+#: this (a stop category 1 of IEC 60204-1 / SS1 of IEC 61800-5-2: torque off after
+#: a bounded controlled stop); the shipped presets take 70 N m / 500 N m/s = 0.14 s
+SAFE_STOP_TIME = 1.0
+#: periods: longest a feedback value may be held before the safe state. At the
+#: DBC's 1 ms feedback cycle that is 20 ms, in which the drive at its largest
+#: acceleration (2 torque_max/J = 14 000 rad/s^2 for the paper's machine) changes
+#: speed by 280 rad/s, beyond speed_max: a longer hold lets the control act on a
+#: value that no longer bounds the machine (the shipped presets hold 5)
+MAX_FEEDBACK_TIMEOUT_PERIODS = 20
+#: largest |coefficient| of an LTI system as realised (A, B, C, D; a transfer
+#: function after normalising den[0] to 1): a pole or gain of 1e12 is far beyond
+#: any control period, and with it the discretised system stays finite
+MAX_LTI_COEFFICIENT = 1e12
+#: s: longest moving-RMS window; the ECU keeps window/Ts squares (6e5 at 0.1 ms)
+MAX_RMS_WINDOW = 60.0
+#: s: the control periods the ECU core is built for, the 1-2-5 series over the
+#: scenarios' range (emulator/scenario.py: 0.1 ms, one step of the plant's 10 kHz
+#: inner loop, to 10 ms, ten times the DBC's 1 ms cycle either way). Every LTI
+#: system of a preset must discretise to finite numbers at each, and the
+#: bumpless-transfer tracking loop must be stable at each.
+CONTROL_PERIODS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2)
+
+
+@dataclass(frozen=True)
+class Bound:
+    """The allowed range of one preset value and why.
+
+    Attributes
+    ----------
+    lo, hi : float or callable
+        Limits in the value's unit; a callable takes the values parsed so far
+        (key path -> value) and returns the limit (a bound that depends on
+        another key, parsed before it).
+    unit : str
+        SI unit, for the message.
+    why : str
+        The reason, for the message and docs/safety.md.
+    lo_open : bool
+        ``lo`` itself is refused (``value > lo``).
+    lo_text : str
+        How a derived ``lo`` is computed, for the message.
+    """
+
+    lo: float | Callable[[dict[str, float]], float]
+    hi: float
+    unit: str
+    why: str
+    lo_open: bool = False
+    lo_text: str = ""
+    #: 0 is allowed too (the feature off), besides [lo, hi]
+    zero_off: bool = False
+
+    def check(self, value: float, values: dict[str, float]) -> str:
+        """``""`` if *value* is inside, else the reason it is not (one line)."""
+        lo = self.lo(values) if callable(self.lo) else self.lo
+        inside = (value > lo if self.lo_open else value >= lo) and value <= self.hi
+        if inside or (self.zero_off and value == 0):
+            return ""
+        left = "(" if self.lo_open else "["
+        where = f" ({self.lo_text} = {lo:g})" if self.lo_text else ""
+        unit = f" {self.unit}" if self.unit else ""
+        off = " or 0 (off)" if self.zero_off else ""
+        return (f"{value:g} is outside {left}{lo:g}, {self.hi:g}]{unit}{off}{where}: {self.why}")
+
+
+@functools.cache
+def preset_ranges() -> dict[str, Bound]:
+    """Key path -> :class:`Bound` of every number a preset can give.
+
+    The limits of whatever goes on the wire are read from ``dbc/drive.dbc``
+    (the contract's physical ranges), not written here.
+    """
+    from dbc import load_contract
+
+    wc = load_contract()
+
+    def sig(message: str, name: str):
+        return next(s for s in wc.message(message).signals if s.name == name)
+
+    speed = sig("EncoderFeedback", "Speed")
+    phase = sig("PhaseCurrents", "Ia")
+    isd, isq = sig("DriveCommand", "IsdRef"), sig("DriveCommand", "IsqRef")
+    torque = sig("DriveFrame", "TorqueRef")
+    flux_cmd, flux_set = sig("DriveFrame", "FluxRef"), sig("BenchSetpoint", "FluxRef")
+    speed_set = sig("BenchSetpoint", "SpeedRef")
+    threshold = sig("EcuFdi", "Threshold")
+    counter = sig("EncoderFeedback", "Counter")
+    position = sig("EncoderFeedback", "Position")
+    current_max = min(isd.maximum, -isd.minimum, isq.maximum, -isq.minimum)
+    flux_max = min(flux_cmd.maximum, flux_set.maximum)
+    machine = "a machine parameter of the ECU's model, bounded to what a drive can be"
+    return {
+        "motor.Rs": Bound(1e-3, 1e3, "Ohm", machine),
+        "motor.Rr": Bound(1e-3, 1e3, "Ohm", machine + " (Tr = Lr/Rr >= 10 ns keeps the "
+                          "current model's slip gain Lm/Tr finite)"),
+        "motor.Ls": Bound(1e-5, 10.0, "H", machine),
+        "motor.Lr": Bound(1e-5, 10.0, "H", machine),
+        "motor.Lm": Bound(1e-5, 10.0, "H", machine + " (psi_ref/Lm is the d-current feed-forward)"),
+        "motor.p": Bound(1, 50, "", "pole pairs of a machine"),
+        "motor.J": Bound(1e-5, 1e3, "kg m^2", machine),
+        "motor.fv": Bound(0.0, 10.0, "N m s/rad", machine),
+        "speed_controller.tracking_bandwidth": Bound(
+            1.0, 50.0, "rad/s", "the tracking poles at -bw..-2 bw are placed on a "
+            "controller whose observability is poorly conditioned (K2: cond 1e11): below "
+            "1 rad/s they coincide at z = 1, above 50 rad/s the designed K2's tracking loop "
+            "is unstable at some control period (100 rad/s at 2 ms)", zero_off=True),
+        "flux_controller.Kp": Bound(0.0, 1e4, "A/Wb", "1e4 A/Wb asks the whole DBC current "
+                                    "range for 3 mWb of flux error: beyond it no flux loop"),
+        "flux_controller.Ki": Bound(0.0, 1e6, "A/(Wb s)", "integral gain of the flux loop "
+                                    "(paper 303): beyond 1e6 it is no longer a PI"),
+        "foc.observer_bandwidth": Bound(0.0, 300.0, "rad/s", "the observer's double pole "
+                                        "must stay below the control rate, pi/Ts = 314 rad/s "
+                                        "at the longest period (10 ms)", lo_open=True),
+        "foc.encoder_counts_per_rev": Bound(
+            4, position.raw_max - position.raw_min + 1, "counts",
+            "x4 decoding of at least 1 line; at most the DBC Position field's range, so "
+            "that a revolution fits before the count wraps"),
+        "foc.encoder_counter_bits": Bound(2, 32, "bit", "width of the encoder's counter"),
+        "limits.torque_max": Bound(torque.scale, torque.maximum, "N m", "the torque reference "
+                                   "goes on the wire in DriveFrame.TorqueRef (from one LSB)"),
+        "limits.current_max": Bound(isd.scale, current_max, "A", "|i_s| bounds |i_sd| and "
+                                    "|i_sq|, which go on the wire in DriveCommand.IsdRef/IsqRef "
+                                    "(from one LSB): a larger limit is clamped on the wire, not "
+                                    "by the ECU"),
+        "limits.psi_min": Bound(1e-3, flux_max, "Wb", "floor of the flux estimate in the "
+                                "divisions by psi (paper 0.05): below 1 mWb the slip and "
+                                "current quotients are meaningless"),
+        "fdi.threshold": Bound(threshold.scale, threshold.maximum, "", "the threshold goes on "
+                               "the wire in EcuFdi.Threshold (from one LSB)"),
+        "fdi.evaluation.window": Bound(0.0, MAX_RMS_WINDOW, "s", "the ECU keeps window/Ts "
+                                       "squares", lo_open=True),
+        "ftc.hold_time": Bound(0.0, MAX_DURATION, "s", "a day, the longest run a scenario "
+                               "may ask for: a longer hold never elapses"),
+        "ftc.clear_time": Bound(0.0, MAX_DURATION, "s", "a day, the longest run a scenario "
+                                "may ask for: a longer clear time never elapses", lo_open=True),
+        "safety.feedback_timeout_periods": Bound(
+            1, MAX_FEEDBACK_TIMEOUT_PERIODS, "periods",
+            f"the watchdog must put the drive in the safe state within "
+            f"{MAX_FEEDBACK_TIMEOUT_PERIODS} ms at the DBC's 1 ms feedback cycle; a longer "
+            f"hold runs the drive on a stale value"),
+        "safety.speed_max": Bound(speed.scale, speed.maximum - speed.scale, "rad/s",
+                                  f"the trip is |speed| > speed_max and EncoderFeedback.Speed "
+                                  f"saturates at {speed.maximum:g} rad/s: a trip at or above "
+                                  f"it can never fire (from one LSB)"),
+        "safety.current_trip": Bound(phase.scale, phase.maximum - phase.scale, "A",
+                                     f"the trip is |i| > current_trip and PhaseCurrents.Ia/Ib/Ic "
+                                     f"saturate at {phase.maximum:g} A: a trip at or above it "
+                                     f"can never fire (from one LSB)"),
+        "safety.torque_ramp_rate": Bound(
+            lambda v: v["limits.torque_max"] / SAFE_STOP_TIME, 1e7, "N m/s",
+            f"the safe state must reach zero torque (and pulses off) within "
+            f"{SAFE_STOP_TIME:g} s; 1e7 N m/s is already one period at any torque",
+            lo_text=f"limits.torque_max / {SAFE_STOP_TIME:g} s"),
+        "safety.max_delta_counter": Bound(
+            1, counter.maximum, "", f"the E2E alive counter runs 0..{counter.maximum:g}: a "
+            f"delta of a whole cycle accepts every counter"),
+        "safety.current_sum_tolerance": Bound(
+            phase.scale, phase.maximum, "A", "a tolerance of a whole phase current lets a "
+            "frame with one phase lost pass the ia+ib+ic check (from one LSB)"),
+        "defaults.speed_ref": Bound(speed_set.minimum, speed_set.maximum, "rad/s",
+                                    "the set-point BenchSetpoint.SpeedRef can carry"),
+        "defaults.flux_ref": Bound(0.0, flux_max, "Wb", "the flux reference goes on the wire "
+                                   "in DriveFrame.FluxRef"),
+    }
+
 # --------------------------------------------------------------------------- parsing
 
 
 class _Ctx:
-    """Carries the file name for error messages."""
+    """Carries the file name for error messages and the numbers parsed so far."""
 
     def __init__(self, source: str) -> None:
         self.source = source
+        #: key path -> value, for the bounds that depend on another key
+        self.values: dict[str, float] = {}
+
+    def ranged(self, key: str, value: float) -> None:
+        """Refuse *value* of *key* outside its :func:`preset_ranges` bound."""
+        bound = preset_ranges().get(key)
+        if bound is None:
+            # a new key must declare its range in preset_ranges(), not skip it
+            raise KeyError(f"controller/preset.py: no range declared for preset key {key!r}")
+        problem = bound.check(value, self.values)
+        if problem:
+            raise self.fail(key, problem)
+        self.values[key] = value
 
     def fail(self, key: str, why: str) -> PresetError:
         return PresetError(f"preset {self.source}: key '{key}': {why}")
@@ -336,12 +529,13 @@ def _table(ctx: _Ctx, data: dict, key: str, allowed: set[str], required: bool = 
     return cur
 
 
-def _float(ctx: _Ctx, tbl: dict, prefix: str, key: str, default: float | None = None, *,
-           positive: bool = False, nonneg: bool = False) -> float:
+def _float(ctx: _Ctx, tbl: dict, prefix: str, key: str, default: float | None = None) -> float:
+    """A number inside its :func:`preset_ranges` bound (a default is checked too)."""
     full = f"{prefix}.{key}" if prefix else key
     if key not in tbl:
         if default is None:
             raise ctx.fail(full, "missing")
+        ctx.ranged(full, default)
         return default
     v = tbl[key]
     if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -349,24 +543,22 @@ def _float(ctx: _Ctx, tbl: dict, prefix: str, key: str, default: float | None = 
     v = float(v)
     if not math.isfinite(v):
         raise ctx.fail(full, f"must be finite, got {v}")
-    if positive and v <= 0:
-        raise ctx.fail(full, f"must be > 0, got {v}")
-    if nonneg and v < 0:
-        raise ctx.fail(full, f"must be >= 0, got {v}")
+    ctx.ranged(full, v)
     return v
 
 
-def _int(ctx: _Ctx, tbl: dict, prefix: str, key: str, default: int | None, minimum: int) -> int:
+def _int(ctx: _Ctx, tbl: dict, prefix: str, key: str, default: int | None) -> int:
+    """An integer inside its :func:`preset_ranges` bound."""
     full = f"{prefix}.{key}"
     if key not in tbl:
         if default is None:
             raise ctx.fail(full, "missing")
+        ctx.ranged(full, default)
         return default
     v = tbl[key]
     if isinstance(v, bool) or not isinstance(v, int):
         raise ctx.fail(full, f"must be an integer, got {type(v).__name__} {v!r}")
-    if v < minimum:
-        raise ctx.fail(full, f"must be >= {minimum}, got {v}")
+    ctx.ranged(full, v)
     return v
 
 
@@ -398,6 +590,10 @@ def _vector(ctx: _Ctx, v: Any, key: str) -> list[float]:
     for x in v:
         if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
             raise ctx.fail(key, f"must contain only finite numbers, got {x!r}")
+        if abs(x) > MAX_LTI_COEFFICIENT:
+            raise ctx.fail(key, f"{float(x):g} is outside [{-MAX_LTI_COEFFICIENT:g}, "
+                                f"{MAX_LTI_COEFFICIENT:g}]: an LTI coefficient beyond it is no "
+                                f"controller or filter at any control period")
     return [float(x) for x in v]
 
 
@@ -460,6 +656,63 @@ def _check_stable(ctx: _Ctx, sys: ContinuousLti, key: str, allow_integrator: boo
                             f"(set allow_integrator = true to accept an integrator)")
 
 
+def _check_buildable(ctx: _Ctx, sys: ContinuousLti, key: str, method: Discretisation) -> None:
+    """Refuse a system whose realisation or discretisation the ECU cannot run.
+
+    The realised coefficients (a transfer function normalised to den[0] = 1)
+    are bounded by :data:`MAX_LTI_COEFFICIENT`, and the system must discretise
+    to finite numbers at every period of :data:`CONTROL_PERIODS`.
+    """
+    from controller.speed_control import DiscreteLti
+
+    worst = max((float(np.max(np.abs(a))) for a in sys.arrays() if a.size), default=0.0)
+    if not worst <= MAX_LTI_COEFFICIENT:
+        raise ctx.fail(key, f"realised coefficient {worst:g} (num/den normalised to den[0] = 1) "
+                            f"is outside [{-MAX_LTI_COEFFICIENT:g}, {MAX_LTI_COEFFICIENT:g}]: "
+                            f"no controller or filter at any control period")
+    for Ts in CONTROL_PERIODS:
+        with np.errstate(all="ignore"):
+            try:
+                d = DiscreteLti.from_continuous(sys, Ts, method)
+                finite = all(np.all(np.isfinite(np.asarray(m, dtype=float)))
+                             for m in (d.Ad, d.Bd, d.Cd, d.Dd) if np.size(m))
+            except (np.linalg.LinAlgError, ValueError, OverflowError):
+                finite = False
+        if not finite:
+            raise ctx.fail(key, f"does not discretise to finite numbers at Ts = {Ts:g} s "
+                                f"({method.value})")
+
+
+def _check_tracking(ctx: _Ctx, sys: ContinuousLti, key: str, method: Discretisation,
+                    bandwidth: float) -> None:
+    """Refuse a controller whose bumpless-transfer tracking loop is not stable.
+
+    The idle controller runs as an observer of the applied torque
+    (controller.speed_control.SpeedControllerPair); its loop ``Ad - L Cd``
+    must have every eigenvalue inside the unit circle at every period of
+    :data:`CONTROL_PERIODS`, or the idle controller's state diverges and the
+    switch hands over a torque from it.
+    """
+    from controller.speed_control import DiscreteLti, tracking_gain
+
+    for Ts in CONTROL_PERIODS:
+        d = DiscreteLti.from_continuous(sys, Ts, method)
+        if not d.Ad:
+            return
+        with np.errstate(all="ignore"):
+            try:
+                L = np.asarray(tracking_gain(d, bandwidth))
+                radius = float(np.max(np.abs(np.linalg.eigvals(
+                    np.asarray(d.Ad) - np.outer(L, np.asarray(d.Cd)[0])))))
+            except (np.linalg.LinAlgError, ValueError):
+                radius = math.inf
+        if not radius < 1.0:
+            raise ctx.fail("speed_controller.tracking_bandwidth",
+                           f"{bandwidth:g} rad/s: the tracking loop of {key.split('.')[-1]} "
+                           f"is not stable at Ts = {Ts:g} s (spectral radius {radius:.6g} >= 1); "
+                           f"the idle controller would diverge")
+
+
 def _controller(ctx: _Ctx, data: dict, name: str) -> ControllerSpec:
     key = f"speed_controller.{name}"
     tbl = _table(ctx, data, key, {"num", "den", "A", "B", "C", "D", "label", "allow_integrator"})
@@ -505,22 +758,31 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
 
     m = _table(ctx, data, "motor", {"Rs", "Rr", "Ls", "Lr", "Lm", "p", "J", "fv"})
     motor = MotorModel(
-        Rs=_float(ctx, m, "motor", "Rs", positive=True), Rr=_float(ctx, m, "motor", "Rr", positive=True),
-        Ls=_float(ctx, m, "motor", "Ls", positive=True), Lr=_float(ctx, m, "motor", "Lr", positive=True),
-        Lm=_float(ctx, m, "motor", "Lm", positive=True), p=_int(ctx, m, "motor", "p", None, 1),
-        J=_float(ctx, m, "motor", "J", positive=True), fv=_float(ctx, m, "motor", "fv", nonneg=True))
+        Rs=_float(ctx, m, "motor", "Rs"), Rr=_float(ctx, m, "motor", "Rr"),
+        Ls=_float(ctx, m, "motor", "Ls"), Lr=_float(ctx, m, "motor", "Lr"),
+        Lm=_float(ctx, m, "motor", "Lm"), p=_int(ctx, m, "motor", "p", None),
+        J=_float(ctx, m, "motor", "J"), fv=_float(ctx, m, "motor", "fv"))
+    if not motor.Lm * motor.Lm < motor.Ls * motor.Lr:
+        raise ctx.fail("motor.Lm", f"Lm^2 = {motor.Lm * motor.Lm:g} H^2 must be < Ls Lr = "
+                                   f"{motor.Ls * motor.Lr:g} H^2 (a machine has leakage: sigma > 0, "
+                                   f"as the plant's model requires)")
 
     sc = _table(ctx, data, "speed_controller",
                 {"method", "anti_windup", "tracking_bandwidth", "K1", "K2"})
     method = Discretisation(_str(ctx, sc, "speed_controller", "method", "tustin", ("tustin", "zoh")))
     anti_windup = _str(ctx, sc, "speed_controller", "anti_windup", "clamp", ("clamp", "none"))
-    tracking = _float(ctx, sc, "speed_controller", "tracking_bandwidth", 0.0, nonneg=True)
+    tracking = _float(ctx, sc, "speed_controller", "tracking_bandwidth", 0.0)
     k1 = _controller(ctx, data, "K1")
     k2 = _controller(ctx, data, "K2")
+    _check_buildable(ctx, k1.sys, "speed_controller.K1", method)
+    _check_buildable(ctx, k2.sys, "speed_controller.K2", method)
+    if tracking > 0.0:
+        for name, spec in (("K1", k1), ("K2", k2)):
+            _check_tracking(ctx, spec.sys, f"speed_controller.{name}", method, tracking)
 
     f = _table(ctx, data, "flux_controller", {"Kp", "Ki", "feedforward"})
-    flux = FluxControllerSpec(_float(ctx, f, "flux_controller", "Kp", nonneg=True),
-                              _float(ctx, f, "flux_controller", "Ki", nonneg=True),
+    flux = FluxControllerSpec(_float(ctx, f, "flux_controller", "Kp"),
+                              _float(ctx, f, "flux_controller", "Ki"),
                               _bool(ctx, f, "flux_controller", "feedforward", True))
 
     fo = _table(ctx, data, "foc", {"orientation_speed", "observer_bandwidth", "angle_source",
@@ -528,26 +790,24 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
                 required=False)
     foc = FocSpec(_str(ctx, fo, "foc", "orientation_speed", "measured",
                        ("measured", "observer_when_k2")),
-                  _float(ctx, fo, "foc", "observer_bandwidth", 30.0, positive=True),
+                  _float(ctx, fo, "foc", "observer_bandwidth", 30.0),
                   _str(ctx, fo, "foc", "angle_source", "integrated_speed",
                        ("integrated_speed", "encoder_position")),
-                  _int(ctx, fo, "foc", "encoder_counts_per_rev", 8192, 1),
-                  _int(ctx, fo, "foc", "encoder_counter_bits", 16, 2))
-    if foc.encoder_counter_bits > 32:
-        raise ctx.fail("foc.encoder_counter_bits", f"must be <= 32, got {foc.encoder_counter_bits}")
+                  _int(ctx, fo, "foc", "encoder_counts_per_rev", 8192),
+                  _int(ctx, fo, "foc", "encoder_counter_bits", 16))
     if foc.angle_source == "encoder_position" and foc.orientation_speed != "measured":
         raise ctx.fail("foc.orientation_speed", "applies to angle_source = "
                        "\"integrated_speed\" only (the encoder angle integrates no speed)")
 
     lt = _table(ctx, data, "limits", {"torque_max", "current_max", "psi_min"})
-    limits = Limits(_float(ctx, lt, "limits", "torque_max", positive=True),
-                    _float(ctx, lt, "limits", "current_max", positive=True),
-                    _float(ctx, lt, "limits", "psi_min", 0.05, positive=True))
+    limits = Limits(_float(ctx, lt, "limits", "torque_max"),
+                    _float(ctx, lt, "limits", "current_max"),
+                    _float(ctx, lt, "limits", "psi_min", 0.05))
 
     fd = _table(ctx, data, "fdi", {"threshold", "torque_input", "label", "residual", "evaluation",
                                    "method"})
     fdi_method = Discretisation(_str(ctx, fd, "fdi", "method", method.value, ("tustin", "zoh")))
-    threshold = _float(ctx, fd, "fdi", "threshold", positive=True)
+    threshold = _float(ctx, fd, "fdi", "threshold")
     torque_input = _str(ctx, fd, "fdi", "torque_input", "reference", ("reference", "estimated"))
     fdi_label = _str(ctx, fd, "fdi", "label", "")
     rs = _table(ctx, data, "fdi.residual", {"A", "B", "C", "D", "hy", "hu"})
@@ -565,38 +825,40 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
     else:
         residual = _ss(ctx, rs, "fdi.residual", 2)
     _check_stable(ctx, residual, "fdi.residual", allow_integrator=False)
+    _check_buildable(ctx, residual, "fdi.residual", fdi_method)
 
     ev = _table(ctx, data, "fdi.evaluation", {"norm", "window", "filter"})
     norm = _str(ctx, ev, "fdi.evaluation", "norm", None, ("abs", "rms"))
-    window = _float(ctx, ev, "fdi.evaluation", "window", 0.02, positive=True)
+    window = _float(ctx, ev, "fdi.evaluation", "window", 0.02)
     flt = None
     if "filter" in ev:
         flt = _tf(ctx, ev["filter"], "fdi.evaluation.filter")
         _check_stable(ctx, flt, "fdi.evaluation.filter", allow_integrator=False)
+        _check_buildable(ctx, flt, "fdi.evaluation.filter", fdi_method)
     fdi = FdiSpec(residual, EvaluationSpec(norm, window, flt), threshold, torque_input, fdi_label,
                   fdi_method)
 
     ft = _table(ctx, data, "ftc", {"hold_time", "clear_time"}, required=False)
-    ftc = FtcSpec(_float(ctx, ft, "ftc", "hold_time", 2.0, nonneg=True),
-                  _float(ctx, ft, "ftc", "clear_time", positive=True) if "clear_time" in ft else None)
+    ftc = FtcSpec(_float(ctx, ft, "ftc", "hold_time", 2.0),
+                  _float(ctx, ft, "ftc", "clear_time") if "clear_time" in ft else None)
 
     sf = _table(ctx, data, "safety", {"feedback_timeout_periods", "speed_max", "current_trip",
                                       "torque_ramp_rate", "max_delta_counter",
                                       "current_sum_tolerance"}, required=False)
     safety = SafetySpec(
-        _int(ctx, sf, "safety", "feedback_timeout_periods", 5, 1),
-        _float(ctx, sf, "safety", "speed_max", 250.0, positive=True),
-        _float(ctx, sf, "safety", "current_trip", 30.0, positive=True),
-        _float(ctx, sf, "safety", "torque_ramp_rate", 500.0, positive=True),
-        _int(ctx, sf, "safety", "max_delta_counter", 1, 1),
-        _float(ctx, sf, "safety", "current_sum_tolerance", 0.5, positive=True))
+        _int(ctx, sf, "safety", "feedback_timeout_periods", 5),
+        _float(ctx, sf, "safety", "speed_max", 250.0),
+        _float(ctx, sf, "safety", "current_trip", 30.0),
+        _float(ctx, sf, "safety", "torque_ramp_rate", 500.0),
+        _int(ctx, sf, "safety", "max_delta_counter", 1),
+        _float(ctx, sf, "safety", "current_sum_tolerance", 0.5))
 
     df = _table(ctx, data, "defaults", {"enable", "speed_ref", "flux_ref", "controller_mode",
                                         "fdi_enable"}, required=False)
     defaults = Defaults(
         _bool(ctx, df, "defaults", "enable", True),
         _float(ctx, df, "defaults", "speed_ref", 0.0),
-        _float(ctx, df, "defaults", "flux_ref", 1.0, nonneg=True),
+        _float(ctx, df, "defaults", "flux_ref", 1.0),
         _str(ctx, df, "defaults", "controller_mode", "FTC", ("FTC", "FORCE_K1", "FORCE_K2")),
         _bool(ctx, df, "defaults", "fdi_enable", True))
 

@@ -122,6 +122,11 @@ E2E_SIGNALS = ("CRC", "Counter")
 #: (periods, inner steps, SimSync's uint32 period index at the smallest period
 #: the inner loop allows, 0.1 ms) finite and in range.
 MAX_DURATION = 86400.0
+#: s: the control periods a scenario may ask for: 0.1 ms (one step of the plant's
+#: 10 kHz inner loop) to 10 ms, the range the ECU presets are checked at
+#: (controller.preset.CONTROL_PERIODS)
+MIN_CONTROL_PERIOD = 1e-4
+MAX_CONTROL_PERIOD = 1e-2
 
 
 class ScenarioError(ValueError):
@@ -707,8 +712,11 @@ class _Parser:
             raise self.error("duration", f"must be in (0, {MAX_DURATION:g}] s, "
                                          f"not {self.duration:g}")
         control_period = self.number(doc, "control_period", "", 1e-3)
-        if not 0.0 < control_period <= 0.1:
-            raise self.error("control_period", f"must be in (0, 0.1] s, not {control_period:g}")
+        if not MIN_CONTROL_PERIOD <= control_period <= MAX_CONTROL_PERIOD:
+            raise self.error("control_period", f"{control_period:g} is outside "
+                                               f"[{MIN_CONTROL_PERIOD:g}, {MAX_CONTROL_PERIOD:g}] s: "
+                                               f"ten times the DBC's 1 ms cycle either way, the "
+                                               f"periods the ECU presets are checked at")
         self.premagnetisation = self.number(doc, "premagnetisation", "", 0.3)
         if not 0.0 <= self.premagnetisation <= MAX_DURATION:
             raise self.error("premagnetisation", f"must be in [0, {MAX_DURATION:g}] s, "
