@@ -133,6 +133,106 @@ class ScenarioError(ValueError):
     """A scenario file that cannot run; ``str()`` is one line naming file and key."""
 
 
+@dataclass(frozen=True)
+class Bound:
+    """The allowed ``[lo, hi]`` of one scenario value (in its SI unit) and why."""
+
+    lo: float
+    hi: float
+    unit: str
+    why: str
+
+    def problem(self, value: float) -> str:
+        """``""`` inside, else ``"<value> is outside [lo, hi] unit: why"``."""
+        if self.lo <= value <= self.hi:
+            return ""
+        unit = f" {self.unit}" if self.unit else ""
+        return f"{value:g} is outside [{self.lo:g}, {self.hi:g}]{unit}: {self.why}"
+
+
+_MACHINE = "a machine parameter, bounded to what a drive can be"
+
+
+def scenario_ranges(contract: Any) -> dict[str, Bound]:
+    """Key path -> :class:`Bound` of every number a scenario can give (docs/safety.md).
+
+    ``load.torque`` stands for every load part's torque, ``faults.<kind>.<param>``
+    for a fault parameter (bounded by the faulted signal's own DBC range, see
+    :func:`fault_param_range`). The limits of what goes on the wire are read
+    from the contract, not written here.
+    """
+    torque = _signal(contract, "DriveFrame", "TorqueRef")
+    phase = _signal(contract, "PhaseCurrents", "Ia")
+    position = _signal(contract, "EncoderFeedback", "Position")
+    counts = position.raw_max - position.raw_min + 1
+    return {
+        "duration": Bound(MIN_CONTROL_PERIOD, MAX_DURATION, "s", "a day at most, so that a run "
+                          "is bounded (SimSync's uint32 period index stays in range)"),
+        "premagnetisation": Bound(0.0, MAX_DURATION, "s", "a day at most, as the duration"),
+        "control_period": Bound(MIN_CONTROL_PERIOD, MAX_CONTROL_PERIOD, "s",
+                                "ten times the DBC's 1 ms cycle either way, the periods the "
+                                "ECU presets are checked at"),
+        "seed": Bound(0, 2**64 - 1, "", "a numpy seed word"),
+        "motor.r_s": Bound(1e-3, 1e3, "Ohm", _MACHINE),
+        "motor.r_r": Bound(1e-3, 1e3, "Ohm", _MACHINE),
+        "motor.l_s": Bound(1e-5, 10.0, "H", _MACHINE),
+        "motor.l_r": Bound(1e-5, 10.0, "H", _MACHINE),
+        "motor.l_m": Bound(1e-5, 10.0, "H", _MACHINE),
+        "motor.p": Bound(1, 50, "", "pole pairs of a machine"),
+        "motor.j": Bound(1e-5, 1e3, "kg·m²", _MACHINE),
+        "motor.f_v": Bound(0.0, 10.0, "N·m·s/rad", _MACHINE),
+        "motor.p_rated": Bound(1.0, 1e7, "W", _MACHINE),
+        "motor.v_rated": Bound(1.0, 1e5, "V", _MACHINE),
+        "motor.i_rated": Bound(1e-3, 1e4, "A", _MACHINE),
+        "motor.speed_rated": Bound(1e-3, 1e4, "rad/s", _MACHINE),
+        "power_stage.v_dc": Bound(1.0, 1e5, "V", "a DC link of a drive"),
+        "power_stage.i_max": Bound(1e-3, 1e4, "A", "a power stage's current limit"),
+        "power_stage.f_inner": Bound(1e3, 1e6, "Hz", "the inner current loop's rate: above "
+                                     "1 MHz a run's inner steps (f_inner x duration) are "
+                                     "unbounded by mistake"),
+        "power_stage.bandwidth_hz": Bound(1e-3, 2.5e5, "Hz", "below f_inner/4"),
+        "encoder.lines": Bound(1, counts // 4, "lines", "x4 decoding: a revolution must fit "
+                               "in the DBC Position field before the count wraps"),
+        "encoder.counter_bits": Bound(2, 32, "bit", "width of the encoder's counter"),
+        "encoder.delay_periods": Bound(0, 1000, "periods", "the encoder keeps this many "
+                                       "periods of samples (as a delay fault: 1..1000)"),
+        "encoder.mt_clock_hz": Bound(1e3, 1e9, "Hz", "a timer clock of an MT-method encoder"),
+        "current_sensor.lsb": Bound(0.0, 1.0, "A", "an ADC step of a current sensor"),
+        "current_sensor.noise_std": Bound(0.0, phase.maximum, "A", "beyond the PhaseCurrents "
+                                          "field's range the noise is all clamping"),
+        "current_sensor.offset": Bound(phase.minimum, phase.maximum, "A", "an offset the "
+                                       "PhaseCurrents field can carry"),
+        "current_sensor.full_scale": Bound(1e-3, phase.maximum, "A", "the sensor's range "
+                                           "beyond the PhaseCurrents field is clamped on the "
+                                           "wire"),
+        "load.torque": Bound(-torque.maximum, torque.maximum, "N·m",
+                             "a load the drive's torque (DriveFrame.TorqueRef) can oppose"),
+        "load.coefficient": Bound(0.0, 100.0, "N·m·s/rad", "a braking load (< 0 feeds energy "
+                                  "in); 100 N·m·s/rad already takes 327 N·m at 3.3 rad/s"),
+    }
+
+
+def fault_param_range(kind: str, param: str, signal: Any) -> Bound | None:
+    """The :class:`Bound` of a signal fault's number, from the faulted signal's DBC range.
+
+    A value beyond the signal's span only moves it into the transmitter's
+    clamping, so nothing further is a different fault.
+    """
+    span = signal.maximum - signal.minimum
+    unit = signal.unit
+    why = f"the span of {signal.full_name} ({signal.minimum:g}..{signal.maximum:g} {unit})"
+    table = {
+        ("noise", "sigma"): Bound(0.0, span, unit, why),
+        ("bias", "offset"): Bound(-span, span, unit, why),
+        ("stuck", "value"): Bound(signal.minimum, signal.maximum, unit, why),
+        ("drift", "rate"): Bound(-span / MIN_CONTROL_PERIOD, span / MIN_CONTROL_PERIOD,
+                                 f"{unit}/s", why + " per 0.1 ms"),
+        ("gain", "factor"): Bound(-100.0, 100.0, "", "a sensor gain error; beyond x100 the "
+                                  "value is all clamping"),
+    }
+    return table.get((kind, param))
+
+
 # ---------------------------------------------------------------- data classes
 
 
@@ -595,6 +695,18 @@ class _Parser:
         self.source = source
         self.file = source.name
         self.wc = contract
+        self.ranges = scenario_ranges(contract)
+
+    def ranged(self, key: str, value: float, table_key: str | None = None) -> float:
+        """*value* of *key* if inside its :func:`scenario_ranges` bound (*table_key*, or *key*)."""
+        bound = self.ranges.get(table_key or key)
+        if bound is None:
+            # a new number must declare its range in scenario_ranges(), not skip it
+            raise KeyError(f"emulator/scenario.py: no range declared for scenario key {key!r}")
+        problem = bound.problem(value)
+        if problem:
+            raise self.error(key, problem)
+        return value
 
     # -- error and primitive readers
 
@@ -707,23 +819,12 @@ class _Parser:
 
         name = self.string(doc, "name", "", self.source.stem)
         description = self.string(doc, "description", "", "")
-        self.duration = self.number(doc, "duration", "")
-        if not 0.0 < self.duration <= MAX_DURATION:
-            raise self.error("duration", f"must be in (0, {MAX_DURATION:g}] s, "
-                                         f"not {self.duration:g}")
-        control_period = self.number(doc, "control_period", "", 1e-3)
-        if not MIN_CONTROL_PERIOD <= control_period <= MAX_CONTROL_PERIOD:
-            raise self.error("control_period", f"{control_period:g} is outside "
-                                               f"[{MIN_CONTROL_PERIOD:g}, {MAX_CONTROL_PERIOD:g}] s: "
-                                               f"ten times the DBC's 1 ms cycle either way, the "
-                                               f"periods the ECU presets are checked at")
-        self.premagnetisation = self.number(doc, "premagnetisation", "", 0.3)
-        if not 0.0 <= self.premagnetisation <= MAX_DURATION:
-            raise self.error("premagnetisation", f"must be in [0, {MAX_DURATION:g}] s, "
-                                                 f"not {self.premagnetisation:g}")
-        seed = self.integer(doc, "seed", "")
-        if seed < 0:
-            raise self.error("seed", f"must be >= 0, not {seed}")
+        self.duration = self.ranged("duration", self.number(doc, "duration", ""))
+        control_period = self.ranged("control_period",
+                                     self.number(doc, "control_period", "", 1e-3))
+        self.premagnetisation = self.ranged("premagnetisation",
+                                            self.number(doc, "premagnetisation", "", 0.3))
+        seed = self.ranged("seed", self.integer(doc, "seed", ""))
 
         motor = self.params(doc.pop("motor", {}), "motor", "emulator.motor", "MotorParams")
         power_stage = self.params(
@@ -809,7 +910,14 @@ class _Parser:
                     _join(prefix, key),
                     f"unknown key: not a field of {cls_name} ({', '.join(fields)})",
                 )
-            kwargs[key] = self.typed(raw, hints.get(key, Any), _join(prefix, key))
+            value = self.typed(raw, hints.get(key, Any), _join(prefix, key))
+            if isinstance(value, tuple):
+                for i, v in enumerate(value):
+                    if isinstance(v, (int, float)) and not isinstance(v, bool):
+                        self.ranged(f"{prefix}.{key}[{i}]", v, _join(prefix, key))
+            elif isinstance(value, (int, float)) and not isinstance(value, bool):
+                self.ranged(_join(prefix, key), value)
+            kwargs[key] = value
         try:
             return cls(**kwargs)
         except (ValueError, TypeError) as exc:
@@ -932,7 +1040,7 @@ class _Parser:
         kind = self.string(tbl, "kind", p)
         if kind == "step":
             part: LoadPart = load.Step(time=self.time(tbl, "t", p),
-                                       final=self.number(tbl, "torque", p), initial=0.0)
+                                       final=self.load_torque(tbl, p), initial=0.0)
             allowed: tuple[str, ...] = ("kind", "t", "torque")
         elif kind == "ramp":
             t0 = self.time(tbl, "t_start", p)
@@ -940,17 +1048,20 @@ class _Parser:
             if t1 <= t0:
                 raise self.error(_join(p, "t_end"), f"must be after t_start ({t0:g} s), not {t1:g}")
             part = load.Ramp(t_start=t0, t_end=t1, torque_start=0.0,
-                             torque_end=self.number(tbl, "torque", p))
+                             torque_end=self.load_torque(tbl, p))
             allowed = ("kind", "t_start", "t_end", "torque")
         elif kind == "speed_proportional":
             part = load.SpeedProportional(
-                k=self.number(tbl, "coefficient", p),
+                k=self.ranged(_join(p, "coefficient"), self.number(tbl, "coefficient", p),
+                              "load.coefficient"),
                 t_start=self.time(tbl, "t", p, -self.premagnetisation),
             )
             allowed = ("kind", "coefficient", "t")
         elif kind == "table":
             ts = self.number_list(tbl, "t", p)
             torques = self.number_list(tbl, "torque", p)
+            for i, torque in enumerate(torques):
+                self.ranged(f"{p}.torque[{i}]", torque, "load.torque")
             if len(ts) != len(torques) or len(ts) < 2:
                 raise self.error(
                     _join(p, "torque"),
@@ -973,6 +1084,10 @@ class _Parser:
             )
         self.no_leftovers(tbl, p, allowed)
         return part
+
+    def load_torque(self, tbl: dict[str, Any], p: str) -> float:
+        """A load part's ``torque`` (N·m), inside ``load.torque``'s bound."""
+        return self.ranged(_join(p, "torque"), self.number(tbl, "torque", p), "load.torque")
 
     def number_list(self, tbl: dict[str, Any], key: str, p: str) -> list[float]:
         value = tbl.pop(key, _MISSING)
@@ -1003,10 +1118,9 @@ class _Parser:
             else:
                 values[sym] = math.nan  # not changed here: filled from the previous state below
                 continue
-            if sym == "j" and v <= 0.0:
-                raise self.error(_join(p, key), f"gives J = {v:g} kg·m², must be > 0")
-            if sym == "f_v" and v < 0.0:
-                raise self.error(_join(p, key), f"gives f_v = {v:g} N·m·s/rad, must be >= 0")
+            problem = self.ranges[f"motor.{sym}"].problem(v)
+            if problem:
+                raise self.error(_join(p, key), f"gives {label}: {problem}")
             values[sym] = v
         if not words:
             raise self.error(p, "changes nothing (give j, j_factor, f_v or f_v_factor)")
@@ -1091,6 +1205,10 @@ class _Parser:
             raw = tbl.pop(pname)
             value = self.typed(raw, ptype, key)
             problem = check(value, spec_msg) if check else ""
+            bound = (fault_param_range(kind, pname, _signal(self.wc, message, signal))
+                     if signal and isinstance(value, float) else None)
+            if not problem and bound is not None:
+                problem = bound.problem(value)
             if problem:
                 raise self.error(key, problem)
             params[pname] = value
