@@ -4,7 +4,11 @@ A preset says everything the ECU needs. It is looked up by name in
 ``controller/presets/<name>.toml`` or given as a file path. A malformed preset
 is refused with :class:`PresetError` naming the file and the key, before the
 node starts. Unknown keys are errors (a typo must not silently fall back to a
-default). Units are SI.
+default). Units are SI. Every number has a range (:func:`preset_ranges`, the
+wire's from ``dbc/drive.dbc``; docs/safety.md, "Configuration limits"): a value
+that would switch a protection off or that the ECU core could not build and
+step is refused with the range and why; the ``>= 0`` and ``> 0`` below are the
+schema's sign, the ranges are tighter.
 
 Schema (every key; ``?`` = optional, with its default)
 -------------------------------------------------------
@@ -777,8 +781,8 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
     _check_buildable(ctx, k1.sys, "speed_controller.K1", method)
     _check_buildable(ctx, k2.sys, "speed_controller.K2", method)
     if tracking > 0.0:
-        for name, spec in (("K1", k1), ("K2", k2)):
-            _check_tracking(ctx, spec.sys, f"speed_controller.{name}", method, tracking)
+        for label, spec in (("K1", k1), ("K2", k2)):
+            _check_tracking(ctx, spec.sys, f"speed_controller.{label}", method, tracking)
 
     f = _table(ctx, data, "flux_controller", {"Kp", "Ki", "feedforward"})
     flux = FluxControllerSpec(_float(ctx, f, "flux_controller", "Kp"),

@@ -62,6 +62,11 @@ Schema (every key; anything else is refused)::
     check = "detection_latency <= 0.050"   # grammar: dbc.verdicts; KPIs: emulator.verdicts
     comment = "..."               # optional
 
+Every number has a range (:func:`scenario_ranges`, :func:`fault_param_range`;
+the wire's from ``dbc/drive.dbc``; docs/safety.md, "Configuration limits"),
+refused outside with the range and why, so that a run cannot be unbounded or
+physically meaningless by mistake.
+
 Factors in ``[[parameter_changes]]`` are relative to the nominal values of
 ``[motor]``, not to the previous change, so that "J + 20 % at 6 s" reads the
 same whatever came before.

@@ -255,3 +255,9 @@ def test_the_bounds_refused_here_are_the_documented_ones():
                 "safety.max_delta_counter"):
         assert f"`{key}`" in section, key
     assert f"{MAX_FEEDBACK_TIMEOUT_PERIODS} periods" in section
+
+
+@pytest.mark.parametrize("name", ["default", "designed", "paper", "paper-swapped"])
+def test_the_shipped_presets_keep_their_name_through_the_checks(name):
+    doc = tomllib.loads((PRESET_DIR / f"{name}.toml").read_text(encoding="utf-8"))
+    assert parse_preset(doc, source=f"{name}.toml").name == name
