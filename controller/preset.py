@@ -387,7 +387,8 @@ class Bound:
         where = f" ({self.lo_text} = {lo:g})" if self.lo_text else ""
         unit = f" {self.unit}" if self.unit else ""
         off = " or 0 (off)" if self.zero_off else ""
-        return (f"{value:g} is outside {left}{lo:g}, {self.hi:g}]{unit}{off}{where}: {self.why}")
+        shown = str(value) if isinstance(value, int) else f"{value:g}"
+        return f"{shown} is outside {left}{lo:g}, {self.hi:g}]{unit}{off}{where}: {self.why}"
 
 
 @functools.cache

@@ -152,7 +152,8 @@ class Bound:
         if self.lo <= value <= self.hi:
             return ""
         unit = f" {self.unit}" if self.unit else ""
-        return f"{value:g} is outside [{self.lo:g}, {self.hi:g}]{unit}: {self.why}"
+        shown = str(value) if isinstance(value, int) else f"{value:g}"
+        return f"{shown} is outside [{self.lo:g}, {self.hi:g}]{unit}: {self.why}"
 
 
 _MACHINE = "a machine parameter, bounded to what a drive can be"

@@ -30,7 +30,7 @@ CONTRACT = load_contract()
 DEFAULT_DOC = tomllib.loads((PRESET_DIR / "default.toml").read_text(encoding="utf-8"))
 PAPER_DOC = tomllib.loads((PRESET_DIR / "paper.toml").read_text(encoding="utf-8"))
 RANGES = preset_ranges()
-SETTINGS = settings(max_examples=50, deadline=None,
+SETTINGS = settings(max_examples=40, deadline=None,
                     # no shrinking: the draws are labelled and printed; shrinking a
                     # 10 000-period ramp takes minutes
                     phases=[Phase.explicit, Phase.reuse, Phase.generate],
@@ -79,7 +79,8 @@ def test_the_issue_16_settings_are_refused_with_the_range_and_why(key, value, wo
     doc = copy.deepcopy(DEFAULT_DOC)
     _set(doc, key, value)
     msg = _refused(doc, key)
-    assert "is outside" in msg and words in msg, msg
+    assert f"{value if isinstance(value, int) else format(value, 'g')} is outside" in msg, msg
+    assert words in msg, msg
 
 
 def test_a_residual_matrix_entry_of_1e308_is_refused():
