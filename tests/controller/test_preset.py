@@ -178,7 +178,7 @@ def test_design_weights_section(tmp_path):
         load_preset(bad)
 
 
-@pytest.mark.parametrize("value, fragment", [(120, "must be < 120"), (-1, "must be >= 0"),
+@pytest.mark.parametrize("value, fragment", [(120, "outside [0, 119]"), (-1, "outside [0, 119]"),
                                              (1.5, "must be an integer")])
 def test_a_freshness_window_that_would_switch_the_check_off_is_refused(tmp_path, value, fragment):
     text = DEFAULT_TEXT.replace("[safety]", f"[safety]\nfreshness_window_periods = {value}", 1)

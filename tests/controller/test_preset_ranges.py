@@ -37,7 +37,8 @@ SETTINGS = settings(max_examples=40, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 #: keys held as integers (the rest are floats)
 INT_KEYS = {"motor.p", "foc.encoder_counts_per_rev", "foc.encoder_counter_bits",
-            "safety.feedback_timeout_periods", "safety.max_delta_counter"}
+            "safety.feedback_timeout_periods", "safety.max_delta_counter",
+            "safety.freshness_window_periods"}
 
 
 def _sig(message, name):
