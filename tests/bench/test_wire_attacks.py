@@ -339,3 +339,82 @@ def test_a_gateway_replaying_the_feedback_late_ends_in_the_safe_state(d):
     assert all(st == EcuState.SAFE_STATE for st in states[first_safe:])
     assert ecu.core.rejects.e2e_errors >= 2 * 5
     assert not node.stats.corrupted  # invisible to the plant: the ECU's safe state is the outcome
+
+
+# ------------------------------------------------------------ property-based attack campaign
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+FUZZ_PERIODS = 120
+#: attacks that put frames on the drive's identifiers: the run must never be "completed"
+CORRUPTING = ("DriveCommand", "DriveFrame", "SimSync", "EncoderFeedback", "PhaseCurrents",
+              "BenchSetpoint", "forged_feedback")
+#: attacks the nodes can ignore: counted, and the trajectory is the clean run's
+IGNORABLE = ("fd_on_drive_ids", "junk_flood", "EcuStatus")
+
+
+@pytest.fixture(scope="module")
+def clean_short():
+    node, _, speed = _run("attack-fuzz-clean", periods=FUZZ_PERIODS)
+    assert not node.stats.corrupted
+    return speed
+
+
+@pytest.mark.parametrize("kind", CORRUPTING + IGNORABLE)
+@settings(max_examples=3, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(start=st.integers(5, FUZZ_PERIODS - 20), count=st.integers(1, 40),
+       seed=st.integers(0, 2**32 - 1))
+def test_any_attack_is_counted_and_a_corrupted_run_never_completes(clean_short, kind, start,
+                                                                   count, seed):
+    """For each attack class, draws when it starts, how many frames it sends a period (for 3
+    periods) and their payloads, and runs the lockstep bench path. Frames on the drive's identifiers (random
+    payloads, foreign SimSync, a second sender of the plant's feedback or set-point, feedback
+    forged with a valid CRC and the next counter) must make the run ``invalid`` (exit 3);
+    frames the nodes may ignore (CAN FD on the drive's identifiers, a flood on an unknown
+    one, EcuStatus, which the plant does not take) must be counted by the plant or the ECU
+    and leave the trajectory bit-identical to the clean run. No exception either way."""
+    contract = load_contract()
+    rng = np.random.default_rng(seed)
+    forged = contract.transmitter("EncoderFeedback")
+    sent = {"n": 0}
+
+    def frame(k: int) -> can.Message:
+        if kind == "fd_on_drive_ids":
+            arb = int(rng.choice([contract.frame_id(n) for n in ("DriveCommand", "DriveFrame",
+                                                                  "EncoderFeedback")]))
+            return can.Message(arbitration_id=arb, is_extended_id=False, is_fd=True,
+                               data=bytes(rng.integers(0, 256, 8, dtype=np.uint8)))
+        if kind == "junk_flood":
+            return can.Message(arbitration_id=0x3FF, is_extended_id=False,
+                               data=bytes(rng.integers(0, 256, 8, dtype=np.uint8)))
+        if kind == "forged_feedback":
+            return forged.pack({"Position": int(rng.integers(0, 65536)),
+                                "Speed": float(rng.uniform(-300, 300)),
+                                "Edges": int(rng.integers(0, 65536)), "Freshness": k % 16})
+        arb = contract.frame_id(kind)
+        n = 4 if kind == "SimSync" else 8
+        return can.Message(arbitration_id=arb, is_extended_id=False,
+                           data=bytes(rng.integers(0, 256, n, dtype=np.uint8)))
+
+    def attack(k, intruder, _ecu):
+        if start <= k < start + 3:
+            for _ in range(count * (50 if kind == "junk_flood" else 1)):
+                intruder.send(frame(k))
+                sent["n"] += 1
+
+    node, ecu, speed = _run(f"attack-fuzz-{kind}", attack, periods=FUZZ_PERIODS)
+    s = node.stats
+    status, code = bench.run_outcome(None, True, s.corrupted, FUZZ_PERIODS)
+    if kind in CORRUPTING:
+        assert s.corrupted and (status, code) == ("invalid", 3), s.as_dict()
+    else:
+        assert not s.corrupted and (status, code) == ("completed", 0), s.as_dict()
+        r = ecu.core.rejects
+        seen = {"fd_on_drive_ids": s.ignored.get("fd", 0) + r.fd_frame,
+                "junk_flood": s.ignored.get("unknown_id", 0) + s.ignored.get("overflow", 0),
+                "EcuStatus": r.e2e_errors + r.unknown_id + r.overflow}[kind]
+        # EcuStatus: the plant leaves the ECU's status to the bench; the ECU counts it
+        assert seen >= sent["n"], (seen, sent["n"], s.as_dict(), vars(r))
+        np.testing.assert_array_equal(speed, clean_short)
