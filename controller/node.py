@@ -238,8 +238,20 @@ def run_realtime(core, bus, t0: float, Ts: float, stop, rows: list, max_periods:
     return overruns
 
 
-def write_trace(rows: list, path: Path) -> None:
-    """Signals as parquet: ``period`` (int64) and one float64 column per signal."""
+#: parquet schema metadata key of the trace's frame counts (see write_trace)
+TRACE_COUNTS_KEY = b"drive_ecu.counts"
+
+
+def write_trace(rows: list, path: Path, counts: dict | None = None) -> None:
+    """Signals as parquet: ``period`` (int64) and one float64 column per signal.
+
+    *counts* (JSON-able: the core's dropped frames by class and its
+    plausibility counts) goes into the schema metadata under
+    :data:`TRACE_COUNTS_KEY`, so that the bench's report of a child ECU
+    counts what the ECU dropped, as it does for an in-process one.
+    """
+    import json
+
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -248,8 +260,19 @@ def write_trace(rows: list, path: Path) -> None:
     cols = {"period": pa.array([k for k, _ in rows], type=pa.int64())}
     for j, name in enumerate(EcuSignals._fields):
         cols[name] = pa.array([float(s[j]) for _, s in rows], type=pa.float64())
+    table = pa.table(cols)
+    if counts is not None:
+        table = table.replace_schema_metadata({TRACE_COUNTS_KEY: json.dumps(counts)})
     path.parent.mkdir(parents=True, exist_ok=True)
-    pq.write_table(pa.table(cols), path)
+    pq.write_table(table, path)
+
+
+def core_counts(core) -> dict:
+    """The core's dropped frames by class and its plausibility counts, as plain dicts."""
+    import dataclasses
+
+    return {"rejects": dataclasses.asdict(core.rejects),
+            "plausibility": dataclasses.asdict(core.plausibility)}
 
 
 def trace_path_problem(path: Path) -> str | None:
@@ -344,7 +367,7 @@ def main(args) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         if args.trace is not None:
-            write_trace(rows, args.trace)
+            write_trace(rows, args.trace, core_counts(core))
         if rerun is not None:
             rows.flush()
             rerun.close()

@@ -572,8 +572,11 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
     late_interrupt = _LateInterrupt()
     if ecu is not None:
         ecu_rows: Any = ecu.signals
+        ecu_counts = {"rejects": _rejects(ecu.core),
+                      "plausibility": dict(vars(ecu.core.plausibility))}
     else:
         ecu_rows = _read_ecu_trace(ecu_trace_path, err)
+        ecu_counts = _read_ecu_counts(ecu_trace_path)
     cols = join_columns(truth_rows, ecu_rows)
     # A writer that fails (disk full, a folder gone) costs its own file, not the
     # others: every such failure is collected and the run marked incomplete.
@@ -612,15 +615,14 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
         _merge_recordings(out, err)
 
     sim = len(truth_rows) * scenario.control_period
-    core = ecu.core if ecu is not None else None
     meta = {
         "scenario": scenario.name, "preset": preset_name, "bus": choice.spec,
         "bus_choice": choice.why, "mode": mode, "status": state.status,
         "error": state.error, "wall_time": wall, "simulated_time": sim,
         "real_time_factor": sim / wall if wall > 0 else None,
         "frames_logged": frame_log.count,
-        "e2e_errors": _rejects(core),
-        "ecu_plausibility": None if core is None else dict(vars(core.plausibility)),
+        "e2e_errors": None if ecu_counts is None else ecu_counts["rejects"],
+        "ecu_plausibility": None if ecu_counts is None else ecu_counts["plausibility"],
         "ecu_process_status": None if ecu_proc is None else ecu_proc.returncode,
         "emulator_commands": node.stats.as_dict(),
         "bus_load": {label: bus_load(contract, rate, scenario.control_period).drive_load
@@ -785,9 +787,22 @@ def _read_ecu_trace(path: Path, err) -> dict[int, dict]:
     return {int(k): {n: table[n][i] for n in names} for i, k in enumerate(periods)}
 
 
-def _rejects(core) -> dict[str, int] | None:
-    if core is None:
+def _read_ecu_counts(path: Path) -> dict | None:
+    """The ECU child's frame counts from its trace's metadata (None: no trace, or none in it)."""
+    import json
+
+    from controller.node import TRACE_COUNTS_KEY
+
+    if not path.exists():
         return None
+    import pyarrow.parquet as pq
+
+    meta = pq.read_schema(path).metadata or {}
+    raw = meta.get(TRACE_COUNTS_KEY)
+    return None if raw is None else json.loads(raw)
+
+
+def _rejects(core) -> dict[str, int]:
     r = core.rejects
     return {name: getattr(r, name) for name in
             ("wrong_crc", "repeated", "wrong_sequence", "wrong_length", "unknown_id",

@@ -81,7 +81,8 @@ def test_a_sink_failing_at_close_still_leaves_the_report(tmp_path, capsys, monke
 
 @pytest.mark.parametrize("edit", [("j = 0.01 ", "j = 1e-300 #"),
                                   ("torque = 32.93 ", "torque = 32.93e6 #")])
-def test_a_plant_driven_to_nan_stops_the_run_with_a_report(tmp_path, capsys, edit):
+def test_scenarios_that_drove_the_plant_to_nan_are_refused_at_load(tmp_path, capsys, edit):
+    """These two once ran and died mid-run in the encoder; the range check now refuses them."""
     from emulator.scenario import SCENARIO_DIR
 
     text = (SCENARIO_DIR / "short-noise.toml").read_text()
@@ -92,12 +93,37 @@ def test_a_plant_driven_to_nan_stops_the_run_with_a_report(tmp_path, capsys, edi
     bench.add_arguments(parser)
     code = bench.main(parser.parse_args(["--scenario", str(scenario), "--out", str(tmp_path / "o"),
                                          "--rerun", "off", "--quiet"]))
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "diverging.toml" in err and "is outside" in err, err
+
+
+def test_a_plant_state_going_non_finite_stops_the_run_with_a_report(tmp_path, capsys,
+                                                                    monkeypatch):
+    """Whatever drives the model out of its range (a combination the per-key ranges let
+    through): the run ends at that period with a report, not with a traceback."""
+    from emulator.plant import DrivePlant
+
+    original = DrivePlant.advance
+    calls = {"n": 0}
+
+    def advance(self, command):
+        truth = original(self, command)
+        calls["n"] += 1
+        return truth._replace(speed=float("nan")) if calls["n"] >= 700 else truth
+
+    monkeypatch.setattr(DrivePlant, "advance", advance)
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    code = bench.main(parser.parse_args(["--scenario", "short-noise", "--out", str(tmp_path / "o"),
+                                         "--rerun", "off", "--quiet"]))
     assert code == bench.EXIT_CODES["incomplete"]
     err = capsys.readouterr().err
     assert "plant state not finite at t = " in err
     report = json.loads((tmp_path / "o" / "report.json").read_text())
     assert report["run"]["status"] == "incomplete"
     assert "plant state not finite" in report["run"]["error"]
+    assert report["run"]["periods"] == 699
 
 
 def test_ctrl_c_mid_run_exits_130_with_the_report(tmp_path, capsys, monkeypatch):

@@ -164,9 +164,8 @@ def test_cangen_traffic_on_other_identifiers_is_ignored_and_counted(tmp_path):
     cmd = run["emulator_commands"]
     assert cmd["ignored"].get("unknown_id", 0) > 0, cmd
     assert not cmd["corrupted"], cmd
-    # the ECU's own count, from its summary line: "+N unknown ids"
-    line = next(ln for ln in stderr.splitlines() if "unknown ids" in ln)
-    assert int(line.split("(+")[1].split()[0]) > 0, line
+    # the ECU child's own count reaches the report (it once said "E2E errors 0")
+    assert report["kpis"]["e2e_errors"]["by_class"]["unknown_id"] > 0, report["kpis"]["e2e_errors"]
 
 
 def test_cangen_frames_on_the_drive_identifiers_mark_the_run_invalid(tmp_path):
@@ -187,8 +186,8 @@ def test_cangen_frames_on_the_drive_identifiers_mark_the_run_invalid(tmp_path):
     assert cmd["corrupted"]
     assert cmd["foreign_own_id"] > 0                      # EncoderFeedback from someone else
     assert sum(cmd["rejected"].values()) + cmd["out_of_period"] > 0  # DriveFrame payloads
-    line = next(ln for ln in stderr.splitlines() if "dropped frames" in ln)
-    assert int(line.split("dropped frames ")[1].split()[0]) > 0, line
+    by_class = _report(tmp_path)["kpis"]["e2e_errors"]["by_class"]
+    assert by_class["wrong_crc"] > 0, by_class  # the random EncoderFeedback payloads
 
 
 def test_ecu_killed_mid_run_keeps_an_incomplete_report_with_exit_4(tmp_path):

@@ -85,6 +85,12 @@ def test_lockstep_over_virtual_bus_writes_trace(tmp_path):
         assert names[-2:] == ["DriveCommand", "DriveFrame"]
         assert ("EcuStatus" in names) == (k % 10 == 0)
     table = pq.read_table(trace).to_pydict()
+    # the core's counts travel with the trace, for the bench's report of a child ECU
+    from emulator.bench import _read_ecu_counts
+
+    counts = _read_ecu_counts(trace)
+    assert set(counts) == {"rejects", "plausibility"}
+    assert counts["rejects"]["wrong_crc"] == 0 and "stale" in counts["rejects"]
     assert table["period"] == list(range(N))
     assert table["t"][0] == pytest.approx(-0.01) and table["t"][-1] == pytest.approx(-0.01 + (N - 1) * 1e-3)
     assert table["state"][5] == 1.0 and table["state"][-1] == 2.0   # MAGNETISING for t < 0, then RUN
