@@ -11,7 +11,9 @@ The statistics are pure functions of the rows (:mod:`emulator.campaign_run`):
   >= 95 % of its runs with no false alarm, at the preset's threshold and at
   the lowest threshold with no false alarm in the whole campaign;
 * :func:`envelopes`: KPI range over each uncertainty axis, worst runs first;
-* :func:`pass_rates`: runs passed per preset and per requirement.
+* :func:`pass_rates`: runs passed per preset and per requirement;
+* μ against the campaign: K1's RP μ promise beside the worst weighted gain
+  the runs measured (:func:`emulator.campaign_mu.mu_summary`).
 
 Probabilities are per run: a run is one trial of its healthy window (t >= 0
 before the fault, the whole run when healthy) and one trial of its fault.
@@ -219,6 +221,17 @@ def write_outputs(campaign: Any, table: Any, out: Path) -> str:
                 w["reproduce"] = reproduce_command(campaign, w, out)
             kpi.pop("points")
     summary["envelopes"] = env
+    from emulator import campaign_mu
+
+    parsed = campaign_mu.presets_of(campaign)
+    rows = _mu_from_kept_traces(campaign, rows, out, parsed)
+    summary["mu"] = campaign_mu.mu_summary(rows, parsed)
+    for e in summary["mu"].values():
+        for g in e["groups"].values():
+            for d in g.values():
+                d["worst"]["reproduce"] = reproduce_command(campaign, d["worst"], out)
+    if campaign_mu.plot(out / "mu.png", rows, summary["mu"]):
+        plots.append("mu.png")
     errors = [{"key": r["key"], "preset": r["preset"], "error": r.get("error"),
                "reproduce": reproduce_command(campaign, r, out)}
               for r in rows if r.get("status") != "completed"]
@@ -270,6 +283,27 @@ def write_junit(campaign: Any, table: Any, path: Path) -> None:
 # ------------------------------------------------------------------ helpers
 
 
+def _mu_from_kept_traces(campaign: Any, rows: list[dict], out: Path, presets: dict) -> list[dict]:
+    """Rows without ``mu.*`` columns (from before they existed) filled from kept traces.
+
+    A campaign run with ``--keep traces`` has each run's trace.parquet in
+    ``runs/<key>/``; its μ columns are computed from it as the worker would.
+    """
+    from emulator.campaign_run import trace_mu_columns
+
+    specs = {r.key: r for r in campaign.runs}
+    filled = []
+    for r in rows:
+        trace = out / "runs" / str(r.get("key")) / "trace.parquet"
+        spec = specs.get(r.get("key"))
+        if r.get("mu.delta_k") is None and spec is not None and trace.exists() \
+                and spec.preset in presets:
+            r = {**r, **trace_mu_columns(trace, spec.scenario, presets[spec.preset])}
+        filled.append(r)
+    return filled
+
+
+
 def _markdown(campaign: Any, s: dict, rows: list[dict]) -> str:
     lines = [f"# Campaign {campaign.name}", "", campaign.description, "",
              f"{s['rows']} of {s['runs']} runs on disk; base scenario "
@@ -312,6 +346,10 @@ def _markdown(campaign: Any, s: dict, rows: list[dict]) -> str:
                              f"{w['preset']}, {axis} = {_num(w['axis_value'])} | "
                              f"`{w['reproduce']}` |")
             lines.append("")
+    if s.get("mu"):
+        from emulator.campaign_mu import markdown
+
+        lines += markdown(s["mu"], lambda w: w.get("reproduce", w["key"]))
     if s["failed_runs"]:
         lines += ["## Runs that did not complete", ""]
         lines += [f"- {e['preset']} `{e['key']}`: {e['error']} — `{e['reproduce']}`"

@@ -10,6 +10,8 @@ lockstep) into a temporary folder, and turns that folder into a row:
   ``kpi.phases[3].speed_std_rpm``); lists of numbers as JSON text;
 * ``fdi.*``: the residual level's statistics that let one campaign draw the
   whole ROC curve (:func:`residual_statistics`);
+* ``mu.*``: K1's weighted performance gain measured on the run's trace, to set
+  beside what its RP μ promises (:func:`emulator.campaign_mu.mu_columns`);
 * ``verdict.<requirement>`` and ``passed`` from the run's ``verdicts.json``
   when the scenario has requirements;
 * ``status`` (``completed``, ``incomplete``, ``error``) and ``error``.
@@ -57,12 +59,13 @@ def run_one(spec: Any, keep: str = "none") -> dict[str, Any]:
     t0 = time.perf_counter()
     tmp = Path(tempfile.mkdtemp(prefix=f"campaign-{spec.key}-"))
     try:
-        outcome = _bench(spec, tmp)
+        outcome, preset = _bench(spec, tmp)
         report = json.loads(outcome.report_json.read_text())
         row["status"] = outcome.status
         row["error"] = outcome.error
         row.update({f"kpi.{k}": v for k, v in flatten(report).items()})
         row.update(residual_statistics(outcome.trace, spec.scenario))
+        row.update(trace_mu_columns(outcome.trace, spec.scenario, preset))
         verdicts_path = tmp / "verdicts.json"
         if verdicts_path.exists():
             row.update(_verdict_columns(json.loads(verdicts_path.read_text())))
@@ -101,7 +104,35 @@ def _bench(spec: Any, out: Path):
     name = f"{spec.key}.preset.toml" if spec.preset_changed else spec.preset
     return run_bench(scenario, preset, out=out, preset_name=name, bus=virtual_bus(),
                      mode="lockstep", rerun="off", quiet=True, contract=contract,
-                     stdout=io.StringIO(), err=io.StringIO(), plots=False)
+                     stdout=io.StringIO(), err=io.StringIO(), plots=False), preset
+
+
+#: trace columns the mu columns are computed from
+MU_TRACE_COLUMNS = ("t", "speed_ref", "speed_true", "torque_ref", "load_torque",
+                    "active_controller", "j", "f_v")
+
+
+def trace_mu_columns(trace_path: Path, scenario: dict, preset: Any) -> dict[str, Any]:
+    """The ``mu.*`` columns of a run from its trace.parquet (also for a kept trace).
+
+    A failure here is recorded as ``mu.error`` and leaves the run's other
+    columns as they are: the measurement is a statistic of the run, not a
+    condition of its completion.
+    """
+    import pyarrow.parquet as pq
+
+    from emulator.campaign_mu import mu_columns
+
+    try:
+        cols = {k: np.asarray(v, dtype=float) for k, v in
+                pq.read_table(trace_path, columns=list(MU_TRACE_COLUMNS)).to_pydict().items()}
+        starts = [float(f["start"]) for f in scenario.get("faults", []) if "start" in f]
+        Ts = float(scenario.get("control_period", 1e-3))
+        out = mu_columns(cols, preset, min(starts) if starts else None, Ts)
+        out["mu.error"] = None
+        return out
+    except Exception as exc:  # noqa: BLE001 - recorded in the row
+        return {"mu.error": f"{type(exc).__name__}: {exc}".splitlines()[0][:300]}
 
 
 def residual_statistics(trace_path: Path, scenario: dict) -> dict[str, float | None]:
