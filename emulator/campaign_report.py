@@ -30,10 +30,14 @@ from typing import Any, Sequence
 import numpy as np
 
 __all__ = ["roc", "detection_latency", "smallest_detectable", "envelopes", "pass_rates",
-           "write_outputs", "write_junit", "severity", "ENVELOPE_KPIS", "DETECTION_RATE"]
+           "write_outputs", "write_junit", "severity", "proportion_ci", "ENVELOPE_KPIS",
+           "DETECTION_RATE", "CONFIDENCE"]
 
 #: detection probability a fault size must reach to count as detectable
 DETECTION_RATE = 0.95
+
+#: confidence level of the intervals on the detection probabilities
+CONFIDENCE = 0.95
 
 #: KPIs whose envelope is drawn over each uncertainty axis: label -> (unit, how to get it)
 ENVELOPE_KPIS = {
@@ -42,6 +46,25 @@ ENVELOPE_KPIS = {
     "speed ripple": ("rpm", lambda r: _max_abs(r, "kpi.phases[", ".speed_std_rpm")),
     "switch bump": ("N·m", lambda r: _abs(r.get("kpi.switch.bump_nm"))),
 }
+
+
+def proportion_ci(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float] | None:
+    """Clopper-Pearson (exact) interval of a probability from k successes in n runs.
+
+    With the few runs a campaign has per fault size (5 in paper-robustness),
+    a bare fraction says little: 5 of 5 detected is compatible with a
+    detection probability of 0.48 at 95 % confidence. The exact interval
+    covers at least *confidence* for every true probability (the Wilson
+    interval can cover less at small n).
+    """
+    if n <= 0:
+        return None
+    from scipy.stats import beta
+
+    a = 1.0 - confidence
+    lo = 0.0 if k == 0 else float(beta.ppf(a / 2, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(1 - a / 2, k + 1, n - k))
+    return lo, hi
 
 
 def severity(kind: str, size: float | None) -> float:
@@ -126,11 +149,14 @@ def smallest_detectable(rows: Sequence[dict], preset: str) -> dict[str, dict]:
         table = []
         for size in sorted(sizes, key=lambda s: severity(kind, s)):
             runs = sizes[size]
-            det = np.mean([r.get("kpi.detection.detection_delay_s") is not None for r in runs])
+            hits = [r.get("kpi.detection.detection_delay_s") is not None for r in runs]
+            det = np.mean(hits)
             fa = healthy_false or any((r.get("kpi.detection.false_alarms") or 0) > 0 for r in runs)
             best = (np.mean([(r.get("fdi.level_max_fault") or -math.inf) > hmax for r in runs])
                     if hmax is not None else None)
             table.append({"size": size, "runs": len(runs), "detected": float(det),
+                          "detected_n": int(sum(hits)),
+                          "detected_ci": proportion_ci(int(sum(hits)), len(runs)),
                           "false_alarm": bool(fa), "detected_at_best": best})
             if at_preset is None and det >= DETECTION_RATE and not fa:
                 at_preset = size
@@ -303,7 +329,6 @@ def _mu_from_kept_traces(campaign: Any, rows: list[dict], out: Path, presets: di
     return filled
 
 
-
 def _markdown(campaign: Any, s: dict, rows: list[dict]) -> str:
     lines = [f"# Campaign {campaign.name}", "", campaign.description, "",
              f"{s['rows']} of {s['runs']} runs on disk; base scenario "
@@ -328,6 +353,18 @@ def _markdown(campaign: Any, s: dict, rows: list[dict]) -> str:
         for kind, d in sorted(v["smallest_detectable"].items()):
             lines.append(f"| {p} | {_num(v['threshold'])} | {kind} | {_num(d['at_preset'])} | "
                          f"{_num(d['at_best'])} ({_num(d['best_threshold'])}) |")
+    lines += ["", "## Detection per fault size at the preset's threshold", "",
+              f"Detected runs of the size's runs, with the {100 * CONFIDENCE:.0f} % "
+              "Clopper-Pearson interval of the detection probability: with few runs a "
+              "size a few, the interval, not the fraction, says what the campaign shows.", "",
+              "| preset | kind | size | detected | interval |", "|---|---|---:|---:|---|"]
+    for p, v in s["presets"].items():
+        for kind, d in sorted(v["smallest_detectable"].items()):
+            for z in d["sizes"]:
+                ci = z.get("detected_ci")
+                lines.append(f"| {p} | {kind} | {_num(z['size'])} | {z.get('detected_n', '–')}"
+                             f"/{z['runs']} | " + ("–" if ci is None else
+                                                   f"{ci[0]:.2f} – {ci[1]:.2f}") + " |")
     lines += ["", "## Detection latency at the preset's threshold", "",
               "| preset | kind | runs | missed | median (s) | p95 (s) | max (s) |",
               "|---|---|---:|---:|---:|---:|---:|"]
