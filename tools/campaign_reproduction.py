@@ -3,11 +3,17 @@
 Reads ``results.parquet`` of ``drive-emulator campaign paper-robustness --out DIR``
 and writes, between the CAMPAIGN markers of the page: the campaign's size and
 run time, the smallest detectable fault per kind for each preset side by side,
-the detection latencies, and one ROC figure (fault kinds as rows, presets as
-columns) into docs/campaigns/paper-robustness-roc.png. The rest of the page
-is left as it is.
+each fault size's detection probability with its confidence interval, the
+detection latencies, K1's μ promise against the weighted gains the runs
+measured, and one ROC figure (fault kinds as rows, presets as columns) into
+docs/campaigns/paper-robustness-roc.png. The rest of the page is left as it is.
 
-Usage: .venv/bin/python tools/campaign_reproduction.py DIR [--page docs/reproduction.md]
+The μ table needs the runs' ``mu.*`` columns (emulator/campaign_mu.py). Results
+written before those columns existed have none; ``--mu DIR`` then takes them
+from another campaign folder over the same J/fv points (``drive-emulator
+campaign paper-robustness-mu``, whose runs are a subset of paper-robustness's).
+
+Usage: .venv/bin/python tools/campaign_reproduction.py DIR [--mu DIR] [--page docs/reproduction.md]
 """
 
 from __future__ import annotations
@@ -27,12 +33,14 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("folder", help="the campaign's --out folder")
     ap.add_argument("--page", default=str(REPO / "docs" / "reproduction.md"))
+    ap.add_argument("--mu", default=None, metavar="DIR",
+                    help="campaign folder with the mu columns, when DIR's rows have none")
     args = ap.parse_args()
     sys.path.insert(0, str(REPO))
     from emulator.campaign import read_results
     from emulator.campaign_file import load_campaign
-    from emulator.campaign_report import (detection_latency, pass_rates, roc, severity,
-                                          smallest_detectable)
+    from emulator.campaign_report import (CONFIDENCE, detection_latency, pass_rates, roc,
+                                          severity, smallest_detectable)
 
     folder = Path(args.folder)
     spec = json.loads((folder / "campaign.json").read_text())
@@ -99,6 +107,26 @@ def main() -> int:
                 "–" if c is None else f"{100 * c:.0f} %" for c in cells) + " |")
         lines.append("| all, runs passed | " + " | ".join(
             f"{rates[p]['passed']}/{rates[p]['runs']}" for p in presets) + " |")
+    lines += ["", f"### Detection per fault size at the preset's threshold ({100 * CONFIDENCE:.0f} % interval)",
+              "", "Detected runs of the size's runs and the Clopper-Pearson interval of the "
+              "detection probability. With 5 runs a size, 5 of 5 only shows a probability "
+              "above 0.48: the smallest detectable sizes above are the campaign's observation, "
+              "not a demonstrated 95 % detection rate.", "",
+              "| kind | size | " + " | ".join(presets) + " |", "|---|---:|" + "---|" * len(presets)]
+    for kind in kinds:
+        per = {p: {z["size"]: z for z in sd[p].get(kind, {}).get("sizes", [])} for p in presets}
+        sizes = sorted({z for v in per.values() for z in v},
+                       key=lambda z: severity(kind, z))
+        for size in sizes:
+            cells = []
+            for p in presets:
+                z = per[p].get(size)
+                ci = z and z.get("detected_ci")
+                cells.append("–" if not z else f"{z['detected_n']}/{z['runs']} "
+                             f"({ci[0]:.2f}–{ci[1]:.2f})" if ci else f"{z['detected']:.2f}")
+            lines.append(f"| {kind} | {_n(size) if size is not None else 'hold'} | "
+                         + " | ".join(cells) + " |")
+    lines += _mu_block(camp, folder, rows, args.mu)
     lines += ["", f"![ROC per fault kind and preset](campaigns/{figure.name})", "",
               "Each curve has 5 runs (the J/fv points), so its steps are 20 % wide; the "
               "healthy windows are the 100 runs of the preset.", "", END]
@@ -114,6 +142,36 @@ def main() -> int:
     page.write_text(text)
     print(f"campaign_reproduction: wrote the {camp.name} block of {page.name} and {figure.name}")
     return 0
+
+
+def _mu_block(camp, folder: Path, rows: list[dict], mu_folder: str | None) -> list[str]:
+    """The μ-against-the-campaign table, from *rows* or, when they have no mu columns, *mu_folder*."""
+    from emulator.campaign import read_results
+    from emulator.campaign_file import load_campaign
+    from emulator.campaign_mu import markdown, mu_summary, presets_of, plot
+
+    source, src_camp, src_rows = folder, camp, rows
+    if not any(r.get("mu.delta_k") is not None for r in rows) and mu_folder:
+        source = Path(mu_folder)
+        src_camp = load_campaign(json.loads((source / "campaign.json").read_text())["campaign"])
+        src_rows = read_results(source).to_pylist()
+    summary = mu_summary(src_rows, presets_of(src_camp))
+    figure = REPO / "docs" / "campaigns" / f"{camp.name}-mu.png"
+    drawn = plot(figure, src_rows, summary)
+
+    def command(w):
+        spec = next((r for r in src_camp.runs if r.key == w["key"]), None)
+        return (f"drive-emulator campaign {src_camp.name} ... then runs/{w['key']}.toml"
+                if spec is None else
+                f"drive-emulator bench --scenario runs/{w['key']}.toml --preset {w['preset']} --rerun off")
+
+    head = ["", "### μ against the campaign (K1 over the J/fv set the designs assume)", "",
+            f"From `drive-emulator campaign {src_camp.name}` ({len(src_rows)} runs: "
+            f"{src_camp.description}); the worst run's scenario is `runs/<key>.toml` of that "
+            "campaign's folder."]
+    body = markdown(summary, command)[2:]  # without its own heading
+    return head + [""] + body + ([f"![measured weighted gain per run](campaigns/{figure.name})"]
+                                 if drawn else [])
 
 
 def _figure(path: Path, rows: list[dict], presets: list[str], roc) -> None:
