@@ -9,7 +9,12 @@ The same runs (the first N of a campaign) three ways:
 
 Printed: runs per minute of each, the scaling efficiency from 1 to 2 workers
 (rate_2 / (2 rate_1)) and the engine's per-run overhead (1 worker against the
-reference: scheduling, pickling, writing the row's part file, compaction).
+reference: scheduling, pickling, writing the row's part file, compaction),
+split into the part inside the runs (the same run_one slower in a worker
+process: its event loop, heartbeats, the other worker on the same cores) and
+the part outside them (wall minus the runs' own times: dispatch, rows, files).
+Then the cost of writing one row's part file as JSON (what the engine does) and
+as a one-row parquet file (what it did before), on a row of this benchmark.
 Cluster start and worker warm-up are outside the timed part. The machine's
 load average is printed too: on a shared machine the 2-worker figure is
 bounded by the cores other processes leave free.
@@ -47,16 +52,20 @@ def main() -> int:
           f"({sum(1 for _ in picked)} picked evenly from {len(full.runs)}), "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
 
+    from emulator.campaign import read_results
+
     warm_up()
     t0 = time.perf_counter()
+    inside_ref = 0.0
     for spec in camp.runs:
         row = run_one(spec)
+        inside_ref += row["run_wall_s"]
         if row["status"] == "error":
             print(f"bench_campaign: reference run failed: {row['error']}", file=sys.stderr)
             return 1
     direct = time.perf_counter() - t0
 
-    results = {}
+    results, inside = {}, {}
     for workers in (1, 2):
         client = start_client(workers, None)
         client.wait_for_workers(workers)
@@ -64,6 +73,7 @@ def main() -> int:
             with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
                 res = run_campaign(camp, Path(tmp), client)
                 results[workers] = res.wall_s
+                inside[workers] = sum(read_results(Path(tmp)).column("run_wall_s").to_pylist())
         finally:
             _close(client)
 
@@ -80,8 +90,36 @@ def main() -> int:
     print(f"scaling efficiency 1 -> 2 workers: {100 * eff:.0f} % (aim >= 85 %)")
     print(f"engine overhead per run, 1 worker vs the bench alone: {100 * overhead:+.1f} % "
           f"({(results[1] - direct) / n * 1e3:+.0f} ms a run; aim < 5 %)")
+    print(f"  inside the runs (run_one in the worker vs in this process): "
+          f"{(inside[1] - inside_ref) / n * 1e3:+.0f} ms a run; outside them (dispatch, rows, "
+          f"files: wall - the runs' own times): {(results[1] - inside[1]) / n * 1e3:+.0f} ms a run")
+    print(f"  2 workers: the runs' own times {inside[2] / n:.2f} s a run against "
+          f"{inside[1] / n:.2f} s with 1 (the second worker's share of the cores)")
+    json_ms, parquet_ms = _part_costs(row)
+    print(f"one row's part file: JSON {json_ms:.1f} ms, one-row parquet {parquet_ms:.1f} ms "
+          f"({len(row)} columns)")
     print(f"load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     return 0
+
+
+def _part_costs(row: dict, repeat: int = 10) -> tuple[float, float]:
+    """ms to write one row as the engine's JSON part, and as a one-row parquet file."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from emulator.campaign import _plain, _write_part
+
+    with tempfile.TemporaryDirectory(prefix="bench-campaign-parts-") as tmp:
+        folder = Path(tmp)
+        t0 = time.perf_counter()
+        for i in range(repeat):
+            _write_part(folder, dict(row, key=f"j{i}"), folder)
+        t1 = time.perf_counter()
+        for i in range(repeat):
+            pq.write_table(pa.Table.from_pylist([_plain(dict(row, key=f"p{i}"))]),
+                           folder / f"p{i}.parquet")
+        t2 = time.perf_counter()
+    return (t1 - t0) / repeat * 1e3, (t2 - t1) / repeat * 1e3
 
 
 if __name__ == "__main__":

@@ -6,7 +6,9 @@ validated before the first one starts. Each run is one task on a
 processes on this machine (``--workers N``), or an existing cluster
 (``--scheduler tcp://HOST:8786``). A run is :func:`emulator.campaign_run.run_one`,
 the bench in the worker's process; its row comes back as soon as it is done
-and is written at once to its own part file, so that Ctrl-C, a killed worker
+and is written at once to its own part file (JSON: a parquet file of one row
+costs its schema and footer for ~200 columns, 80 to 400 ms a row on a busy
+2-core machine against 8 ms), so that Ctrl-C, a killed worker
 or a crash of this process keeps every finished run; the parts are compacted
 into ``results.parquet`` (also every :data:`COMPACT_EVERY` rows and at the end).
 ``--resume`` skips the runs whose key is already there. Dask retries the runs
@@ -192,8 +194,6 @@ def run_campaign(campaign: Any, out: Path, client: Any, *, resume: bool = False,
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    write_run_files(campaign, out)
-    (out / "campaign.json").write_text(json.dumps(_spec(campaign), indent=2) + "\n")
     done = _done_keys(out) if resume else set()
     if not resume:
         _clear_results(out)
@@ -203,6 +203,9 @@ def run_campaign(campaign: Any, out: Path, client: Any, *, resume: bool = False,
     fn = run or run_one
     futures = [client.submit(fn, spec, keep, key=f"run-{spec.key}", pure=False,
                              retries=RETRIES) for spec in todo]
+    # the workers start on the runs while this process writes their files
+    write_run_files(campaign, out)
+    (out / "campaign.json").write_text(json.dumps(_spec(campaign), indent=2) + "\n")
     ticker = _Progress(total, len(done), len(todo), progress)
     failed = 0
     interrupted = False
@@ -225,7 +228,7 @@ def run_campaign(campaign: Any, out: Path, client: Any, *, resume: bool = False,
             ticker.step(row)
             if on_row is not None:
                 on_row(row)
-            if len(list(parts.glob("*.parquet"))) >= COMPACT_EVERY:
+            if len(_part_files(parts)) >= COMPACT_EVERY:
                 compact(out)
     except KeyboardInterrupt:
         interrupted = True
@@ -272,11 +275,21 @@ def read_results(out: Path) -> Any:
     main_file = Path(out) / "results.parquet"
     if main_file.exists():
         tables.append(pq.read_table(main_file))
-    for p in sorted((Path(out) / PARTS).glob("*.parquet")) if (Path(out) / PARTS).exists() else ():
+    parts = Path(out) / PARTS
+    # parquet parts: folders of an earlier version, which --resume still reads
+    for p in sorted(parts.glob("*.parquet")) if parts.exists() else ():
         try:
             tables.append(pq.read_table(p))
         except (OSError, pa.ArrowInvalid):
             continue  # a part cut off by a kill while it was written: that run is redone
+    rows = []
+    for p in sorted(parts.glob("*.json")) if parts.exists() else ():
+        try:
+            rows.append(json.loads(p.read_text()))
+        except (OSError, ValueError):
+            continue  # as above (a part is written whole or not at all, but be safe)
+    if rows:
+        tables.append(pa.Table.from_pylist(rows))
     if not tables:
         return pa.table({"key": pa.array([], pa.string())})
     table = pa.concat_tables(tables, promote_options="permissive")
@@ -293,7 +306,7 @@ def compact(out: Path) -> None:
     import pyarrow.parquet as pq
 
     parts_dir = Path(out) / PARTS
-    parts = sorted(parts_dir.glob("*.parquet")) if parts_dir.exists() else []
+    parts = _part_files(parts_dir)
     if not parts:
         return
     table = read_results(out)
@@ -304,20 +317,30 @@ def compact(out: Path) -> None:
         p.unlink(missing_ok=True)
 
 
-def _write_part(parts: Path, row: dict, out: Path) -> None:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+def _part_files(parts: Path) -> list[Path]:
+    if not parts.exists():
+        return []
+    return sorted(list(parts.glob("*.parquet")) + list(parts.glob("*.json")))
 
+
+def _write_part(parts: Path, row: dict, out: Path) -> None:
     files = row.pop("files", None)
     if files:
         folder = out / "runs" / row["key"]
         folder.mkdir(parents=True, exist_ok=True)
         for name, data in files.items():
             (folder / name).write_bytes(data)
-    table = pa.Table.from_pylist([_plain(row)])
     tmp = parts / f".{row['key']}.tmp"
-    pq.write_table(table, tmp)
-    os.replace(tmp, parts / f"{row['key']}.parquet")  # a part is whole or absent
+    # NaN and infinities as JSON's extensions (json reads them back), numpy scalars as numbers
+    tmp.write_text(json.dumps(_plain(row), default=_json_scalar))
+    os.replace(tmp, parts / f"{row['key']}.json")  # a part is whole or absent
+
+
+def _json_scalar(v: Any) -> Any:
+    item = getattr(v, "item", None)
+    if item is None:
+        raise TypeError(f"a row cell of type {type(v).__name__} cannot be stored")
+    return item()
 
 
 def _plain(row: dict) -> dict:

@@ -196,3 +196,26 @@ def test_junit_parses_with_one_case_per_run(tmp_path, smoke):
     # the healthy runs are the false-alarm trials, the noise runs the detections
     noise = summary["presets"]["default"]["smallest_detectable"]["noise"]
     assert noise["sizes"][0]["runs"] == 2
+
+
+def test_results_read_json_parts_and_parquet_parts_of_an_earlier_version(tmp_path):
+    """Rows are parts of JSON now; a folder written with parquet parts still resumes."""
+    import math
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    parts = tmp_path / engine.PARTS
+    parts.mkdir()
+    old = {"key": "a", "preset": "default", "status": "completed", "kpi.x": 1.5, "passed": True}
+    pq.write_table(pa.Table.from_pylist([old]), parts / "a.parquet")
+    new = {"key": "b", "preset": "default", "status": "error", "kpi.x": math.nan,
+           "kpi.y": math.inf, "passed": False, "error": "ValueError: x"}
+    engine._write_part(parts, dict(new), tmp_path)
+    (parts / "c.json").write_text('{"key": "c", "kpi')  # cut off: that run is redone
+    rows = rows_by_key(tmp_path)
+    assert set(rows) == {"a", "b"}
+    assert rows["a"]["kpi.x"] == 1.5 and rows["b"]["kpi.y"] == math.inf
+    assert math.isnan(rows["b"]["kpi.x"]) and rows["b"]["error"] == "ValueError: x"
+    engine.compact(tmp_path)
+    assert not list(parts.glob("*.parquet")) and set(rows_by_key(tmp_path)) == {"a", "b"}
