@@ -213,7 +213,8 @@ def mu_columns(cols: dict[str, np.ndarray], preset: Any, onset: float | None,
     ----------
     cols : dict
         Trace columns ``t``, ``speed_ref``, ``speed_true``, ``torque_ref``,
-        ``load_torque``, ``active_controller``, ``j``, ``f_v``.
+        ``load_torque``, ``active_controller``, ``j``, ``f_v``; optionally
+        ``i_limit_active``, ``v_limit_active`` (1 where the limit acted).
     preset : controller.preset.Preset
         The run's preset (its motor's J, fv are the set's centre; its
         ``[design] weights`` the weights).
@@ -227,8 +228,11 @@ def mu_columns(cols: dict[str, np.ndarray], preset: Any, onset: float | None,
     dict
         ``mu.J``, ``mu.fv`` (the run's plant), ``mu.delta_k``, ``mu.delta_a``,
         and per window W of :data:`MU_WINDOWS`: ``mu.W.gain``,
-        ``mu.W.gain_e``, ``mu.W.t0``, ``mu.W.t1``, ``mu.W.e0`` (None when
-        the window does not exist).
+        ``mu.W.gain_e``, ``mu.W.t0``, ``mu.W.t1``, ``mu.W.e0``, and
+        ``mu.W.limited_s``: how long in the window the loop was outside the
+        linear model (torque reference at the preset's limit, or the power
+        stage's current or voltage limit active; s). None when the window
+        does not exist.
     """
     t = np.asarray(cols["t"], float)
     # the truth is the state at the period's end; the ECU's error in period k
@@ -245,8 +249,12 @@ def mu_columns(cols: dict[str, np.ndarray], preset: Any, onset: float | None,
     fv = float(np.median(np.asarray(cols["f_v"], float)[i0:]))
     dk, da = delta_of(J, fv, preset.motor.J, preset.motor.fv)
     out: dict[str, Any] = {"mu.J": J, "mu.fv": fv, "mu.delta_k": dk, "mu.delta_a": da}
+    limited = np.abs(u) >= float(preset.limits.torque_max) * (1.0 - 1e-9)
+    for flag in ("i_limit_active", "v_limit_active"):
+        if flag in cols:
+            limited |= np.nan_to_num(np.asarray(cols[flag], float)) > 0.5
     for name in MU_WINDOWS:
-        for f in ("gain", "gain_e", "t0", "t1", "e0"):
+        for f in ("gain", "gain_e", "t0", "t1", "e0", "limited_s"):
             out[f"mu.{name}.{f}"] = None
         if name not in windows:
             continue
@@ -254,7 +262,8 @@ def mu_columns(cols: dict[str, np.ndarray], preset: Any, onset: float | None,
         g, ge = weighted_gain(r[a:b], omega[a:b], u[a:b], load[a:b], weights, Ts,
                               incremental=(name == "load"))
         out.update({f"mu.{name}.gain": g, f"mu.{name}.gain_e": ge, f"mu.{name}.t0": float(t[a]),
-                    f"mu.{name}.t1": float(t[b - 1] + Ts), f"mu.{name}.e0": float(r[a] - omega[a])})
+                    f"mu.{name}.t1": float(t[b - 1] + Ts), f"mu.{name}.e0": float(r[a] - omega[a]),
+                    f"mu.{name}.limited_s": float(np.count_nonzero(limited[a:b])) * Ts})
     return out
 
 
@@ -423,7 +432,8 @@ def mu_summary(rows: Sequence[dict], presets: dict[str, Any],
                         "worst": {"key": top["key"], "preset": name, "gain": top[f"mu.{w}.gain"],
                                   "J": top["mu.J"], "fv": top["mu.fv"],
                                   "fault": top.get("fault.kind"), "size": top.get("fault.size"),
-                                  "t0": top[f"mu.{w}.t0"], "t1": top[f"mu.{w}.t1"]}}
+                                  "t0": top[f"mu.{w}.t0"], "t1": top[f"mu.{w}.t1"],
+                                  "limited_s": top.get(f"mu.{w}.limited_s")}}
             entry["groups"][group] = g
     return out
 
@@ -441,11 +451,15 @@ def markdown(summary: dict[str, dict], reproduce=None) -> list[str]:
              "largest H∞ norm the linear model gives for the group's plants (Δp = 0). "
              "emulator/campaign_mu.py says how the weights are discretised and why the "
              "weighted-error gain `z_e` is given apart.", "",
+             "`limited`: how long the worst run's window had the torque reference at its "
+             "limit or the power stage's current or voltage limit active (outside the "
+             "linear model).", "",
              "| preset | weights | RP μ (bound) | runs | window | worst gain | z_e only | "
-             "linear | over bound | worst run |", "|---|---|---:|---|---|---:|---:|---:|---:|---|"]
+             "linear | over bound | limited (s) | worst run |",
+             "|---|---|---:|---|---|---:|---:|---:|---:|---:|---|"]
     for name, e in summary.items():
         if not e.get("measured"):
-            lines.append(f"| {name} | | | – | | | | | | not measured: these rows have no mu "
+            lines.append(f"| {name} | | | – | | | | | | | not measured: these rows have no mu "
                          "columns (written before they existed, or no trace) |")
             continue
         p = e["promise"]
@@ -454,10 +468,15 @@ def markdown(summary: dict[str, dict], reproduce=None) -> list[str]:
                 cmd = reproduce(d["worst"]) if reproduce else d["worst"]["key"]
                 lines.append(f"| {name} | {p['weights']} | {p['rp']:.3f} | {d['runs']} {group} | "
                              f"{w} | {d['worst_gain']:.3f} | {d['worst_gain_e']:.3f} | "
-                             f"{d['worst_linear']:.3f} | {d['over_bound']} | `{cmd}` |")
+                             f"{d['worst_linear']:.3f} | {d['over_bound']} | "
+                             f"{_num(d['worst'].get('limited_s'))} | `{cmd}` |")
         if e.get("outside_set"):
-            lines.append(f"| {name} | | | {e['outside_set']} outside the set | | | | | | |")
+            lines.append(f"| {name} | | | {e['outside_set']} outside the set | | | | | | | |")
     return lines + [""]
+
+
+def _num(x: Any) -> str:
+    return "–" if x is None else f"{x:.3g}"
 
 
 def plot(path: Any, rows: Sequence[dict], summary: dict[str, dict]) -> bool:

@@ -110,6 +110,8 @@ def _bench(spec: Any, out: Path):
 #: trace columns the mu columns are computed from
 MU_TRACE_COLUMNS = ("t", "speed_ref", "speed_true", "torque_ref", "load_torque",
                     "active_controller", "j", "f_v")
+#: the power stage's limit flags, when the trace has them
+MU_LIMIT_COLUMNS = ("i_limit_active", "v_limit_active")
 
 
 def trace_mu_columns(trace_path: Path, scenario: dict, preset: Any) -> dict[str, Any]:
@@ -124,8 +126,10 @@ def trace_mu_columns(trace_path: Path, scenario: dict, preset: Any) -> dict[str,
     from emulator.campaign_mu import mu_columns
 
     try:
+        names = set(pq.read_schema(trace_path).names)
+        wanted = list(MU_TRACE_COLUMNS) + [c for c in MU_LIMIT_COLUMNS if c in names]
         cols = {k: np.asarray(v, dtype=float) for k, v in
-                pq.read_table(trace_path, columns=list(MU_TRACE_COLUMNS)).to_pydict().items()}
+                pq.read_table(trace_path, columns=wanted).to_pydict().items()}
         starts = [float(f["start"]) for f in scenario.get("faults", []) if "start" in f]
         Ts = float(scenario.get("control_period", 1e-3))
         out = mu_columns(cols, preset, min(starts) if starts else None, Ts)
