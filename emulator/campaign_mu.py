@@ -472,6 +472,25 @@ def markdown(summary: dict[str, dict], reproduce=None) -> list[str]:
                              f"{_num(d['worst'].get('limited_s'))} | `{cmd}` |")
         if e.get("outside_set"):
             lines.append(f"| {name} | | | {e['outside_set']} outside the set | | | | | | | |")
+    lines.append("")
+    for name, e in summary.items():
+        if not e.get("measured"):
+            continue
+        bound = e["promise"]["bound"]
+        said = []
+        for group, g in e["groups"].items():
+            for w, d in g.items():
+                ratio = d["worst_gain"] / bound
+                lim = d["worst"].get("limited_s")
+                why = ("" if lim is None else ", at no limit" if lim == 0 else
+                       f", {lim:.3g} s at a torque, current or voltage limit")
+                if d["over_bound"]:
+                    said.append(f"{d['over_bound']} of {d['runs']} {group} runs above the bound "
+                                f"on `{w}` (the worst {ratio:.0%} of it{why})")
+                else:
+                    said.append(f"{group} `{w}` at most {ratio:.0%} of the bound (the worst run{why})"
+                                if why else f"{group} `{w}` at most {ratio:.0%} of the bound")
+        lines.append(f"- **{name}** (RP μ {bound:.3f}): " + "; ".join(said) + ".")
     return lines + [""]
 
 
