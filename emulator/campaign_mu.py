@@ -433,7 +433,8 @@ def mu_summary(rows: Sequence[dict], presets: dict[str, Any],
                                   "J": top["mu.J"], "fv": top["mu.fv"],
                                   "fault": top.get("fault.kind"), "size": top.get("fault.size"),
                                   "t0": top[f"mu.{w}.t0"], "t1": top[f"mu.{w}.t1"],
-                                  "limited_s": top.get(f"mu.{w}.limited_s")}}
+                                  "limited_s": top.get(f"mu.{w}.limited_s"),
+                                  "e0": top.get(f"mu.{w}.e0")}}
             entry["groups"][group] = g
     return out
 
@@ -484,12 +485,16 @@ def markdown(summary: dict[str, dict], reproduce=None) -> list[str]:
                 lim = d["worst"].get("limited_s")
                 why = ("" if lim is None else ", at no limit" if lim == 0 else
                        f", {lim:.3g} s at a torque, current or voltage limit")
+                e0 = d["worst"].get("e0")
+                if w == "load" and e0 is not None:
+                    # the increments are the zero-state response only from an equilibrium
+                    why += f", speed error {e0:.2g} rad/s when the load changed"
                 if d["over_bound"]:
                     said.append(f"{d['over_bound']} of {d['runs']} {group} runs above the bound "
-                                f"on `{w}` (the worst {ratio:.0%} of it{why})")
+                                f"on `{w}` (the worst {ratio:.1%} of it{why})")
                 else:
-                    said.append(f"{group} `{w}` at most {ratio:.0%} of the bound (the worst run{why})"
-                                if why else f"{group} `{w}` at most {ratio:.0%} of the bound")
+                    said.append(f"{group} `{w}` at most {ratio:.1%} of the bound (the worst run{why})"
+                                if why else f"{group} `{w}` at most {ratio:.1%} of the bound")
         lines.append(f"- **{name}** (RP μ {bound:.3f}): " + "; ".join(said) + ".")
     return lines + [""]
 
