@@ -454,7 +454,11 @@ def markdown(summary: dict[str, dict], reproduce=None) -> list[str]:
              "weighted-error gain `z_e` is given apart.", "",
              "`limited`: how long the worst run's window had the torque reference at its "
              "limit or the power stage's current or voltage limit active (outside the "
-             "linear model).", "",
+             "linear model). A gain above `linear` and below the bound is inside the "
+             "design's model: the loop's delay and sampling are part of the Δp the bound "
+             "covers and `linear` leaves out. On `load`, a loop not at its equilibrium when "
+             "the load changes (a speed error then) carries the rest of its start-up "
+             "transient into the increments, and the window is then no lower bound.", "",
              "| preset | weights | RP μ (bound) | runs | window | worst gain | z_e only | "
              "linear | over bound | limited (s) | worst run |",
              "|---|---|---:|---|---|---:|---:|---:|---:|---:|---|"]
