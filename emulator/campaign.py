@@ -289,7 +289,9 @@ def read_results(out: Path) -> Any:
         except (OSError, ValueError):
             continue  # as above (a part is written whole or not at all, but be safe)
     if rows:
-        tables.append(pa.Table.from_pylist(rows))
+        # every column of every row (Table.from_pylist takes the first row's keys only)
+        names = list(dict.fromkeys(k for r in rows for k in r))
+        tables.append(pa.table({k: pa.array([r.get(k) for r in rows]) for k in names}))
     if not tables:
         return pa.table({"key": pa.array([], pa.string())})
     table = pa.concat_tables(tables, promote_options="permissive")

@@ -212,10 +212,13 @@ def test_results_read_json_parts_and_parquet_parts_of_an_earlier_version(tmp_pat
     new = {"key": "b", "preset": "default", "status": "error", "kpi.x": math.nan,
            "kpi.y": math.inf, "passed": False, "error": "ValueError: x"}
     engine._write_part(parts, dict(new), tmp_path)
+    # a column the first part does not have is kept (rows differ in their KPIs)
+    engine._write_part(parts, {"key": "b2", "kpi.z": "[]"}, tmp_path)
     (parts / "c.json").write_text('{"key": "c", "kpi')  # cut off: that run is redone
     rows = rows_by_key(tmp_path)
-    assert set(rows) == {"a", "b"}
+    assert set(rows) == {"a", "b", "b2"}
+    assert rows["b2"]["kpi.z"] == "[]" and rows["b"]["kpi.z"] is None
     assert rows["a"]["kpi.x"] == 1.5 and rows["b"]["kpi.y"] == math.inf
     assert math.isnan(rows["b"]["kpi.x"]) and rows["b"]["error"] == "ValueError: x"
     engine.compact(tmp_path)
-    assert not list(parts.glob("*.parquet")) and set(rows_by_key(tmp_path)) == {"a", "b"}
+    assert not list(parts.glob("*.parquet")) and set(rows_by_key(tmp_path)) == {"a", "b", "b2"}
