@@ -93,6 +93,10 @@ def main() -> int:
     print(f"  inside the runs (run_one in the worker vs in this process): "
           f"{(inside[1] - inside_ref) / n * 1e3:+.0f} ms a run; outside them (dispatch, rows, "
           f"files: wall - the runs' own times): {(results[1] - inside[1]) / n * 1e3:+.0f} ms a run")
+    print(f"  the engine's own share, within one pass (immune to a load that changes between "
+          f"passes): outside the runs / the runs' own times = "
+          f"{100 * (results[1] - inside[1]) / inside[1]:.1f} % with 1 worker, "
+          f"{100 * (results[2] - inside[2] / 2) / (inside[2] / 2):.1f} % with 2")
     print(f"  2 workers: the runs' own times {inside[2] / n:.2f} s a run against "
           f"{inside[1] / n:.2f} s with 1 (the second worker's share of the cores)")
     json_ms, parquet_ms = _part_costs(row)
