@@ -22,6 +22,7 @@ cost of a short run. A run that raises becomes a row with the error's text.
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import shutil
@@ -87,15 +88,27 @@ def run_one(spec: Any, keep: str = "none") -> dict[str, Any]:
     return row
 
 
+@functools.lru_cache(maxsize=1)
+def _contract() -> Any:
+    """The wire contract, parsed once per worker process.
+
+    A parse of the DBC costs about 45 ms (3 % of a paper-robustness run), and
+    the contract is read-only once built (a Transmitter, the one thing with a
+    state, is made new for each run by ``transmitter()``).
+    """
+    from dbc import load_contract
+
+    return load_contract()
+
+
 def _bench(spec: Any, out: Path):
     import tomllib
 
     from controller.preset import parse_preset
-    from dbc import load_contract
     from emulator.bench import run_bench, virtual_bus
     from emulator.scenario import parse_scenario
 
-    contract = load_contract()
+    contract = _contract()
     # the same source name as the reproduce command's file, so the scenario's
     # name (the file stem) and every KPI come out as the bench gives them
     scenario = parse_scenario(json.loads(json.dumps(spec.scenario)),
@@ -219,18 +232,21 @@ def warm_up() -> float:
     report cost about a second more. A 50 ms run does both.
     """
     from controller.preset import load_preset
-    from dbc import load_contract
     from emulator.bench import run_bench, virtual_bus
     from emulator.scenario import parse_scenario
 
     t0 = time.perf_counter()
     data = {"duration": 0.05, "premagnetisation": 0.01, "seed": 0,
             "setpoints": {"speed_ref_rpm": 100.0, "flux_ref": 1.0}}
-    contract = load_contract()
+    contract = _contract()
     scenario = parse_scenario(data, source=Path("warm-up.toml"), contract=contract)
+    preset = load_preset("default")
     with tempfile.TemporaryDirectory(prefix="campaign-warm-up-") as tmp:
-        run_bench(scenario, load_preset("default"), out=Path(tmp), bus=virtual_bus(),
-                  contract=contract, stdout=io.StringIO(), err=io.StringIO(), plots=False)
+        outcome = run_bench(scenario, preset, out=Path(tmp), bus=virtual_bus(),
+                            contract=contract, stdout=io.StringIO(), err=io.StringIO(), plots=False)
+        # what run_one does with the trace after the bench (scipy.signal, the design weights)
+        residual_statistics(outcome.trace, data)
+        trace_mu_columns(outcome.trace, data, preset)
     return time.perf_counter() - t0
 
 
