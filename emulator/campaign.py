@@ -141,8 +141,17 @@ def start_client(workers: int, scheduler: str | None) -> Any:
         # and the event loop ticks every 20 ms: both take the GIL from a
         # CPU-bound run. Measured (benchmarks/bench_campaign.py), the worker's
         # runs were 30-50 % slower than the same runs alone with them on.
+        # The worker's memory monitor (every 100 ms) and system monitor (every
+        # 500 ms, psutil) wake its event loop, which takes the GIL from the run
+        # in the task thread each time; once a second and every 5 s are
+        # enough for a campaign (a run uses ~200 MB and no dashboard reads them).
+        # Measured effect not separable from the shared machine's load: a run
+        # took 160 ms longer in the worker than in-process with these, 90 and
+        # 263 ms in two passes without them.
         with dask.config.set({"distributed.worker.profile.enabled": False,
-                              "distributed.admin.tick.interval": "1s"}):
+                              "distributed.admin.tick.interval": "1s",
+                              "distributed.worker.memory.monitor-interval": "1s",
+                              "distributed.admin.system-monitor.interval": "5s"}):
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    host="127.0.0.1", dashboard_address=None,
                                    worker_dashboard_address=None, silence_logs=logging.CRITICAL)
