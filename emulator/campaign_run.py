@@ -10,6 +10,8 @@ lockstep) into a temporary folder, and turns that folder into a row:
   ``kpi.phases[3].speed_std_rpm``); lists of numbers as JSON text;
 * ``fdi.*``: the residual level's statistics that let one campaign draw the
   whole ROC curve (:func:`residual_statistics`);
+* ``mu.*``: K1's weighted performance gain measured on the run's trace, to set
+  beside what its RP μ promises (:func:`emulator.campaign_mu.mu_columns`);
 * ``verdict.<requirement>`` and ``passed`` from the run's ``verdicts.json``
   when the scenario has requirements;
 * ``status`` (``completed``, ``incomplete``, ``error``) and ``error``.
@@ -20,6 +22,7 @@ cost of a short run. A run that raises becomes a row with the error's text.
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import shutil
@@ -57,12 +60,13 @@ def run_one(spec: Any, keep: str = "none") -> dict[str, Any]:
     t0 = time.perf_counter()
     tmp = Path(tempfile.mkdtemp(prefix=f"campaign-{spec.key}-"))
     try:
-        outcome = _bench(spec, tmp)
+        outcome, preset = _bench(spec, tmp)
         report = json.loads(outcome.report_json.read_text())
         row["status"] = outcome.status
         row["error"] = outcome.error
         row.update({f"kpi.{k}": v for k, v in flatten(report).items()})
         row.update(residual_statistics(outcome.trace, spec.scenario))
+        row.update(trace_mu_columns(outcome.trace, spec.scenario, preset))
         verdicts_path = tmp / "verdicts.json"
         if verdicts_path.exists():
             row.update(_verdict_columns(json.loads(verdicts_path.read_text())))
@@ -84,15 +88,27 @@ def run_one(spec: Any, keep: str = "none") -> dict[str, Any]:
     return row
 
 
+@functools.lru_cache(maxsize=1)
+def _contract() -> Any:
+    """The wire contract, parsed once per worker process.
+
+    A parse of the DBC costs about 45 ms (3 % of a paper-robustness run), and
+    the contract is read-only once built (a Transmitter, the one thing with a
+    state, is made new for each run by ``transmitter()``).
+    """
+    from dbc import load_contract
+
+    return load_contract()
+
+
 def _bench(spec: Any, out: Path):
     import tomllib
 
     from controller.preset import parse_preset
-    from dbc import load_contract
     from emulator.bench import run_bench, virtual_bus
     from emulator.scenario import parse_scenario
 
-    contract = load_contract()
+    contract = _contract()
     # the same source name as the reproduce command's file, so the scenario's
     # name (the file stem) and every KPI come out as the bench gives them
     scenario = parse_scenario(json.loads(json.dumps(spec.scenario)),
@@ -101,7 +117,39 @@ def _bench(spec: Any, out: Path):
     name = f"{spec.key}.preset.toml" if spec.preset_changed else spec.preset
     return run_bench(scenario, preset, out=out, preset_name=name, bus=virtual_bus(),
                      mode="lockstep", rerun="off", quiet=True, contract=contract,
-                     stdout=io.StringIO(), err=io.StringIO(), plots=False)
+                     stdout=io.StringIO(), err=io.StringIO(), plots=False), preset
+
+
+#: trace columns the mu columns are computed from
+MU_TRACE_COLUMNS = ("t", "speed_ref", "speed_true", "torque_ref", "load_torque",
+                    "active_controller", "j", "f_v")
+#: the power stage's limit flags, when the trace has them
+MU_LIMIT_COLUMNS = ("i_limit_active", "v_limit_active")
+
+
+def trace_mu_columns(trace_path: Path, scenario: dict, preset: Any) -> dict[str, Any]:
+    """The ``mu.*`` columns of a run from its trace.parquet (also for a kept trace).
+
+    A failure here is recorded as ``mu.error`` and leaves the run's other
+    columns as they are: the measurement is a statistic of the run, not a
+    condition of its completion.
+    """
+    import pyarrow.parquet as pq
+
+    from emulator.campaign_mu import mu_columns
+
+    try:
+        names = set(pq.read_schema(trace_path).names)
+        wanted = list(MU_TRACE_COLUMNS) + [c for c in MU_LIMIT_COLUMNS if c in names]
+        cols = {k: np.asarray(v, dtype=float) for k, v in
+                pq.read_table(trace_path, columns=wanted).to_pydict().items()}
+        starts = [float(f["start"]) for f in scenario.get("faults", []) if "start" in f]
+        Ts = float(scenario.get("control_period", 1e-3))
+        out = mu_columns(cols, preset, min(starts) if starts else None, Ts)
+        out["mu.error"] = None
+        return out
+    except Exception as exc:  # noqa: BLE001 - recorded in the row
+        return {"mu.error": f"{type(exc).__name__}: {exc}".splitlines()[0][:300]}
 
 
 def residual_statistics(trace_path: Path, scenario: dict) -> dict[str, float | None]:
@@ -184,18 +232,21 @@ def warm_up() -> float:
     report cost about a second more. A 50 ms run does both.
     """
     from controller.preset import load_preset
-    from dbc import load_contract
     from emulator.bench import run_bench, virtual_bus
     from emulator.scenario import parse_scenario
 
     t0 = time.perf_counter()
     data = {"duration": 0.05, "premagnetisation": 0.01, "seed": 0,
             "setpoints": {"speed_ref_rpm": 100.0, "flux_ref": 1.0}}
-    contract = load_contract()
+    contract = _contract()
     scenario = parse_scenario(data, source=Path("warm-up.toml"), contract=contract)
+    preset = load_preset("default")
     with tempfile.TemporaryDirectory(prefix="campaign-warm-up-") as tmp:
-        run_bench(scenario, load_preset("default"), out=Path(tmp), bus=virtual_bus(),
-                  contract=contract, stdout=io.StringIO(), err=io.StringIO(), plots=False)
+        outcome = run_bench(scenario, preset, out=Path(tmp), bus=virtual_bus(),
+                            contract=contract, stdout=io.StringIO(), err=io.StringIO(), plots=False)
+        # what run_one does with the trace after the bench (scipy.signal, the design weights)
+        residual_statistics(outcome.trace, data)
+        trace_mu_columns(outcome.trace, data, preset)
     return time.perf_counter() - t0
 
 
