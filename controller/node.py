@@ -151,18 +151,24 @@ def run_lockstep(core, bus, t0: float, Ts: float, stop, rows: list, max_periods:
 
 
 def step_into_safe_state(core, bus, t0: float, Ts: float, k: int, rows: list) -> int:
-    """Step from period *k* on without frames until the core is in its safe state; the count.
+    """Step from period *k* on without frames until the core has stopped the drive; the count.
 
     Each step is the period the silent plant would have closed: the feedback
     watchdog counts them, as it would count lost frames, so the core reaches
-    its safe state the way it does for any loss of feedback. Bounded by the
-    watchdog's own length (plus the periods its state machine needs).
+    its safe state the way it does for any loss of feedback; the safe state
+    then ramps the torque down and only then switches the pulses off
+    (Enable 0), so the steps go on until a command with Enable 0 has been
+    sent. Bounded by the watchdog's length plus the longest stop a preset
+    may have (``controller.preset.SAFE_STOP_TIME``).
     """
+    import math
+
+    from controller.preset import SAFE_STOP_TIME
     from controller.safety import EcuState
 
-    limit = core.preset.safety.feedback_timeout_periods + 10
+    limit = (core.preset.safety.feedback_timeout_periods + math.ceil(SAFE_STOP_TIME / Ts) + 10)
     for j in range(limit):
-        if core.state is EcuState.SAFE_STATE:
+        if core.state is EcuState.SAFE_STATE and rows and rows[-1][1].enable == 0.0:
             return j
         _step(core, bus, t0 + (k + j) * Ts, k + j, [], rows)
     return limit

@@ -182,13 +182,20 @@ def test_lockstep_node_whose_plant_goes_silent_steps_into_the_safe_state(monkeyp
 
     wc = load_contract()
     enc, cur = wc.transmitter("EncoderFeedback"), wc.transmitter("PhaseCurrents")
-    Ts, t0, live = 1e-3, -0.005, 40
+    setpoint = wc.transmitter("BenchSetpoint")
+    # 0.3 s of pre-magnetisation with the measured currents at i_sd = 25 A (frame angle 0:
+    # ia = i_sd, ib = ic = -i_sd / 2), then 0.1 s of run-up
+    Ts, t0, live = 1e-3, -0.3, 400
     clock = {"t": 0.0}
     frames = []
     for k in range(live):
         t = t0 + k * Ts
+        if k % 10 == 0:  # a running drive: a speed far above the measured 0 asks for full torque
+            frames.append(setpoint.pack({"SpeedRef": 150.0, "FluxRef": 1.0, "Enable": 1,
+                                         "ResetSafeState": 0, "ControllerMode": 0,
+                                         "FdiEnable": 1}, timestamp=t))
         frames += [enc.pack({"Position": 0, "Speed": 0.0, "Edges": 0}, timestamp=t),
-                   cur.pack({"Ia": 0.0, "Ib": 0.0, "Ic": 0.0}, timestamp=t),
+                   cur.pack({"Ia": 25.0, "Ib": -12.5, "Ic": -12.5}, timestamp=t),
                    can.Message(arbitration_id=node.SIMSYNC_ID, is_extended_id=False,
                                data=k.to_bytes(4, "little"), timestamp=t)]
 
@@ -207,7 +214,7 @@ def test_lockstep_node_whose_plant_goes_silent_steps_into_the_safe_state(monkeyp
     core = EcuCore(load_preset("default"), wc, Ts)
     rows: list = []
     bus = Bus()
-    with pytest.raises(node.PlantSilent, match="no SimSync for 2 s after period 39"):
+    with pytest.raises(node.PlantSilent, match=f"no SimSync for 2 s after period {live - 1}"):
         node.run_lockstep(core, bus, t0, Ts, argparse.Namespace(flag=False), rows, None,
                           plant_silence=2.0, clock=lambda: clock["t"])
     assert core.state is EcuState.SAFE_STATE
@@ -215,4 +222,9 @@ def test_lockstep_node_whose_plant_goes_silent_steps_into_the_safe_state(monkeyp
     assert periods == list(range(len(periods))) and len(periods) > live
     assert 2.0 <= clock["t"] <= 2.2  # it waited the silence out, no more
     commands = [wc.decode(m) for _, m in bus.sent if wc.name_of(m.arbitration_id) == "DriveCommand"]
+    torque = [signals.torque_ref for _, signals in rows]
+    assert torque[live - 1] > 10.0  # the premise: the drive was pushing when the plant went
+    # the safe state ramps the torque down first, then switches the pulses off: the node
+    # must go on until that last command (it once stopped at the state change, Enable 1)
     assert commands[live - 1]["Enable"] == 1 and commands[-1]["Enable"] == 0
+    assert abs(torque[-1]) < 1e-9 and len(rows) - live > 10
