@@ -241,8 +241,10 @@ def test_plant_killed_mid_run_puts_the_ecu_in_its_safe_state(tmp_path):
                     after.append(wc.decode(msg))
     finally:
         _stop(bench)
+    if not _alive(ecu):  # both writers of the bench's pipes are gone: what the ECU said
+        print(bench.stderr.read(), file=sys.stderr)
     assert not _alive(ecu), "the ECU child still runs 600 s after its plant was killed"
     assert after and after[-1]["Enable"] == 0, after[-3:]
     trace = pq.read_table(tmp_path / "ecu-trace.parquet").to_pydict()
-    assert trace["state"][-1] == float(EcuState.SAFE_STATE)
+    assert trace["state"][-1] == float(EcuState.SAFE_STATE) and trace["enable"][-1] == 0.0
     assert len(trace["period"]) > KILL_AFTER_COMMANDS
