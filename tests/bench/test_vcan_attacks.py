@@ -165,7 +165,7 @@ def test_cangen_traffic_on_other_identifiers_is_ignored_and_counted(tmp_path):
     assert cmd["ignored"].get("unknown_id", 0) > 0, cmd
     assert not cmd["corrupted"], cmd
     # the ECU child's own count reaches the report (it once said "E2E errors 0")
-    assert report["kpis"]["e2e_errors"]["by_class"]["unknown_id"] > 0, report["kpis"]["e2e_errors"]
+    assert report["e2e_errors"]["by_class"]["unknown_id"] > 0, report["e2e_errors"]
 
 
 def test_cangen_frames_on_the_drive_identifiers_mark_the_run_invalid(tmp_path):
@@ -186,7 +186,7 @@ def test_cangen_frames_on_the_drive_identifiers_mark_the_run_invalid(tmp_path):
     assert cmd["corrupted"]
     assert cmd["foreign_own_id"] > 0                      # EncoderFeedback from someone else
     assert sum(cmd["rejected"].values()) + cmd["out_of_period"] > 0  # DriveFrame payloads
-    by_class = _report(tmp_path)["kpis"]["e2e_errors"]["by_class"]
+    by_class = _report(tmp_path)["e2e_errors"]["by_class"]
     assert by_class["wrong_crc"] > 0, by_class  # the random EncoderFeedback payloads
 
 
