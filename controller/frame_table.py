@@ -179,7 +179,9 @@ def _scan(buf, ts_digits, ts_decimals, ids, ext, dlc, data, strict, line_no, lin
                     digits += 1
                     if decimals >= 0:
                         decimals += 1
-                elif c == 46 and decimals < 0:
+                elif c == 46 and decimals < 0 and digits > 0:
+                    # a point needs a digit before it ("(.5)" is not candump's
+                    # form; the frame-by-frame reader refuses it too)
                     decimals = 0
                 else:
                     ok = False
