@@ -11,6 +11,16 @@ Usage::
 
     drive-ecu analyze --preset designed --weights design [--json] [--plots DIR]
     drive-ecu analyze --paper          # eq. 22 and eq. 23 directly
+    drive-ecu analyze --preset designed --worst-case --scenario-out worst-k1.toml
+
+``--worst-case`` adds, per controller, what MATLAB's ``robstab`` and
+``wcgain`` report (:mod:`controller.design.worst_case`): the robust
+stability margin 1/μ_RS with the smallest destabilising perturbation, and
+the worst-case gain of the weighted performance channel over the set with
+the perturbation that attains it, both in physical values (J, fv, the
+torque gain 1/J, the actuator's unmodelled dynamics as a transfer
+function). ``--scenario-out`` writes a bench scenario whose plant is that
+worst case.
 
 With a preset, K1 is analysed with the plant of Fig. 3 and K2 with that of
 Fig. 5 (sensor-fault input); ``--paper`` analyses both equations with the
@@ -57,19 +67,27 @@ class ControllerAnalysis:
     rp: object
     closed_loop_stable: bool
     worst_case: dict
+    stability_margin: object = None
+    worst_gain: object = None
 
     def as_dict(self) -> dict:
-        return {
+        out = {
             "name": self.name,
             "closed_loop_stable": self.closed_loop_stable,
             "margins": self.margins.as_dict(),
             "mu": {"RS": self.rs.as_dict(), "NP": self.np_.as_dict(), "RP": self.rp.as_dict()},
             "worst_case_at_rp_peak": self.worst_case,
         }
+        if self.stability_margin is not None:
+            out["robust_stability_margin"] = self.stability_margin.as_dict()
+        if self.worst_gain is not None:
+            out["worst_case_gain"] = self.worst_gain.as_dict()
+        return out
 
 
 def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: bool = False,
-                       omega=None, lower: bool = True, progress=None) -> ControllerAnalysis:
+                       omega=None, lower: bool = True, progress=None,
+                       worst_case: bool = False) -> ControllerAnalysis:
     """Margins and mu bounds of one speed controller.
 
     Parameters
@@ -88,6 +106,9 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
     progress : callable, optional
         Called with one line of text before each μ sweep and after it (with
         its wall time), so that a long analysis is not silent.
+    worst_case : bool
+        Also the robust stability margin and the worst-case gain
+        (:mod:`controller.design.worst_case`; needs ``lower``).
 
     Returns
     -------
@@ -138,9 +159,19 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
         "lower_bound_there": local,
         "size": (1.0 / local) if local > 0 else None,
     }
+    margin = gain = None
+    if worst_case:
+        from .worst_case import stability_margin, worst_case_gain
+
+        t0 = time.perf_counter()
+        say(f"{name}: worst case (robust stability margin, worst-case gain) ...")
+        margin = stability_margin(K, unc, weights, with_fault=with_fault, sweep=sweeps["RS"])
+        gain = worst_case_gain(K, unc, weights, with_fault=with_fault, omega=omega)
+        say(f"{name}: worst case done in {time.perf_counter() - t0:.1f} s")
     return ControllerAnalysis(name=name, margins=loop_margins(K, nominal_plant(unc)),
                               rs=sweeps["RS"], np_=sweeps["NP"], rp=rp,
-                              closed_loop_stable=stable, worst_case=worst)
+                              closed_loop_stable=stable, worst_case=worst,
+                              stability_margin=margin, worst_gain=gain)
 
 
 def plot_analysis(K, analysis: ControllerAnalysis, path, unc=None, weights=None) -> None:
@@ -214,6 +245,14 @@ def add_arguments(parser) -> None:
                         help="performance weights: the paper's eq. 21 or those of drive-ecu design "
                              "(controller/design/synthesis.py); default: the preset's [design] weights "
                              "(paper for --paper)")
+    parser.add_argument("--worst-case", action="store_true",
+                        help="robust stability margin and worst-case gain with their perturbations "
+                             "in physical values (as robstab/wcgain)")
+    parser.add_argument("--scenario-out", default=None, metavar="FILE.toml",
+                        help="write a bench scenario whose plant is the worst case of "
+                             "--scenario-controller (implies --worst-case; needs --preset)")
+    parser.add_argument("--scenario-controller", choices=("K1", "K2"), default="K1",
+                        help="whose worst case --scenario-out writes (default K1)")
 
 
 #: what a non-finite value of a margin means (a null's reason in the JSON output)
@@ -255,6 +294,20 @@ def main(args) -> int:
 
     if args.preset is None and not args.paper:
         args.paper = True
+    scenario_out = None
+    if args.scenario_out is not None:
+        if args.paper:
+            print("drive-ecu analyze: --scenario-out needs --preset (the scenario runs a preset's "
+                  "controller on the bench)", file=sys.stderr)
+            return 2
+        scenario_out = _writable_toml(args.scenario_out)
+        if isinstance(scenario_out, str):
+            print(f"drive-ecu analyze: --scenario-out {scenario_out}", file=sys.stderr)
+            return 2
+        args.worst_case = True
+    if args.worst_case and args.no_lower:
+        print("drive-ecu analyze: --worst-case needs the lower bounds (drop --no-lower)", file=sys.stderr)
+        return 2
     items = []
     unc = SpeedPlantUncertainty()
     if args.paper:
@@ -285,7 +338,7 @@ def main(args) -> int:
     results = []
     for (name, K), with_fault, W in zip(items, roles, wts):
         res = analyze_controller(K, name=name, unc=unc, weights=W, with_fault=with_fault, omega=omega,
-                                 lower=not args.no_lower,
+                                 lower=not args.no_lower, worst_case=args.worst_case,
                                  progress=lambda line: print(f"drive-ecu analyze: {line}", file=sys.stderr,
                                                              flush=True))
         results.append(res)
@@ -295,6 +348,8 @@ def main(args) -> int:
             out = Path(args.plots)
             out.mkdir(parents=True, exist_ok=True)
             plot_analysis(K, res, out / f"analyze-{name}.png", unc=unc, weights=W)
+    if scenario_out is not None:
+        _write_scenario(scenario_out, args, results, items, unc, wts, preset)
     if args.json:
         doc = {"uncertainty": unc.__dict__, "weights": args.weights,
                "controllers": [r.as_dict() for r in results]}
@@ -317,4 +372,65 @@ def main(args) -> int:
             print(f"   mu {lab}: upper {sw.peak_upper:.4f} at {sw.omega_peak:.3g} rad/s, "
                   f"lower {sw.peak_lower:.4f} at {sw.omega_peak_lower:.3g} rad/s, gap {sw.gap:.1%}")
         print(f"   worst case at RP peak: {r.worst_case}")
+        if r.stability_margin is not None:
+            sm, wg = r.stability_margin, r.worst_gain
+            print(f"   robust stability margin: {sm.lower:.4g} .. {sm.upper:.4g} (1/mu RS) at "
+                  f"{sm.omega:.4g} rad/s" + (f"; destabilised by {_physical(sm.destabilizing)}"
+                                             if sm.destabilizing is not None else ""))
+            print(f"   worst-case gain: {wg.lower:.4g} .. {wg.upper:.4g} at {wg.omega:.4g} rad/s "
+                  f"(nominal {wg.nominal:.4g}); attained by {_physical(wg.perturbation)}")
+    if scenario_out is not None:
+        print(f"wrote {scenario_out}")
     return 0
+
+
+def _physical(p) -> str:
+    num, den = p.actuator_tf
+    return (f"J = {p.J:.4g} kg·m², fv = {p.fv:.4g} N·m·s/rad (δk {p.delta_k:+.3f}, δa {p.delta_a:+.3f}), "
+            f"actuator 1 + Wp Δp = ({' '.join(f'{c:+.4g}' for c in num)})/"
+            f"({' '.join(f'{c:+.4g}' for c in den)}) (|Δp| {abs(p.delta_p):.3f})")
+
+
+def _writable_toml(text: str):
+    """The Path to write --scenario-out to, or the reason (one line) it cannot be written."""
+    from pathlib import Path
+
+    path = Path(text)
+    if path.suffix != ".toml":
+        return f"{text}: a scenario file ends in .toml"
+    if path.is_dir():
+        return f"{text}: is a folder"
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        return f"{text}: no folder {parent}"
+    import os
+
+    if not os.access(parent, os.W_OK):
+        return f"{text}: folder {parent} is not writable"
+    return path
+
+
+def _write_scenario(path, args, results, items, unc, wts, preset) -> None:
+    """--scenario-out: the worst case of args.scenario_controller as a bench scenario."""
+    from .worst_case import TEST2_POINT, load_dip_prediction, physical_perturbation, scenario_toml
+
+    names = [n for n, _ in items]
+    k = names.index(args.scenario_controller)
+    res, K = results[k], items[k][1]
+    wg, sm = res.worst_gain, res.stability_margin
+    pert = wg.perturbation
+    dip = load_dip_prediction(K, pert, TEST2_POINT["load_torque"])
+    nominal = physical_perturbation(unc, 0.0, 0.0, 0.0, 0.0)
+    dip0 = load_dip_prediction(K, nominal, TEST2_POINT["load_torque"])
+    rpm = 60.0 / (2.0 * math.pi)
+    summary = {
+        "weights": args.weights,
+        "worst-case gain (lower .. upper)": f"{wg.lower:.6g} .. {wg.upper:.6g} at {wg.omega:.6g} rad/s; "
+                                            f"nominal {wg.nominal:.6g}",
+        "robust stability margin (1/mu RS)": f"{sm.lower:.6g} .. {sm.upper:.6g}",
+        "linear prediction of the rated-load dip": f"{dip * rpm:.4g} rpm here, {dip0 * rpm:.4g} rpm "
+                                                   "at the nominal plant (continuous K, no limits)",
+    }
+    text = scenario_toml(pert, args.scenario_controller, args.preset, summary,
+                         control_period=1e-3)
+    path.write_text(text, encoding="utf-8")
