@@ -760,14 +760,19 @@ def _check_rows(codec: _Codec) -> tuple[tuple, ...]:
     """``codec.unpack_table`` rows with a flag ``free`` appended.
 
     ``free`` is True when every raw value the bit field can hold is inside
-    [raw_min, raw_max] and the signal has no value table: such a signal
-    cannot be out of range, and :meth:`Receiver.check` skips its test.
+    [raw_min, raw_max] and in the value table if there is one (a 1-bit flag
+    with both values named): such a signal cannot be out of range, and
+    :meth:`Receiver.check` skips its test.
     """
     rows = []
     for row in codec.unpack_table:
         lo, hi, choices, mask, sign = row[3], row[4], row[5], row[7], row[8]
         bit_lo, bit_hi = (-sign, sign - 1) if sign else (0, mask)
-        rows.append(row + (not choices and lo <= bit_lo and hi >= bit_hi,))
+        # a table that names every raw value cannot refuse one; sized checks
+        # first, so a wide field never builds its range
+        named_all = not choices or (len(choices) == bit_hi - bit_lo + 1
+                                    and choices == frozenset(range(bit_lo, bit_hi + 1)))
+        rows.append(row + (named_all and lo <= bit_lo and hi >= bit_hi,))
     return tuple(rows)
 
 
