@@ -14,6 +14,7 @@ COMMANDS = {
     "review": ("emulator.review", "turn a recorded CAN log into a Rerun recording"),
     "dbc-report": ("dbc.report", "print the message table and the bus load"),
     "vcan": ("dbc.vcan", "create or remove a virtual SocketCAN interface"),
+    "list": ("emulator.listing", "list the shipped scenarios, presets, fault kinds or DBC messages"),
 }
 
 

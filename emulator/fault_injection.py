@@ -68,6 +68,7 @@ __all__ = [
     "FAULTABLE_MESSAGES",
     "FaultKind",
     "FaultInjector",
+    "SIGNAL_UNIT",
     "MeasurementsLike",
 ]
 
@@ -115,10 +116,24 @@ class FaultKind:
     params : Mapping[str, tuple]
         Parameter name -> ``(type hint, default or REQUIRED, check)``; the check
         takes ``(value, MessageSpec)`` and returns a problem text or ``""``.
+    units : Mapping[str, str]
+        Parameter name -> its unit as ``drive-emulator list faults`` shows it:
+        ``SIGNAL_UNIT`` for the faulted signal's DBC unit (the loader bounds
+        such a value by that signal's range, ``scenario.fault_param_range``),
+        ``-`` for a dimensionless number. One entry for every parameter.
+    summary : str
+        What the fault does, one line.
     """
 
     layer: str
     params: Mapping[str, tuple[Any, Any, Check | None]]
+    units: Mapping[str, str]
+    summary: str
+
+    def __post_init__(self) -> None:
+        # a parameter without a unit would be listed without one: refuse at import
+        if set(self.units) != set(self.params):
+            raise ValueError(f"units {sorted(self.units)} do not match params {sorted(self.params)}")
 
 
 def _nonneg(v: float, _m: Any) -> str:
@@ -178,17 +193,31 @@ def _foreign_id(v: int, m: Any) -> str:
     return ""
 
 
+#: unit of a signal fault's number: the faulted signal's own DBC unit
+SIGNAL_UNIT = "signal unit"
+
 #: every fault kind, by its TOML name
 FAULT_KINDS: Mapping[str, FaultKind] = {
-    "noise": FaultKind("signal", {"sigma": (float, REQUIRED, _nonneg)}),
-    "bias": FaultKind("signal", {"offset": (float, REQUIRED, None)}),
-    "gain": FaultKind("signal", {"factor": (float, REQUIRED, None)}),
-    "stuck": FaultKind("signal", {"value": (float | None, None, None)}),
-    "drift": FaultKind("signal", {"rate": (float, REQUIRED, None)}),
-    "dropout": FaultKind("frame", {"rate": (float, 1.0, _probability)}),
-    "delay": FaultKind("frame", {"periods": (int, REQUIRED, _periods)}),
-    "counter_frozen": FaultKind("frame", {"value": (int | None, None, _counter_value)}),
-    "counter_skip": FaultKind("frame", {"step": (int, 2, _step)}),
+    "noise": FaultKind("signal", {"sigma": (float, REQUIRED, _nonneg)}, {"sigma": SIGNAL_UNIT},
+                       "additive N(0, sigma) on the value of each frame"),
+    "bias": FaultKind("signal", {"offset": (float, REQUIRED, None)}, {"offset": SIGNAL_UNIT},
+                      "value + offset"),
+    "gain": FaultKind("signal", {"factor": (float, REQUIRED, None)}, {"factor": "-"},
+                      "value * factor"),
+    "stuck": FaultKind("signal", {"value": (float | None, None, None)}, {"value": SIGNAL_UNIT},
+                       "hold value; without it, the value of the window's first period"),
+    "drift": FaultKind("signal", {"rate": (float, REQUIRED, None)}, {"rate": SIGNAL_UNIT + "/s"},
+                       "value + rate * (t - start)"),
+    "dropout": FaultKind("frame", {"rate": (float, 1.0, _probability)}, {"rate": "-"},
+                         "drop each frame with probability rate (1.0: a burst, all dropped)"),
+    "delay": FaultKind("frame", {"periods": (int, REQUIRED, _periods)}, {"periods": "periods"},
+                       "send each frame periods late (stale: the ECU drops it)"),
+    "counter_frozen": FaultKind("frame", {"value": (int | None, None, _counter_value)},
+                                {"value": "-"},
+                                "alive counter held at value (0..15); without it, at the "
+                                "window's first value"),
+    "counter_skip": FaultKind("frame", {"step": (int, 2, _step)}, {"step": "-"},
+                              "alive counter advances by step (2..14) per frame instead of 1"),
     "bit_flip": FaultKind(
         "frame",
         {
@@ -196,9 +225,15 @@ FAULT_KINDS: Mapping[str, FaultKind] = {
             "count": (int, 1, _count),
             "rate": (float, 1.0, _probability),
         },
+        {"bits": "bit index", "count": "bits", "rate": "-"},
+        "flip these payload bits (0 = LSB of byte 0), or count random ones, in each frame "
+        "with probability rate; the CRC fails",
     ),
-    "wrong_length": FaultKind("frame", {"dlc": (int, REQUIRED, _dlc), "fill": (int, 0, _byte)}),
-    "foreign_id": FaultKind("frame", {"arbitration_id": (int, REQUIRED, _foreign_id)}),
+    "wrong_length": FaultKind("frame", {"dlc": (int, REQUIRED, _dlc), "fill": (int, 0, _byte)},
+                              {"dlc": "bytes", "fill": "-"},
+                              "data truncated to, or padded with fill up to, dlc bytes"),
+    "foreign_id": FaultKind("frame", {"arbitration_id": (int, REQUIRED, _foreign_id)},
+                            {"arbitration_id": "-"}, "the frame under another 11-bit identifier"),
 }
 
 SIGNAL_FAULTS = frozenset(k for k, v in FAULT_KINDS.items() if v.layer == "signal")

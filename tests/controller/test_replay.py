@@ -430,7 +430,9 @@ def test_foreign_drive_log_through_a_mapping(tmp_path, contract):
     assert len(frames) == n == res["run"]["periods"]  # one command per period
     t = np.array([m.timestamp for m in frames]) - frames[0].timestamp
     isq = np.array([cmd.decode(m.data)["DriveCommand_IsqRef"] for m in frames])
-    enable = np.array([cmd.decode(m.data)["DriveCommand_Enable"] for m in frames])
+    # numbers, not the value table's names (Enable has one: 0 DISABLED, 1 ENABLED)
+    enable = np.array([cmd.decode(m.data, decode_choices=False)["DriveCommand_Enable"]
+                       for m in frames])
     assert enable[5:].min() == 1
     # speed error +400 rpm, then -400 rpm from 0.1 s: i_sq_ref has its sign once K1 has
     # reacted (a few periods; the slow, near-integral part of K1 only ramps, so the first
