@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,6 +32,102 @@ ECU_COLUMNS = (
 #: columns stored as int32 in the parquet file (-1 where unknown)
 INTEGER_COLUMNS = frozenset({"period", "alarm", "active_controller", "state", "fault_code",
                              "switch_reason", "enable", "i_limit_active"})
+
+
+class TraceColumn(NamedTuple):
+    """One column of ``trace.parquet``: what a user's tool is told about it.
+
+    ``unit`` is SI (UTF-8: ``N·m``; the DBC's ASCII spelling is ``N.m``), ``-``
+    for a dimensionless value, a flag or an enumeration; ``source`` the node
+    that computed it (``plant``: the emulator's truth, never on the bus;
+    ``ECU``: the drive's own signals).
+    """
+
+    name: str
+    unit: str
+    source: str
+    meaning: str
+
+
+_P, _E = "plant", "ECU"
+#: every column the writer produces, in the file's order; the writer puts unit,
+#: source and meaning into the parquet schema as field metadata, and
+#: docs/trace-columns.md is generated from it (python -m emulator.trace)
+COLUMNS: tuple[TraceColumn, ...] = (
+    TraceColumn("period", "-", _P, "control period index k (int32)"),
+    TraceColumn("t", "s", _P, "scenario time of the period start, k*Ts - premagnetisation; "
+                "the ECU's measurements of period k were taken here"),
+    TraceColumn("speed_wire", "rad/s", _P, "the encoder module's mechanical speed before the "
+                "scenario's signal faults: what EncoderFeedback.Speed carries without them"),
+    TraceColumn("j", "kg·m²", _P, "rotor inertia in force (after [[parameter_changes]])"),
+    TraceColumn("f_v", "N·m·s/rad", _P, "viscous friction in force (after [[parameter_changes]])"),
+    TraceColumn("t_end", "s", _P, "end of the period (t + Ts): the truth columns are the plant "
+                "state then, the result of period k's command"),
+    TraceColumn("speed_true", "rad/s", _P, "true mechanical speed"),
+    TraceColumn("theta_mech", "rad", _P, "true mechanical angle, unwrapped"),
+    TraceColumn("torque_true", "N·m", _P, "true electromagnetic torque"),
+    TraceColumn("load_torque", "N·m", _P, "load torque held over the period"),
+    TraceColumn("flux_true", "Wb", _P, "true rotor flux magnitude |psi_r|"),
+    TraceColumn("flux_angle", "rad", _P, "true rotor flux angle, in (-pi, pi]"),
+    TraceColumn("isd", "A", _P, "true stator d current in the commanded frame (power-invariant)"),
+    TraceColumn("isq", "A", _P, "true stator q current in the commanded frame (power-invariant)"),
+    TraceColumn("isd_ref_ps", "A", _P, "d current reference the power stage regulates, after "
+                "its current limit"),
+    TraceColumn("isq_ref_ps", "A", _P, "q current reference the power stage regulates, after "
+                "its current limit"),
+    TraceColumn("ia", "A", _P, "true phase a current"),
+    TraceColumn("ib", "A", _P, "true phase b current"),
+    TraceColumn("ic", "A", _P, "true phase c current"),
+    TraceColumn("i_alpha", "A", _P, "true stator current, stationary alpha axis"),
+    TraceColumn("i_beta", "A", _P, "true stator current, stationary beta axis"),
+    TraceColumn("v_alpha", "V", _P, "stator voltage of the last inner step, alpha axis"),
+    TraceColumn("v_beta", "V", _P, "stator voltage of the last inner step, beta axis"),
+    TraceColumn("v_d", "V", _P, "stator voltage of the last inner step, commanded d axis"),
+    TraceColumn("v_q", "V", _P, "stator voltage of the last inner step, commanded q axis"),
+    TraceColumn("v_limit_active", "-", _P, "fraction of the period's inner steps with the "
+                "voltage limit active, 0..1"),
+    TraceColumn("i_limit_active", "-", _P, "1 when the power stage's current limit was active "
+                "in the period (int32)"),
+    TraceColumn("v_limit_count", "inner steps", _P, "inner steps with the voltage limit active "
+                "since the start"),
+    TraceColumn("i_limit_count", "periods", _P, "periods with the current limit active since "
+                "the start"),
+    TraceColumn("enabled", "-", _P, "1 when the inverter was enabled in the period (the "
+                "plant's view of the ECU's enable)"),
+    TraceColumn("speed_ref", "rad/s", _E, "mechanical speed reference in use"),
+    TraceColumn("speed_meas", "rad/s", _E, "measured mechanical speed the ECU holds (from "
+                "EncoderFeedback, faults included)"),
+    TraceColumn("torque_ref", "N·m", _E, "applied torque reference (DriveFrame.TorqueRef)"),
+    TraceColumn("torque_k1", "N·m", _E, "limited output of K1 this period"),
+    TraceColumn("torque_k2", "N·m", _E, "limited output of K2 this period"),
+    TraceColumn("isd_ref", "A", _E, "d current reference sent (DriveCommand.IsdRef)"),
+    TraceColumn("isq_ref", "A", _E, "q current reference sent (DriveCommand.IsqRef)"),
+    TraceColumn("i_sd", "A", _E, "measured d current in the ECU's estimated frame"),
+    TraceColumn("i_sq", "A", _E, "measured q current in the ECU's estimated frame"),
+    TraceColumn("flux_ref", "Wb", _E, "rotor flux reference"),
+    TraceColumn("flux_est", "Wb", _E, "rotor flux of the ECU's current model"),
+    TraceColumn("theta", "rad", _E, "electrical frame angle sent, at the period start "
+                "(DriveCommand.Theta)"),
+    TraceColumn("omega_frame", "rad/s", _E, "electrical frame rate sent (DriveFrame.OmegaFrame)"),
+    TraceColumn("residual", "-", _E, "raw FDI residual (the preset's residual generator's unit)"),
+    TraceColumn("residual_level", "-", _E, "evaluated residual level compared with the "
+                "threshold (the preset's unit)"),
+    TraceColumn("threshold", "-", _E, "alarm threshold (the preset's unit)"),
+    TraceColumn("alarm", "-", _E, "1 while level >= threshold and FDI enabled (int32, "
+                "EcuStatus.Alarm)"),
+    TraceColumn("active_controller", "-", _E, "1 = K1, 2 = K2 (int32, value table "
+                "ActiveController of drive.dbc)"),
+    TraceColumn("state", "-", _E, "ECU state (int32, value table EcuState of drive.dbc)"),
+    TraceColumn("fault_code", "-", _E, "cause of the safe state (int32, value table FaultCode)"),
+    TraceColumn("switch_reason", "-", _E, "reason of the latest FTC decision (int32, value "
+                "table SwitchReason)"),
+    TraceColumn("bump", "N·m", _E, "torque step at the latest switch, T_new - T_old"),
+    TraceColumn("e2e_errors", "frames", _E, "received frames dropped by E2E, length or range "
+                "checks so far"),
+    TraceColumn("enable", "-", _E, "DriveCommand.Enable sent (int32)"),
+)
+#: name -> :class:`TraceColumn`
+COLUMN_INFO = {c.name: c for c in COLUMNS}
 
 
 def join_columns(truth_rows: list[tuple], ecu_rows: dict[int, dict] | list[tuple]) -> dict[str, np.ndarray]:
@@ -75,14 +172,53 @@ def write_parquet(columns: dict[str, np.ndarray], path: Path) -> Path:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    arrays = {}
+    arrays, fields = [], []
     for name, a in columns.items():
         if name in INTEGER_COLUMNS:
-            arrays[name] = pa.array(np.nan_to_num(a, nan=-1).astype(np.int32))
+            arr = pa.array(np.nan_to_num(a, nan=-1).astype(np.int32))
         else:
-            arrays[name] = pa.array(np.asarray(a, dtype=float))
-    pq.write_table(pa.table(arrays), path)
+            arr = pa.array(np.asarray(a, dtype=float))
+        arrays.append(arr)
+        fields.append(pa.field(name, arr.type, metadata=field_metadata(name)))
+    pq.write_table(pa.Table.from_arrays(arrays, schema=pa.schema(fields)), path)
     return path
+
+
+def field_metadata(name: str) -> dict[bytes, bytes] | None:
+    """Parquet field metadata of a column: ``b"unit"``, ``b"source"``, ``b"description"``.
+
+    None for a column without an entry in :data:`COLUMNS` (written all the
+    same: a run's trace is not lost for a missing description; a test holds
+    the table complete).
+    """
+    c = COLUMN_INFO.get(name)
+    if c is None:
+        return None
+    return {b"unit": c.unit.encode(), b"source": c.source.encode(),
+            b"description": c.meaning.encode()}
+
+
+def columns_markdown() -> str:
+    """``docs/trace-columns.md``: the table of :data:`COLUMNS`, generated."""
+    lines = [
+        "# trace.parquet columns",
+        "",
+        "<!-- generated by `python -m emulator.trace` from emulator/trace.py COLUMNS; "
+        "do not edit -->",
+        "",
+        "One row per control period. Every column carries its unit, source and meaning as "
+        "parquet field metadata (`unit`, `source`, `description`): "
+        "`pyarrow.parquet.read_schema(path).field(name).metadata`. Flags and enumerations "
+        "are int32 (-1 where the ECU sent nothing that period), everything else float64. "
+        "Units are SI, `-` for dimensionless values, flags and enumerations (their codes: "
+        "the value tables of `dbc/drive.dbc`). `plant` columns are the emulator's truth "
+        "and never go on the bus; `ECU` columns are the drive's own signals.",
+        "",
+        "| column | unit | source | meaning |",
+        "|---|---|---|---|",
+    ]
+    lines += [f"| `{c.name}` | {c.unit} | {c.source} | {c.meaning} |" for c in COLUMNS]
+    return "\n".join(lines) + "\n"
 
 
 def read_trace(path: Path) -> dict[str, np.ndarray]:
@@ -91,3 +227,10 @@ def read_trace(path: Path) -> dict[str, np.ndarray]:
 
     table = pq.read_table(path)
     return {name: table.column(name).to_numpy() for name in table.column_names}
+
+
+if __name__ == "__main__":
+    # regenerate the doc: python -m emulator.trace > docs/trace-columns.md
+    import sys
+
+    sys.stdout.write(columns_markdown())
