@@ -714,56 +714,409 @@ def _markdown(kpis: Mapping[str, Any], plots: Sequence[Path]) -> str:
 
 
 # --------------------------------------------------------------------------- plots
+# Pure functions from trace columns to matplotlib figures (emulator.plots has
+# the layout); write_report saves them. Plotted units: rpm, N·m, A, Wb, s.
 
-#: (file stem, title, y label, [(column, label, scale)]) of each plot; the
-#: scale converts SI to the plotted unit
+#: label and colour of each event kind on the plots; kinds not here (``end``,
+#: ``alarm_clear``) get no label
+EVENT_LABELS = {
+    "speed_ref": ("speed ref", "dimgrey"),
+    "load": ("load step", "tab:brown"),
+    "parameter_change": ("J/fv change", "tab:purple"),
+    "fault_start": ("fault onset", "tab:red"),
+    "fault_stop": ("fault end", "tab:red"),
+    "alarm": ("alarm", "darkorange"),
+    "switch": ("switch", "tab:green"),
+    "safe_state": ("safe state", "black"),
+}
+#: alarm edges labelled; a flickering alarm would fill the band (the rest
+#: are counted in the last label, and all are in report.md)
+MAX_ALARM_LABELS = 3
+#: kinds that get a zoom panel on the speed figure (the first of each)
+ZOOM_KINDS = ("load", "fault_start", "switch")
+
+#: (column, label, scale, colour, is_reference) of a plotted line; the scale
+#: converts SI to the plotted unit
+REF, LINE = True, False
+
+#: (file stem, title, y label, lines) of the single-panel plots
 PLOTS = (
-    ("speed", "Speed", "speed (rpm)",
-     [("speed_ref", "ref", RAD_S_TO_RPM), ("speed_meas", "measured", RAD_S_TO_RPM),
-      ("speed_true", "true", RAD_S_TO_RPM)]),
     ("torque", "Torque", "torque (N·m)",
-     [("torque_ref", "ref", 1.0), ("torque_true", "true", 1.0), ("load_torque", "load", 1.0)]),
+     [("torque_true", "true", 1.0, "tab:blue", LINE), ("load_torque", "load", 1.0, "tab:green", LINE),
+      ("torque_ref", "ref", 1.0, "black", REF)]),
     ("currents", "Stator currents (d, q)", "current (A)",
-     [("isd_ref", "isd ref", 1.0), ("isd", "isd", 1.0), ("isq_ref", "isq ref", 1.0), ("isq", "isq", 1.0)]),
-    ("flux", "Rotor flux", "flux (Wb)", [("flux_true", "true", 1.0), ("flux_est", "estimated", 1.0)]),
+     [("isd", "isd", 1.0, "tab:blue", LINE), ("isq", "isq", 1.0, "tab:orange", LINE),
+      ("isd_ref", "isd ref", 1.0, "black", REF), ("isq_ref", "isq ref", 1.0, "dimgrey", REF)]),
+    ("flux", "Rotor flux", "flux (Wb)",
+     [("flux_true", "true", 1.0, "tab:blue", LINE), ("flux_est", "estimated", 1.0, "tab:orange", LINE)]),
     ("residual", "FDI residual", "residual (preset units)",
-     [("residual", "residual", 1.0), ("residual_level", "level", 1.0), ("threshold", "threshold", 1.0)]),
-    ("controller", "Active controller", "controller", [("active_controller", "active", 1.0)]),
+     [("residual", "residual", 1.0, "tab:blue", LINE), ("residual_level", "level", 1.0, "tab:orange", LINE),
+      ("threshold", "threshold", 1.0, "black", REF)]),
+    ("controller", "Active controller", "controller",
+     [("active_controller", "active", 1.0, "tab:blue", LINE)]),
 )
 
 
-def _plot(path: Path, cols: dict[str, np.ndarray], evs, spec) -> bool:
-    """Draw one plot; False if none of its columns is in the trace."""
-    from matplotlib.figure import Figure  # no pyplot: no process-wide figure state
+def event_marks(evs: Sequence[tuple[float, str, str]]) -> list:
+    """The labelled times of the plots from (t, kind, text) events.
+
+    Returns
+    -------
+    list[emulator.plots.Mark]
+        One per event of a kind in :data:`EVENT_LABELS`, the alarm edges
+        after the :data:`MAX_ALARM_LABELS`-th counted in its label.
+    """
+    from emulator.plots import Mark
+
+    n_alarms = sum(1 for e in evs if e[1] == "alarm")
+    marks, seen_alarms = [], 0
+    for t_ev, kind, text in evs:
+        if kind not in EVENT_LABELS:
+            continue
+        label, color = EVENT_LABELS[kind]
+        if kind == "load" and not text.startswith("load step"):
+            label = "load"
+        elif kind == "switch":
+            # "switch K1 -> K2" -> "switch K1->K2"
+            label = "switch " + text.replace("switch", "").replace(" ", "") if "K" in text else label
+        elif kind == "alarm":
+            seen_alarms += 1
+            if seen_alarms > MAX_ALARM_LABELS:
+                continue
+            if seen_alarms == MAX_ALARM_LABELS and n_alarms > MAX_ALARM_LABELS:
+                label = f"alarm (+{n_alarms - MAX_ALARM_LABELS} more)"
+        marks.append(Mark(t_ev, label, color))
+    return marks
+
+
+def _line(ax, t, y, bins, label, color, ref) -> None:
+    """One trace line; references dashed, black and on top, so noise cannot hide them."""
+    from emulator.plots import envelope
+
+    tt, yy = envelope(t, y, bins)
+    if ref:
+        ax.plot(tt, yy, label=label, color=color, linewidth=1.1, linestyle="--", zorder=4)
+    else:
+        ax.plot(tt, yy, label=label, color=color, linewidth=0.8, zorder=3)
+
+
+def _xlim(t: np.ndarray) -> tuple[float, float]:
+    return (float(t[0]), float(t[-1])) if len(t) else (0.0, 1.0)
+
+
+def _zoom_events(marks) -> list:
+    """The first mark of each :data:`ZOOM_KINDS` kind after t = 0, in time order."""
+    wanted = {EVENT_LABELS[k][0] for k in ZOOM_KINDS}
+    out, done = [], set()
+    for m in marks:
+        head = "switch" if m.label.startswith("switch") else m.label
+        if head in wanted and head not in done and m.t > 0.0:
+            out.append(m)
+            done.add(head)
+    return out
+
+
+def _speed_limits(cols: dict[str, np.ndarray], m: np.ndarray | slice) -> list[np.ndarray]:
+    """Arrays that set a speed panel's y range (rpm): ref, true, and the
+    measured speed without its noise's tails (they would flatten the rest)."""
+    arrs = [cols["speed_ref"][m] * RAD_S_TO_RPM, cols["speed_true"][m] * RAD_S_TO_RPM]
+    if "speed_meas" in cols:
+        meas = cols["speed_meas"][m]
+        meas = meas[np.isfinite(meas)]
+        if len(meas):
+            arrs.append(np.percentile(meas, [1.0, 99.0]) * RAD_S_TO_RPM)
+    return arrs
+
+
+def speed_figure(cols: dict[str, np.ndarray], evs: Sequence[tuple[float, str, str]]):
+    """Speed (rpm): ref, measured and true; the error ref - true; a zoom per event.
+
+    Parameters
+    ----------
+    cols : dict[str, numpy.ndarray]
+        Trace columns (SI): ``t``, ``speed_ref``, ``speed_true``, optional
+        ``speed_meas``.
+    evs : Sequence[tuple[float, str, str]]
+        (t s, kind, text) events.
+
+    Returns
+    -------
+    emulator.plots.EventFigure
+    """
+    from emulator.plots import event_figure, legend_outside, set_ylim_from, zoom_window
+
+    t = cols["t"]
+    marks = event_marks(evs)
+    zooms = _zoom_events(marks)
+    ef = event_figure("Speed", _xlim(t), marks, [2.5, 1.3], zoom_count=len(zooms))
+    ax, ax_e = ef.panels
+    bins = ef.panel_width_px
+    if "speed_meas" in cols:
+        tt, yy = _envelope_rpm(t, cols["speed_meas"], bins)
+        ax.plot(tt, yy, label="measured", color="tab:orange", linewidth=0.6, alpha=0.7, zorder=2)
+    _line(ax, t, cols["speed_true"] * RAD_S_TO_RPM, bins, "true", "tab:blue", LINE)
+    _line(ax, t, cols["speed_ref"] * RAD_S_TO_RPM, bins, "ref", "black", REF)
+    set_ylim_from(ax, _speed_limits(cols, slice(None)))
+    ax.set_ylabel("speed (rpm)")
+    legend_outside(ax)
+    err = (cols["speed_ref"] - cols["speed_true"]) * RAD_S_TO_RPM
+    _line(ax_e, t, err, bins, "ref - true", "tab:blue", LINE)
+    ax_e.axhline(0.0, color="black", linewidth=0.6, zorder=2)
+    # the run-up's error (the whole speed) would flatten the rest: the range
+    # is that after the first event on the running drive
+    later = [m.t for m in marks if m.t > 0.0]
+    sel = t >= later[0] if later and (t >= later[0]).sum() > 1 else slice(None)
+    set_ylim_from(ax_e, [err[sel]])
+    ax_e.set_ylabel("error (rpm)")
+    legend_outside(ax_e)
+    for k, (zax, m) in enumerate(zip(ef.zooms, zooms)):
+        w = zoom_window(t, m.t)
+        if "speed_meas" in cols:
+            zax.plot(t[w], cols["speed_meas"][w] * RAD_S_TO_RPM, color="tab:orange",
+                     linewidth=0.6, alpha=0.7, zorder=2)
+        zax.plot(t[w], cols["speed_true"][w] * RAD_S_TO_RPM, color="tab:blue", linewidth=0.9, zorder=3)
+        zax.plot(t[w], cols["speed_ref"][w] * RAD_S_TO_RPM, color="black", linewidth=1.1,
+                 linestyle="--", zorder=4)
+        zax.axvline(m.t, color=m.color, linestyle="--", linewidth=0.7, zorder=1)
+        if w.any():
+            zax.set_xlim(float(t[w][0]), float(t[w][-1]))
+            set_ylim_from(zax, _speed_limits(cols, w))
+        zax.set_title(f"{m.label} at {m.t:.3f} s", fontsize=8)
+        zax.set_xlabel("t (s)", fontsize=7)
+        if k == 0:
+            zax.set_ylabel("speed (rpm)", fontsize=7)
+    return ef
+
+
+def _envelope_rpm(t, speed, bins):
+    from emulator.plots import envelope
+
+    return envelope(t, speed * RAD_S_TO_RPM, bins)
+
+
+def line_figure(cols: dict[str, np.ndarray], evs: Sequence[tuple[float, str, str]], spec):
+    """One of :data:`PLOTS`: its lines over time under the event labels.
+
+    Returns
+    -------
+    emulator.plots.EventFigure or None
+        None if none of the plot's columns is in the trace.
+    """
+    from emulator.plots import event_figure, legend_outside
 
     stem, title, ylabel, lines = spec
-    present = [(c, lab, sc) for c, lab, sc in lines if c in cols]
+    present = [line for line in lines if line[0] in cols]
     if not present:
-        return False
+        return None
     t = cols["t"]
-    fig = Figure(figsize=(9.0, 3.2), dpi=100, layout="constrained")
-    ax = fig.add_subplot()
-    for c, lab, sc in present:
-        ax.plot(t, cols[c] * sc, label=lab, linewidth=0.8)
+    ef = event_figure(title, _xlim(t), event_marks(evs), [2.4])
+    ax = ef.panels[0]
+    for c, lab, sc, color, ref in present:
+        _line(ax, t, cols[c] * sc, ef.panel_width_px, lab, color, ref)
     if stem == "residual" and "alarm" in cols:
-        ax2 = ax.twinx()
-        ax2.fill_between(t, 0, cols["alarm"], step="post", color="tab:red", alpha=0.15, label="alarm")
-        ax2.set_ylim(0, 1.05)
-        ax2.set_ylabel("alarm")
+        # the alarm as a band over the panel's height (x data, y axes fraction)
+        ax.fill_between(t, 0, np.nan_to_num(cols["alarm"]), step="post", color="tab:red", alpha=0.15,
+                        label="alarm", transform=ax.get_xaxis_transform(), zorder=1)
     if stem == "controller":
         ax.set_yticks([1, 2], ["K1", "K2"])
         ax.set_ylim(0.8, 2.2)
-    for t_ev, kind, _ in evs:
-        ax.axvline(t_ev, color="grey", linestyle="--", linewidth=0.7)
-        ax.annotate(kind, (t_ev, 1.0), xycoords=("data", "axes fraction"), fontsize=7,
-                    rotation=90, va="top", ha="right", color="grey")
-    ax.set_title(title)
-    ax.set_xlabel("t (s)")
     ax.set_ylabel(ylabel)
-    ax.grid(True, linewidth=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.savefig(path)
-    return True
+    legend_outside(ax)
+    return ef
+
+
+def phase_currents_figure(cols: dict[str, np.ndarray], evs: Sequence[tuple[float, str, str]]):
+    """Phase currents ia, ib, ic (A) over the run, and their waveforms at each event.
+
+    Returns
+    -------
+    emulator.plots.EventFigure or None
+        None if the trace has no ``ia``, ``ib``, ``ic``.
+    """
+    from emulator.plots import event_figure, legend_outside
+
+    if not all(c in cols for c in ("ia", "ib", "ic")):
+        return None
+    t = cols["t"]
+    marks = event_marks(evs)
+    zooms = _zoom_events(marks)
+    ef = event_figure("Phase currents", _xlim(t), marks, [2.2], zoom_count=len(zooms))
+    ax = ef.panels[0]
+    colors = {"ia": "tab:blue", "ib": "tab:orange", "ic": "tab:green"}
+    for c, color in colors.items():
+        _line(ax, t, cols[c], ef.panel_width_px, c, color, LINE)
+    ax.set_ylabel("current (A)")
+    legend_outside(ax)
+    for k, (zax, m) in enumerate(zip(ef.zooms, zooms)):
+        # a few electrical periods (20 ms at 50 Hz) around the event
+        w = (t >= m.t - 0.02) & (t <= m.t + 0.06)
+        for c, color in colors.items():
+            zax.plot(t[w], cols[c][w], color=color, linewidth=0.8)
+        zax.axvline(m.t, color=m.color, linestyle="--", linewidth=0.7, zorder=1)
+        if w.any():
+            zax.set_xlim(float(t[w][0]), float(t[w][-1]))
+        zax.set_title(f"{m.label} at {m.t:.3f} s", fontsize=8)
+        zax.set_xlabel("t (s)", fontsize=7)
+        if k == 0:
+            zax.set_ylabel("current (A)", fontsize=7)
+    return ef
+
+
+#: shortest phase whose spectrum is drawn, s (a Welch segment of 0.5 s
+#: resolves 2 Hz)
+MIN_SPECTRUM_PHASE_S = 0.5
+
+
+def welch_psd(x: np.ndarray, fs: float, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided Welch PSD: Hann window, half overlap, linear trend removed per segment.
+
+    What ``scipy.signal.welch(x, fs, nperseg=nperseg, detrend="linear")``
+    computes (the tests hold the two equal); written out because importing
+    ``scipy.signal`` costs 2-5 s, more than all the plots.
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Samples (any unit U), at least *nperseg* of them.
+    fs : float
+        Sampling rate, Hz.
+    nperseg : int
+        Segment length, samples.
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray)
+        Frequencies, Hz (0 to fs/2), and the PSD, U²/Hz.
+    """
+    step = nperseg - nperseg // 2
+    count = (len(x) - nperseg) // step + 1
+    idx = np.arange(nperseg)[None, :] + step * np.arange(count)[:, None]
+    seg = x[idx]
+    # least-squares line of each segment, removed
+    u = np.arange(nperseg) - (nperseg - 1) / 2.0
+    seg = seg - seg.mean(axis=1, keepdims=True) - np.outer(seg @ u / (u @ u), u)
+    win = 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(nperseg) / nperseg)  # periodic Hann
+    spec = np.abs(np.fft.rfft(seg * win, axis=1)) ** 2 / (fs * (win @ win))
+    # one-sided: the negative frequencies folded onto the positive ones
+    if nperseg % 2:
+        spec[:, 1:] *= 2.0
+    else:
+        spec[:, 1:-1] *= 2.0
+    return np.fft.rfftfreq(nperseg, 1.0 / fs), spec.mean(axis=0)
+
+
+def speed_psd(t: np.ndarray, speed: np.ndarray, a: float, b: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Welch PSD of the speed over ``a <= t < b`` (:func:`welch_psd`, 1024-sample segments).
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Sample times, s, equally spaced.
+    speed : numpy.ndarray
+        Speed, rad/s.
+    a, b : float
+        Window, s.
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray) or None
+        Frequencies, Hz, and the one-sided PSD, rpm²/Hz; None for a window
+        of fewer than 64 finite samples.
+    """
+    m = _window(t, a, b) & np.isfinite(speed)
+    if m.sum() < 64 or len(t) < 2:
+        return None
+    fs = 1.0 / float(np.median(np.diff(t)))
+    x = speed[m] * RAD_S_TO_RPM
+    return welch_psd(x, fs, min(1024, len(x)))
+
+
+def spectrum_figure(cols: dict[str, np.ndarray], phases: Sequence[Mapping[str, Any]]):
+    """Ripple spectrum: the PSD of the true speed in each phase of the run.
+
+    Parameters
+    ----------
+    cols : dict[str, numpy.ndarray]
+        Trace columns (SI).
+    phases : Sequence[Mapping]
+        ``compute_kpis(...)["phases"]``: each phase from ``evaluated_from_s``
+        to ``end_s`` (its settling excluded); the run-up and the
+        pre-magnetisation are left out, and phases shorter than
+        :data:`MIN_SPECTRUM_PHASE_S`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure or None
+        None when no phase qualifies.
+    """
+    from matplotlib.figure import Figure
+
+    t = cols["t"]
+    curves = []
+    for p in phases:
+        if p["starts_with"] in ("premagnetisation", "start"):
+            continue
+        a, b = p["evaluated_from_s"], p["end_s"]
+        if b - a < MIN_SPECTRUM_PHASE_S:
+            continue
+        psd = speed_psd(t, cols["speed_true"], a, b)
+        if psd is None:
+            continue
+        ctrl = ""
+        if "active_controller" in cols:
+            ac = cols["active_controller"][_window(t, a, b)]
+            ac = ac[np.isfinite(ac)]
+            if len(ac):
+                ctrl = f", K{int(np.rint(np.median(ac)))}"
+        after = EVENT_LABELS.get(p["starts_with"], (p["starts_with"],))[0]
+        curves.append((f"{a:.1f}-{b:.1f} s, {after}{ctrl}", psd))
+    if not curves:
+        return None
+    from matplotlib.ticker import FuncFormatter
+
+    # fixed margins (in figure fractions of 9 x 3.6 in): no layout pass at save
+    fig = Figure(figsize=(9.0, 3.6), dpi=100)
+    ax = fig.add_axes((0.85 / 9.0, 0.5 / 3.6, (9.0 - 0.85 - 2.3) / 9.0, (3.6 - 0.5 - 0.4) / 3.6))
+    for label, (f, p) in curves:
+        ok = f > 0
+        ax.loglog(f[ok], p[ok], label=label, linewidth=0.9)
+    # plain tick labels ("0.01", "1e-05"): mathtext 10^k costs a parser pass per label
+    plain = FuncFormatter(lambda v, _pos: f"{v:g}")
+    ax.xaxis.set_major_formatter(plain)
+    ax.yaxis.set_major_formatter(plain)
+    ax.set_title("Ripple spectrum of the true speed per phase (Welch)", loc="left", fontsize=11)
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("PSD (rpm²/Hz)")
+    ax.grid(True, which="both", linewidth=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    return fig
+
+
+def report_figures(cols: dict[str, np.ndarray], evs: Sequence[tuple[float, str, str]],
+                   kpis: Mapping[str, Any]) -> list[tuple[str, Any]]:
+    """Every plot of the report, as (file stem, Figure), nothing written.
+
+    Parameters
+    ----------
+    cols : dict[str, numpy.ndarray]
+        :func:`trace_columns` of the trace.
+    evs : Sequence[tuple[float, str, str]]
+        (t s, kind, text) events, the switch included.
+    kpis : Mapping
+        :func:`compute_kpis` of the same trace (its phases give the spectrum's windows).
+    """
+    out: list[tuple[str, Any]] = [("speed", speed_figure(cols, evs).fig)]
+    for spec in PLOTS:
+        ef = line_figure(cols, evs, spec)
+        if ef is not None:
+            out.append((spec[0], ef.fig))
+    ef = phase_currents_figure(cols, evs)
+    if ef is not None:
+        out.append(("phase_currents", ef.fig))
+    fig = spectrum_figure(cols, kpis["phases"])
+    if fig is not None:
+        out.append(("spectrum", fig))
+    return out
 
 
 @dataclass(frozen=True)
@@ -806,13 +1159,15 @@ def write_report(
     cols = trace_columns(trace)
     # the switch is drawn like an event: the paper's figures mark it too
     evs = _events(events)
-    if kpis["switch"]["switch_time_s"] is not None:
-        evs.append((kpis["switch"]["switch_time_s"], "switch K1->K2", ""))
+    t_sw = kpis["switch"]["switch_time_s"]
+    # the bench's events have the switch already (from the trace); others may not
+    if t_sw is not None and not any(k == "switch" and abs(te - t_sw) < 1e-6 for te, k, _ in evs):
+        evs = sorted([*evs, (t_sw, "switch", "switch K1 -> K2")], key=lambda e: e[0])
     drawn = []
-    for spec in PLOTS if plots else ():
-        path = out / f"{spec[0]}.png"
-        if _plot(path, cols, evs, spec):
-            drawn.append(path)
+    for stem, fig in report_figures(cols, evs, kpis) if plots else ():
+        path = out / f"{stem}.png"
+        fig.savefig(path)
+        drawn.append(path)
     json_path = out / "report.json"
     json_path.write_text(json.dumps(kpis, indent=2) + "\n", encoding="utf-8")
     md_path = out / "report.md"

@@ -213,7 +213,9 @@ def test_write_report(tmp_path, kpis):
     files = write_report(tmp_path / "out", synthetic_trace(), EVENTS, META, SETTINGS)
     assert json.loads(files.json.read_text()) == kpis
     md = files.markdown.read_text()
-    assert {p.stem for p in files.plots} == {"speed", "torque", "currents", "flux", "residual", "controller"}
+    # no phase currents in the synthetic trace: no phase_currents.png
+    assert {p.stem for p in files.plots} == {"speed", "torque", "currents", "flux", "residual", "controller",
+                                            "spectrum"}
     for p in files.plots:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert f"]({p.name})" in md
