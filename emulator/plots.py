@@ -79,6 +79,9 @@ def stack_labels(anchors: Sequence[float], widths: Sequence[float], hi: float,
     overlaps no label of that row, no leader of a higher label passes
     through it, and its own leader crosses no label of a lower row. Greedy
     and deterministic: the same anchors and widths give the same layout.
+    Labels that end at *hi* (flipped to the left of their anchor) can cover
+    an anchor left of theirs in every row: that one label's leader then
+    runs behind the flipped one, the only rule given up, and only then.
 
     Parameters
     ----------
@@ -104,9 +107,9 @@ def stack_labels(anchors: Sequence[float], widths: Sequence[float], hi: float,
         x, w = float(anchors[i]), float(widths[i])
         left = x if x + w <= hi else max(x - w, 0.0)
         right = left + w
-        row = 0
-        while True:
-            clash = False
+        row, fallback = 0, None
+        while row <= n:
+            clash = leader_clash = False
             for j, (lj, rj, r) in spans.items():
                 xj = float(anchors[j])
                 if r == row and left < rj + pad and lj < right + pad:
@@ -114,14 +117,16 @@ def stack_labels(anchors: Sequence[float], widths: Sequence[float], hi: float,
                 elif r > row and left - pad < xj < right + pad:
                     clash = True  # a higher label's leader through this one
                 elif r < row and lj - pad < x < rj + pad:
-                    clash = True  # this leader through a lower label
-                if clash:
-                    break
-            if not clash:
+                    leader_clash = True  # this leader through a lower label
+            if not clash and fallback is None:
+                fallback = row
+            if not clash and not leader_clash:
                 break
             row += 1
-            if row > n:  # cannot happen for anchors pad apart; keeps the loop finite
-                break
+        else:
+            # only a label flipped at the right end can cover a leader in
+            # every row: the leader then runs behind it (labels are opaque)
+            row = fallback if fallback is not None else n + 1
         spans[i] = (left, right, row)
         out[i] = Placed(left, row)
     return [p for p in out if p is not None]
@@ -241,7 +246,9 @@ def event_figure(
     texts, widths, heights = [], [], []
     for _, ms in groups:
         txt = fig.text(0.0, 0.0, " / ".join(m.label for m in ms), fontsize=LABEL_FONT,
-                       color=ms[0].color, ha="left", va="bottom", gid=LABEL_GID)
+                       color=ms[0].color, ha="left", va="bottom", gid=LABEL_GID, zorder=3,
+                       # opaque: a leader behind a label (see stack_labels) stays hidden
+                       bbox={"boxstyle": "square,pad=0.1", "fc": "white", "ec": "none"})
         bb = txt.get_window_extent(renderer)
         texts.append(txt)
         widths.append(bb.width)
