@@ -15,6 +15,7 @@ COMMANDS = {
     "dbc-report": ("dbc.report", "print the message table and the bus load"),
     "vcan": ("dbc.vcan", "create or remove a virtual SocketCAN interface"),
     "list": ("emulator.listing", "list the shipped scenarios, presets, fault kinds or DBC messages"),
+    "compare": ("emulator.compare", "draw bench runs over each other with their KPIs side by side"),
 }
 
 
