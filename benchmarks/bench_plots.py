@@ -44,6 +44,7 @@ def _module_at(rev: str, tmp: Path):
     path.write_text(src, encoding="utf-8")
     spec = importlib.util.spec_from_file_location("report_at_rev", path)
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses look their module up there
     spec.loader.exec_module(mod)
     return mod
 

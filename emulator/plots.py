@@ -181,7 +181,8 @@ class EventFigure:
         The zoom panels, left to right (empty without zooms).
     labels : list[matplotlib.text.Text]
         The event labels (gid :data:`LABEL_GID`).
-    px_per_in : float
+    panel_width_px : int
+        Width of the time panels, px (the bins of :func:`envelope`).
     """
 
     fig: object

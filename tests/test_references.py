@@ -14,7 +14,7 @@ REPO = Path(__file__).resolve().parents[1]
 TEXT = (".py", ".toml", ".md", ".sh", ".txt", ".cfg")
 #: a Markdown file name as text names it: ``docs/design.md``, ``findings.md``, ``README.md``
 #: files the programs write (outputs, not documents of the repository)
-OUTPUTS = {"report.md", "campaign.md"}
+OUTPUTS = {"report.md", "campaign.md", "compare.md"}
 MD_NAME = re.compile(r"(?<![\w/.-])((?:\.\.?/)?[\w.-]+(?:/[\w.-]+)*\.md)\b")
 
 
