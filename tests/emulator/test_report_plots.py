@@ -171,3 +171,59 @@ def test_welch_psd_integrates_to_the_variance():
     assert np.sum(p) * (f[1] - f[0]) == pytest.approx(1.5, rel=0.05)
     # the sine's power sits at 50 Hz
     assert abs(f[np.argmax(p)] - 50.0) <= f[1] - f[0]
+
+
+def test_envelope_is_the_min_and_max_of_each_bin():
+    from emulator.plots import envelope
+
+    rng = np.random.default_rng(5)
+    n, bins = 10_007, 300
+    t = np.arange(n) * 1e-3
+    y = rng.standard_normal(n)
+    y[100:160] = np.nan  # unfilled rows: skipped, not propagated
+    te, ye = envelope(t, y, bins)
+    size = -(-n // bins)
+    for k in range(0, len(ye) // 2):
+        chunk = y[k * size:(k + 1) * size]
+        if np.isnan(chunk).all():
+            assert np.isnan(ye[2 * k]) and np.isnan(ye[2 * k + 1])
+        else:
+            assert ye[2 * k] == np.nanmin(chunk) and ye[2 * k + 1] == np.nanmax(chunk)
+        assert te[2 * k] == t[k * size] and te[2 * k + 1] == t[min((k + 1) * size, n) - 1]
+    assert np.nanmin(ye) == np.nanmin(y) and np.nanmax(ye) == np.nanmax(y)
+    short = np.arange(50.0)
+    assert envelope(short, short, bins)[1] is short  # short traces drawn as they are
+
+
+def test_speed_figure_zooms_on_load_fault_and_switch():
+    from emulator.report import speed_figure
+
+    t = np.arange(-300, 3000) * 1e-3
+    ref = np.where(t >= 0.0, 150.0, 0.0)
+    cols = {"t": t, "speed_ref": ref, "speed_true": ref - np.where(t >= 1.0, 2.0, 0.0),
+            "speed_meas": ref}
+    evs = [(0.0, "speed_ref", "speed reference 1432 rpm"), (1.0, "load", "load step +10 N·m"),
+           (1.5, "fault_start", "speed-noise: noise"), (1.503, "alarm", "FDI alarm raised"),
+           (2.0, "switch", "switch K1 -> K2"), (3.0, "end", "end of run")]
+    ef = speed_figure(cols, evs)
+    titles = [ax.get_title() for ax in ef.zooms]
+    assert titles == ["load step at 1.000 s", "fault onset at 1.500 s", "switch K1->K2 at 2.000 s"]
+    for ax, t_ev in zip(ef.zooms, (1.0, 1.5, 2.0)):
+        lo, hi = ax.get_xlim()
+        assert lo == pytest.approx(t_ev - 0.1) and hi == pytest.approx(t_ev + 0.6)
+    # the speed error panel: ref - true, in rpm (2 rad/s = 19.1 rpm after the load)
+    err = next(ln for ln in ef.panels[1].lines if ln.get_label() == "ref - true").get_ydata()
+    assert np.nanmax(err) == pytest.approx(2.0 * 60.0 / (2.0 * np.pi))
+    # labels for every event but the end, the fault onset and the alarm 3 ms apart in one
+    texts = sorted(t.get_text() for t in ef.labels)
+    assert texts == ["fault onset / alarm", "load step", "speed ref", "switch K1->K2"]
+
+
+def test_a_flickering_alarm_gets_three_labels_and_a_count():
+    from emulator.report import MAX_ALARM_LABELS, event_marks
+
+    evs = [(0.1 * k, "alarm", "FDI alarm raised") for k in range(1, 8)]
+    evs += [(0.05, "alarm_clear", "FDI alarm cleared"), (1.0, "end", "end of run")]
+    labels = [m.label for m in event_marks(sorted(evs))]
+    assert MAX_ALARM_LABELS == 3
+    assert labels == ["alarm", "alarm", "alarm (+4 more)"]
