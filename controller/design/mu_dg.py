@@ -158,7 +158,7 @@ def _scaled_objective(Z, blk, real_idx, n_blocks, fixed):
     return f, nf
 
 
-def _optimise_one(Z, structure, target=None, p_levels=(30.0, 300.0, 3e3, 3e4), maxiter=200):
+def _optimise_one(Z, structure, target=None, p_levels=(100.0, 1e4), maxiter=60):
     """Minimise the scaled pencil's λ_max from AB13MD's scalings (L-BFGS-B on a soft max, p rising).
 
     Returns (beta, d, g, beta_ab, d_ab, g_ab): the best β found with its LMI
@@ -237,6 +237,8 @@ def dg_upper_bounds(H, structure, targets=None):
         if b_ab > 0:
             cand.append((beta, d, g))
         cand.append((b_ab, d_ab, g_ab))
+        # AB13MD's scalings miss its own LMI by up to ~3e-9 (relative): its bound raised by 1e-8 passes
+        cand.append((b_ab * (1 + 1e-8), d_ab, g_ab))
         chosen = None
         for bnd, dd, gg in sorted(cand, key=lambda c: c[0]):
             res = lmi_residual(M, structure, bnd, dd, gg) if bnd > 0 else 0.0

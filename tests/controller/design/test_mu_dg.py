@@ -1,0 +1,163 @@
+"""The optimal D-G upper bound of mixed μ against references computed another way.
+
+* complex structures with at most three blocks: the D-scaling bound is μ
+  (Doyle 1982), so the bound must meet the verified lower bound (power
+  iteration, a perturbation with det(I - MΔ) = 0);
+* rank-one M = a b^H: μ is the gauge formula of Young / Chen, Fan and Nett
+  (dense evaluation), and the D-G bound is exact for rank one;
+* two real scalars: exact μ by a sign-change scan of Im δ2(δ1) and brentq;
+  the D-G bound is not exact there, it must only stay above;
+* the drive's RS structure (δk, δa real, one complex scalar): μ is the
+  largest min(1/‖δ‖∞, |F(δ)|) over real δ (F the complex channel with the
+  real loops closed), a dense grid gives a lower bound the upper bound must
+  never go below.
+"""
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq, minimize_scalar
+
+from controller.design.mu import Block, BlockStructure, mu_lower, mu_upper
+from controller.design.mu_dg import LMI_TOL, dg_upper_bound, lmi_residual
+
+
+def _complex(rng, n, m):
+    return rng.standard_normal((n, m)) + 1j * rng.standard_normal((n, m))
+
+
+def _check_valid(M, st, r):
+    assert r.residual <= LMI_TOL
+    # independent of the stored residual: recompute, and and never worse than AB13MD
+    assert lmi_residual(M, st, r.bound, r.d, r.g) <= LMI_TOL
+    assert np.all(r.d > 0)
+    # AB13MD's own scalings miss its LMI by up to ~3e-9 (relative) at times; a verified bound may sit that far above
+    assert r.bound <= mu_upper(M, st)[0] * (1 + 1e-8)
+
+
+@pytest.mark.parametrize("blocks", [
+    (Block(1, 1), Block(1, 1), Block(1, 1)),
+    (Block(1, 1), Block(2, 2)),
+    (Block(2, 2), Block(1, 1), Block(1, 1)),
+])
+def test_complex_three_blocks_is_exact(blocks):
+    st = BlockStructure(blocks)
+    rng = np.random.default_rng(7 + len(blocks))
+    for _ in range(4):
+        M = _complex(rng, st.n_z, st.n_w)
+        r = dg_upper_bound(M, st)
+        _check_valid(M, st, r)
+        lo, _ = mu_lower(M, st, upper=r.bound)
+        assert lo <= r.bound * (1 + 1e-9)
+        assert r.bound == pytest.approx(lo, rel=1e-3)
+
+
+def _rank_one_mu(a, b, st):
+    rows, cols = st.row_slices(), st.col_slices()
+    z = [a[r][0] * np.conj(b[c][0]) for r, c, bl in zip(rows, cols, st.blocks) if bl.real]
+    R = sum(np.linalg.norm(a[r]) * np.linalg.norm(b[c]) for r, c, bl in zip(rows, cols, st.blocks) if not bl.real)
+
+    def f(x):
+        return sum(abs(zi.real + x * zi.imag) for zi in z) + np.sqrt(1 + x * x) * R
+
+    xs = np.linspace(-50, 50, 20001)
+    k = int(np.argmin([f(x) for x in xs]))
+    res = minimize_scalar(f, bounds=(xs[max(k - 1, 0)], xs[min(k + 1, len(xs) - 1)]), method="bounded",
+                          options={"xatol": 1e-12})
+    brk = [-zi.real / zi.imag for zi in z if zi.imag != 0]
+    return min([res.fun, f(xs[k])] + [f(x) for x in brk])
+
+
+@pytest.mark.parametrize("blocks", [
+    (Block(real=True), Block(real=True), Block(1, 1)),
+    (Block(real=True), Block(real=True), Block(1, 1), Block(2, 2)),
+])
+def test_rank_one_mixed_meets_the_formula(blocks):
+    st = BlockStructure(blocks)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        a = _complex(rng, st.n_z, 1)[:, 0]
+        b = _complex(rng, st.n_w, 1)[:, 0]
+        M = np.outer(a, b.conj())
+        ref = _rank_one_mu(a, b, st)
+        r = dg_upper_bound(M, st)
+        _check_valid(M, st, r)
+        assert r.bound >= ref * (1 - 1e-9)
+        assert r.bound == pytest.approx(ref, rel=2e-3)
+
+
+def _real_pair_mu(M):
+    m11, m22, dt = M[0, 0], M[1, 1], np.linalg.det(M)
+
+    def d2(x):
+        return (1 - m11 * x) / (m22 - dt * x)
+
+    xs = np.linspace(-100, 100, 200001)
+    im = np.imag(d2(xs))
+    best = np.inf
+    for k in np.nonzero(np.sign(im[:-1]) != np.sign(im[1:]))[0]:
+        x = brentq(lambda t: np.imag(d2(t)), xs[k], xs[k + 1], xtol=1e-14)
+        y = d2(x)
+        if abs(y.imag) < 1e-9 * max(1, abs(y)):
+            best = min(best, max(abs(x), abs(y.real)))
+    return 0.0 if not np.isfinite(best) else 1.0 / best
+
+
+def test_two_real_scalars_stay_above_exact_mu():
+    st = BlockStructure((Block(real=True), Block(real=True)))
+    rng = np.random.default_rng(11)
+    n_pos = 0
+    for _ in range(12):
+        M = _complex(rng, 2, 2)
+        ref = _real_pair_mu(M)
+        n_pos += ref > 0
+        r = dg_upper_bound(M, st)
+        _check_valid(M, st, r)
+        assert r.bound >= ref * (1 - 1e-9)
+    assert n_pos >= 3
+
+
+def _rs_grid_mu(M, n=61, scales=60):
+    """max over real δ1, δ2 (box scaled by s) of min(1/s, |F(δ)|): a lower bound of μ."""
+    Mrr, Mrc, Mcr, Mcc = M[:2, :2], M[:2, 2], M[2, :2], M[2, 2]
+    g = np.linspace(-1, 1, n)
+    best = 0.0
+    for s in np.geomspace(0.05, 200, scales):
+        d1, d2 = np.meshgrid(g * s, g * s)
+        X11, X12, X21, X22 = 1 - Mrr[0, 0] * d1, -Mrr[0, 1] * d2, -Mrr[1, 0] * d1, 1 - Mrr[1, 1] * d2
+        det = X11 * X22 - X12 * X21
+        with np.errstate(divide="ignore", invalid="ignore"):
+            F = Mcc + Mcr[0] * d1 * (X22 * Mrc[0] - X12 * Mrc[1]) / det \
+                + Mcr[1] * d2 * (-X21 * Mrc[0] + X11 * Mrc[1]) / det
+        v = np.where(np.isfinite(F), np.minimum(1 / s, np.abs(F)), 0.0)
+        best = max(best, float(np.max(v)))
+    return best
+
+
+def test_rs_structure_never_below_a_brute_force_lower_bound():
+    st = BlockStructure((Block(real=True), Block(real=True), Block(1, 1)))
+    rng = np.random.default_rng(5)
+    for _ in range(8):
+        M = _complex(rng, 3, 3)
+        r = dg_upper_bound(M, st)
+        _check_valid(M, st, r)
+        assert r.bound >= _rs_grid_mu(M) * (1 - 1e-9)
+        lo, _ = mu_lower(M, st, upper=r.bound)
+        assert lo <= r.bound * (1 + 1e-9)
+
+
+def test_drive_rs_matrix_where_ab13md_is_loose():
+    """eq. 22 near 1.37 rad/s: AB13MD stops at about 3.5x the verified lower bound; the optimum meets it."""
+    from controller.design.models import PAPER_K1_EQ22, generalized_plant, tf_from_coeffs
+    from controller.design.mu import frequency_response
+
+    gp = generalized_plant()
+    i, o = gp.channels("RS")
+    st = gp.structure("RS")
+    M = frequency_response(gp.closed_loop(tf_from_coeffs(*PAPER_K1_EQ22)), [1.37])[0][o][:, i]
+    ab = mu_upper(M, st)[0]
+    lo, delta = mu_lower(M, st, upper=ab)
+    assert ab > 2.0 * lo  # the looseness this module is for (test can fail if AB13MD improves)
+    r = dg_upper_bound(M, st)
+    _check_valid(M, st, r)
+    assert lo <= r.bound * (1 + 1e-9)
+    assert r.bound <= 1.02 * lo
