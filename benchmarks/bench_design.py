@@ -9,7 +9,9 @@ Run: ``python benchmarks/bench_design.py [--repeat N]``.  Prints (best of N):
   parameters, every bound verified), for the RP structure (δk, δa real, Δp
   complex, full performance block) and the RS structure (δk, δa real, Δp
   complex); the lower bound's own share is the difference, the upper bound
-  (SLICOT AB13MD) measured in the same run is the reference.
+  (SLICOT AB13MD) measured in the same run is the reference;
+* the same with the optimal D-G upper bound (``mu_sweep(tighten_upper=True)``)
+  where AB13MD's leaves a gap above 2 %, and the time per re-solved frequency.
 
 ``--mu-only`` skips the full design.
 """
@@ -53,9 +55,9 @@ def main() -> int:
     w = np.geomspace(1e-3, 1e5, 200)
     H = frequency_response(N, w)
 
-    def mu_run(kind, lower):
+    def mu_run(kind, lower, tighten=False):
         i, o = gp.channels(kind)
-        mu_sweep(H[:, o][:, :, i], gp.structure(kind), w, lower=lower)
+        return mu_sweep(H[:, o][:, :, i], gp.structure(kind), w, lower=lower, tighten_upper=tighten)
 
     if not args.mu_only:
         t_design = _best(full_design, args.repeat)
@@ -66,6 +68,12 @@ def main() -> int:
         print(f"mu {kind}, 200 points, upper bound only (AB13MD):  {t_up:8.2f} s")
         print(f"mu {kind}, 200 points, upper and lower bounds:     {t_both:8.2f} s   "
               f"(lower bound {t_both - t_up:.2f} s, aim <= 1 s; {t_both / t_up:.1f} x the upper bound)")
+        sw = mu_run(kind, True, True)
+        t_tight = _best(lambda: mu_run(kind, True, True), args.repeat)
+        n = max(sw.n_upper_tightened, 1)
+        print(f"mu {kind}, 200 points, both bounds + optimal D-G:   {t_tight:8.2f} s   "
+              f"({sw.n_upper_tightened} frequencies above the 2 % gap re-solved, "
+              f"{(t_tight - t_both) / n * 1e3:.0f} ms each; {t_tight / t_both:.1f} x upper and lower)")
     return 0
 
 

@@ -3,6 +3,7 @@
 Run::
 
     python tools/mu_lower_bound_gaps.py [--points 200] [--random 60] [--doc docs/reproduction.md]
+    python tools/mu_lower_bound_gaps.py --tighten --presets-only
 
 Prints, for the RS and RP sweeps of the paper's and the designed controllers,
 the largest and median relative gap (upper - lower)/upper, how many
@@ -13,7 +14,10 @@ complex scalar, so μ is the largest min(1/‖δ‖∞, |F(δ)|) over real δ) t
 tell a loose upper bound from a weak lower one.  Then random mixed and
 purely real structures, old against new lower bound.  The old lower bound
 is the one of commit ``--legacy`` (read with ``git show``).  With ``--doc``
-the case table replaces the marked block of that page.
+the case table replaces the marked block of that page.  With ``--tighten``
+each preset sweep runs a second time with the optimal D-G upper bound
+(:mod:`controller.design.mu_dg`) where AB13MD's leaves more than 2 %, and
+the gaps and times are printed old against new from the same run.
 """
 
 from __future__ import annotations
@@ -82,7 +86,7 @@ def real_pair_mu(M):
     return 0.0 if not np.isfinite(best) else 1.0 / best
 
 
-def preset_sweeps(points, old_lower, say):
+def preset_sweeps(points, old_lower, say, tighten=False, tight_rows=None):
     from controller.design.analyze import _lti_from_spec
     from controller.design.models import (PAPER_K1_EQ22, PAPER_K2_EQ23, PerformanceWeights,
                                           generalized_plant, tf_from_coeffs)
@@ -108,6 +112,20 @@ def preset_sweeps(points, old_lower, say):
             sw = mu_sweep(Hk, st, w)
             dt = time.perf_counter() - t0
             gap = (sw.upper - sw.lower) / sw.upper
+            if tighten:
+                t0 = time.perf_counter()
+                swt = mu_sweep(Hk, st, w, tighten_upper=True)
+                dtt = time.perf_counter() - t0
+                gapt = (swt.upper - swt.lower) / swt.upper
+                n_old, n_new = int(np.sum(gap > 0.02)), int(np.sum(gapt > 0.02))
+                say(f"{name} {kind} upper bound AB13MD -> optimal D-G where the gap > 2 %: above 2 % {n_old} -> "
+                    f"{n_new} of {points}; median gap {np.median(gap):.2e} -> {np.median(gapt):.2e}, worst "
+                    f"{gap.max():.2%} -> {gapt.max():.2%} (at {w[int(np.argmax(gapt))]:.3g} rad/s); peak upper "
+                    f"{sw.peak_upper:.4f} -> {swt.peak_upper:.4f}; sweep {dt:.2f} s -> {dtt:.2f} s "
+                    f"({swt.n_upper_tightened} frequencies re-solved, "
+                    f"{(dtt - dt) / max(swt.n_upper_tightened, 1) * 1e3:.0f} ms each)")
+                tight_rows.append([f"{name} {kind}", f"{n_old} -> {n_new}", f"{np.median(gap):.1e} -> {np.median(gapt):.1e}",
+                                   f"{gap.max():.1%} -> {gapt.max():.1%}", f"{dt:.2f} -> {dtt:.2f}"])
             kp = int(np.argmax(sw.upper))
             old, _ = old_lower(Hk[kp], st, upper=sw.upper[kp])
             line = (f"{name} {kind}: peak upper {sw.peak_upper:.4f} @ {sw.omega_peak:.3g} rad/s, lower there "
@@ -199,6 +217,10 @@ def main() -> int:
     ap.add_argument("--random", type=int, default=60)
     ap.add_argument("--legacy", default="6e2931e", help="commit whose lower bound is the 'old' one")
     ap.add_argument("--doc", default=None, help="markdown page whose marked block is replaced")
+    ap.add_argument("--tighten", action="store_true",
+                    help="also run each sweep with the optimal D-G upper bound (mu_sweep(tighten_upper=True)) "
+                         "where AB13MD leaves a gap above 2 %%, and print old against new")
+    ap.add_argument("--presets-only", action="store_true", help="skip the random cases")
     args = ap.parse_args()
     warnings.filterwarnings("ignore")
     old = legacy_lower(args.legacy)
@@ -206,8 +228,15 @@ def main() -> int:
     def say(line):
         print(line, flush=True)
 
-    rows = preset_sweeps(args.points, old, say)
-    rows += random_cases(args.random, old, say)
+    tight_rows = []
+    rows = preset_sweeps(args.points, old, say, tighten=args.tighten, tight_rows=tight_rows)
+    if tight_rows:
+        say("| sweep | freqs > 2 % (AB13MD -> D-G) | median gap | worst gap | sweep time, s |")
+        say("|---|---|---|---|---|")
+        for r in tight_rows:
+            say("| " + " | ".join(r) + " |")
+    if not args.presets_only:
+        rows += random_cases(args.random, old, say)
     if args.doc:
         page = Path(args.doc).read_text()
         block = doc_block(rows)

@@ -296,6 +296,9 @@ class MuSweep:
     n_upper_raised : int
         Frequencies where it exceeded the upper bound by more, so that the
         upper bound (AB13MD) was not valid there and was raised to it.
+    n_upper_tightened : int
+        Frequencies where the optimal D-G bound (:mod:`controller.design.mu_dg`,
+        ``tighten_upper=True``) replaced AB13MD's.
     """
 
     omega: np.ndarray
@@ -309,6 +312,7 @@ class MuSweep:
     delta_peak: np.ndarray
     n_clipped: int = 0
     n_upper_raised: int = 0
+    n_upper_tightened: int = 0
 
     @property
     def gap(self) -> float:
@@ -354,7 +358,8 @@ def _refine_peaks(response, structure, omega, up, n_peaks: int = 3, xtol: float 
     return best_w, best_u
 
 
-def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=None) -> MuSweep:
+def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=None,
+             tighten_upper: bool = False, gap_aim: float = 0.02) -> MuSweep:
     """Upper and lower bounds of mu of N(jω) on a frequency grid, the peak refined between grid points.
 
     Parameters
@@ -369,6 +374,14 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
     response : callable, optional
         ω -> N(jω) (see :func:`response_function`); built from N if N is a
         system.  Without it (N an array) the peak is the grid's.
+    tighten_upper : bool
+        Where the relative gap (upper - lower)/upper after AB13MD exceeds
+        ``gap_aim``, solve the D-G scaling problem to its optimum
+        (:func:`controller.design.mu_dg.dg_upper_bounds`, verified by its
+        LMI) and keep the smaller bound.  Needs ``lower``.  About 0.05-0.25 s
+        per such frequency (benchmarks/bench_design.py), so off by default.
+    gap_aim : float
+        Relative gap above which ``tighten_upper`` works on a frequency.
 
     Returns
     -------
@@ -406,6 +419,9 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
                     up[k] = lo[k]
                     raised += 1
             deltas.append(delta)
+    tightened = 0
+    if lower and tighten_upper:
+        tightened = _tighten(H, structure, up, lo, gap_aim)
     kp = int(np.argmax(up))
     kl = int(np.argmax(lo)) if lower else kp
     delta_peak = deltas[kp] if lower else np.zeros((structure.n_w, structure.n_z))
@@ -413,6 +429,17 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
     peak_l, w_peak_l = (float(lo[kl]) if lower else float("nan")), float(omega[kl])
     if response is not None and len(omega) >= 3:
         w_peak, peak_u = _refine_peaks(response, structure, omega, up)
+        if lower and tighten_upper and w_peak != float(omega[kp]):
+            # the refined peak is AB13MD's; where that is loose the tightened grid may top it
+            from .mu_dg import dg_upper_bound
+
+            Mp = response(w_peak)
+            lb_p = mu_lower(Mp, structure, upper=peak_u)[0]
+            if peak_u - lb_p > gap_aim * peak_u:
+                peak_u = max(min(peak_u, dg_upper_bound(Mp, structure, target=lb_p * 1.005).bound),
+                             float(up[kp]), lb_p)
+                if peak_u == float(up[kp]):
+                    w_peak = float(omega[kp])
         if lower and w_peak != float(omega[kp]):
             from .mu_lower_bound import mixed_lower_bound
 
@@ -427,4 +454,25 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
                 peak_l, w_peak_l = min(lb.bound, peak_u), w_peak
     return MuSweep(omega=omega, upper=up, lower=lo, d=dd, peak_upper=peak_u, peak_lower=peak_l,
                    omega_peak=w_peak, omega_peak_lower=w_peak_l,
-                   delta_peak=delta_peak, n_clipped=clipped, n_upper_raised=raised)
+                   delta_peak=delta_peak, n_clipped=clipped, n_upper_raised=raised,
+                   n_upper_tightened=tightened)
+
+
+def _tighten(H, structure, up, lo, gap_aim):
+    """Replace AB13MD's bound by the optimal D-G one where the gap exceeds ``gap_aim`` (in place).
+
+    Returns the number of frequencies changed.  The new bound is verified by
+    its LMI; it is kept only where smaller, and never below the verified
+    lower bound (where it would be, by round-off, it is set to it).
+    """
+    from .mu_dg import dg_upper_bounds
+
+    sel = np.nonzero(up - lo > gap_aim * up)[0]
+    if not len(sel):
+        return 0
+    n = 0
+    for k, r in zip(sel, dg_upper_bounds(H[sel], structure, targets=lo[sel] * 1.005)):
+        if r.bound < up[k]:
+            up[k] = max(r.bound, lo[k])
+            n += 1
+    return n

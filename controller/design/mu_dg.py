@@ -15,17 +15,26 @@ but stops far from it on the drive's RS matrices (its bound 0.16 where the
 optimum is 0.046 at 1.37 rad/s for eq. 22, see docs/reproduction.md), so it
 is solved here properly.
 
-Method: for a target level β the feasibility of F_β ≺ 0 is convex in
-(d, g).  Phase I, minimise t subject to t I - F_β(d, g) ≻ 0 with one d
-fixed to 1 (the problem is homogeneous), by a barrier path (damped Newton,
-step 1/(1 + Newton decrement), which stays inside the domain of a
-self-concordant barrier without a line search), batched over many matrices
-at once (numpy stacks) because Python overhead, not arithmetic, is the cost
-on 3x3 to 6x6 matrices.  A target is reached when t < 0; the level is then
-bisected between targets that failed and passed.  The bound returned is
-always the pencil's eigenvalue at the scalings found plus a round-off
-margin, so it is valid whatever the optimiser did; :func:`lmi_residual`
-checks it independently.
+Method: in the scaled variables M_t = D^{1/2} M D^{-1/2}, G_t = G D^{-1}
+the bound for given scalings is β² = λ_max(M_t^H M_t + j(G_t M_t - M_t^H G_t)).
+It is minimised over (log d, G_t) by SLSQP (box bounds) on a soft maximum of the
+eigenvalues (log-sum-exp with a rising sharpness; λ_max itself is not
+smooth where eigenvalues meet, which is where the optimum sits), started
+from AB13MD's scalings and from the previous matrix's optimum.  The
+scaled variables matter: on the drive's RS matrices the optimum lies at
+d_k -> 0 with G_t -> ∞ (a real loop that the bound drops), which the
+affine (D, G) form reaches only through badly scaled matrices.  The
+search stays in a box (|log d| <= Y_MAX, |G_t| <= H_MAX times AB13MD's
+level).  The bound returned is the λ_max at the scalings found plus a
+round-off margin (ROUND_MARGIN·n·‖H‖₂), so it is valid whatever the
+optimiser did; :func:`lmi_residual` checks it independently on the
+unscaled LMI, and AB13MD's bound is kept where it is smaller.
+
+Not exact: for mixed structures the D-G bound can exceed μ.  On the
+shipped RS sweeps it meets the verified lower bound to < 2 % except near
+DC for eq. 22/23 (ω <= 0.012 rad/s, M nearly real), where longer searches
+keep lowering it (0.2000 -> 0.194 -> 0.191 at 1e-3 rad/s, lower bound
+0.1774) along G_t -> ∞: the search's limit there, not shown intrinsic.
 """
 
 from __future__ import annotations
@@ -46,6 +55,9 @@ LMI_TOL = 1e-12
 #: Box of the scalings' search: |log d_i| <= Y_MAX, |Gt_i| <= H_MAX (Gt relative to AB13MD's level).
 Y_MAX = 40.0
 H_MAX = 1e6
+
+#: scipy.optimize.minimize method of the search (bounded, gradient-based).
+OPT_METHOD = "SLSQP"  # L-BFGS-B reached the same bounds 10x slower here
 
 
 @dataclass(frozen=True)
@@ -158,11 +170,14 @@ def _scaled_objective(Z, blk, real_idx, n_blocks, fixed):
     return f, nf
 
 
-def _optimise_one(Z, structure, target=None, p_levels=(100.0, 1e4), maxiter=60):
-    """Minimise the scaled pencil's λ_max from AB13MD's scalings (L-BFGS-B on a soft max, p rising).
+def _optimise_one(Z, structure, target=None, p_levels=(100.0, 1e4), maxiter=60, warm=None):
+    """Minimise the scaled pencil's λ_max from AB13MD's scalings (SLSQP on a soft max, p rising).
 
-    Returns (beta, d, g, beta_ab, d_ab, g_ab): the best β found with its LMI
-    scalings (D = diag(d), G = diag(g) on Z) and AB13MD's answer.
+    ``warm`` = (y, Gt) of a neighbouring matrix (the previous frequency) is a
+    second start, kept when it is the better one.
+    Returns (beta, d, g, beta_ab, d_ab, g_ab, (y, Gt)): the best β found with
+    its LMI scalings (D = diag(d), G = diag(g) on Z), AB13MD's answer, and
+    the warm start for the next matrix.
     """
     from scipy.optimize import minimize
 
@@ -173,7 +188,7 @@ def _optimise_one(Z, structure, target=None, p_levels=(100.0, 1e4), maxiter=60):
     real_idx = np.array([int(np.nonzero(blk == i)[0][0]) for i in range(nb) if real[i]], dtype=int)
     b_ab, d_ab, g_ab = ab13md_scalings(Z, structure)
     if b_ab <= 0:
-        return b_ab, d_ab, g_ab, b_ab, d_ab, g_ab
+        return b_ab, d_ab, g_ab, b_ab, d_ab, g_ab, warm
     Zs = Z / b_ab
     f, nf = _scaled_objective(Zs, blk, real_idx, nb, fixed)
     first = [int(np.nonzero(blk == b)[0][0]) for b in range(nb)]
@@ -186,10 +201,15 @@ def _optimise_one(Z, structure, target=None, p_levels=(100.0, 1e4), maxiter=60):
     v = np.clip(np.r_[y0, h0], [b[0] for b in bounds], [b[1] for b in bounds])
     lam_best, _ = f(v, None)
     v_best = v
+    if warm is not None:
+        vw = np.clip(np.r_[warm[0], warm[1] / b_ab], [b[0] for b in bounds], [b[1] for b in bounds])
+        lam_w, _ = f(vw, None)
+        if lam_w < lam_best:
+            lam_best, v_best = lam_w, vw
     for P in p_levels:
         scale = max(abs(lam_best), 1e-12)
-        res = minimize(f, v_best, args=(P / scale,), jac=True, method="L-BFGS-B", bounds=bounds,
-                       options={"maxiter": maxiter, "gtol": 1e-12, "ftol": 1e-15})
+        res = minimize(f, v_best, args=(P / scale,), jac=True, method=OPT_METHOD, bounds=bounds,
+                       options={"maxiter": maxiter, "ftol": 1e-15})
         lam, _ = f(res.x, None)
         if lam < lam_best:
             lam_best, v_best = lam, res.x
@@ -205,20 +225,22 @@ def _optimise_one(Z, structure, target=None, p_levels=(100.0, 1e4), maxiter=60):
     gt = np.zeros(Z.shape[0])
     gt[real_idx] = v_best[nf:]
     g = b_ab * gt * d  # G = Gt D on the unnormalised matrix
-    return beta, d, g, b_ab, d_ab, g_ab
+    return beta, d, g, b_ab, d_ab, g_ab, (v_best[:nf], b_ab * v_best[nf:])
 
 
-def dg_upper_bounds(H, structure, targets=None):
+def dg_upper_bounds(H, structure, targets=None, warm_start=True):
     """Optimal D-G upper bounds of μ for a stack of matrices, AB13MD first.
 
     Parameters
     ----------
     H : (n_batch, n_z, n_w) array_like
-        Matrices (e.g. N(jω) on a frequency grid).
+        Matrices (e.g. N(jω) on a frequency grid, in order: neighbours warm-start each other).
     structure : BlockStructure
     targets : array_like, optional
         Per matrix, a level at which to stop (e.g. a verified lower bound
         times 1.005): once the bound is there, further work cannot pay.
+    warm_start : bool
+        Also start from the previous matrix's optimum.
 
     Returns
     -------
@@ -229,10 +251,13 @@ def dg_upper_bounds(H, structure, targets=None):
     """
     H = np.asarray(H, complex)
     out = []
+    warm = None
     for k, M in enumerate(H):
         Z = structure.pad(M)
         tgt = None if targets is None else float(targets[k])
-        beta, d, g, b_ab, d_ab, g_ab = _optimise_one(Z, structure, target=tgt)
+        beta, d, g, b_ab, d_ab, g_ab, w_next = _optimise_one(Z, structure, target=tgt,
+                                                             warm=warm if warm_start else None)
+        warm = w_next
         cand = []
         if b_ab > 0:
             cand.append((beta, d, g))
