@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["ReductionResult", "hankel_norm_approximation", "balanced_truncation",
-           "hankel_singular_values", "stable_antistable"]
+           "hankel_singular_values", "stable_antistable", "linf_error", "frequency_response_lu"]
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,8 @@ class ReductionResult:
     hankel_sv : ndarray
         Hankel singular values of the stable part of the original.
     linf_error : float
-        max over the check grid of |G(jω) - G_r(jω)|.
+        max over ω of |G(jω) - G_r(jω)|: the check grid's maximum refined
+        between its neighbours, evaluated by :func:`frequency_response_lu`.
     bound : float
         Glover's L∞ bound 2·Σ_{i>k} σ_i for balanced truncation, Σ_{i>k} σ_i
         for the Hankel-norm approximation with the optimal constant (ours
@@ -123,10 +124,66 @@ def hankel_singular_values(sys):
     return _balance(As, Bs, Cs)[3]
 
 
+def frequency_response_lu(sys, omega):
+    """Frequency response C (jωI - A)^{-1} B + D by an LU solve per frequency, shape (n_omega, ny, nu).
+
+    Why not ``sys(1j*omega)``: python-control's evaluation goes through a
+    Hessenberg/Schur form, which on the designed 16-state K1 (cond(A) about
+    1.4e14, poles from -0.1 to -7.4e9 rad/s) is off by up to 5 % of the
+    reduction error's peak; the direct solve agrees with a 50-digit
+    mpmath evaluation to 5e-8 of it (tests/controller/design/test_reduction.py).
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+    omega : array_like
+        Frequencies (rad/s).
+    """
+    A, B, C, D = (np.asarray(x, float) for x in (sys.A, sys.B, sys.C, sys.D))
+    omega = np.asarray(omega, float)
+    if A.shape[0] == 0:
+        return np.broadcast_to(D.astype(complex), (len(omega),) + D.shape).copy()
+    M = 1j * omega[:, None, None] * np.eye(A.shape[0])[None] - A[None]
+    X = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (len(omega),) + B.shape))
+    return C[None] @ X + D[None]
+
+
+def linf_error(G, Gr, omega):
+    """max over ω of |G(jω) - G_r(jω)| (largest entry), the grid's maximum refined between its neighbours.
+
+    Parameters
+    ----------
+    G, Gr : control.StateSpace
+    omega : array_like
+        Check grid (rad/s), increasing.
+
+    Returns
+    -------
+    (float, float)
+        The error and the frequency (rad/s) where it is attained.
+    """
+    from scipy.optimize import minimize_scalar
+
+    omega = np.asarray(omega, float)
+
+    def err(w):
+        e = frequency_response_lu(G, w) - frequency_response_lu(Gr, w)
+        return np.max(np.abs(e.reshape(len(w), -1)), axis=1)
+
+    e = err(omega)
+    k = int(np.argmax(e))
+    best, w_best = float(e[k]), float(omega[k])
+    if 0 < k < len(omega) - 1:
+        lw = np.log10(omega)
+        r = minimize_scalar(lambda x: -err(np.array([10.0 ** x]))[0], bounds=(lw[k - 1], lw[k + 1]),
+                            method="bounded", options={"xatol": 1e-10})
+        if -r.fun > best:
+            best, w_best = float(-r.fun), float(10.0 ** r.x)
+    return best, w_best
+
+
 def _linf_grid(G, Gr, omega):
-    a = np.asarray(G(1j * omega)).reshape(len(omega), -1)
-    b = np.asarray(Gr(1j * omega)).reshape(len(omega), -1)
-    return float(np.max(np.abs(a - b)))
+    return linf_error(G, Gr, omega)[0]
 
 
 def _match_dc(sys, ref, strictly_proper: bool = False):

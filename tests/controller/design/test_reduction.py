@@ -87,3 +87,53 @@ def test_stable_antistable_split_reassembles():
         full = C @ np.linalg.solve(s * np.eye(3) - A, B)
         parts = Cs @ np.linalg.solve(s * np.eye(len(As)) - As, Bs) + Cu @ np.linalg.solve(s * np.eye(len(Au)) - Au, Bu)
         assert parts == pytest.approx(full, rel=1e-9)
+
+
+def _mp_response(A, B, C, D, w, dps=40):
+    """C (jωI - A)^{-1} B + D of a SISO realisation in mpmath at ``dps`` digits (the matrices taken as exact)."""
+    import mpmath as mp
+
+    with mp.workdps(dps):
+        n = A.shape[0]
+        M = mp.matrix(n, n)
+        for i in range(n):
+            for j in range(n):
+                M[i, j] = -mp.mpf(float(A[i, j]))
+            M[i, i] += mp.mpc(0, w)
+        x = mp.lu_solve(M, mp.matrix([mp.mpf(float(v)) for v in B[:, 0]]))
+        y = sum(mp.mpf(float(C[0, i])) * x[i] for i in range(n)) + mp.mpf(float(D[0, 0]))
+        return complex(y)
+
+
+def test_k1_reduction_error_matches_a_high_precision_evaluation():
+    """The designed 16-state K1 (cond(A) ~ 1.4e14): the reported L∞ error against mpmath at 40 digits.
+
+    python-control's own evaluation is off by ~5e-4 relative at the peak
+    (0.026666 for 0.026654) and by ~5 % of the peak elsewhere on the grid;
+    the reported figure must agree with the high-precision value to 1e-6.
+    """
+    import json
+    from pathlib import Path
+
+    pytest.importorskip("mpmath")
+    from scipy.optimize import minimize_scalar
+
+    data = json.loads((Path(__file__).resolve().parents[2] / "data" / "design" / "k1_full.json").read_text())
+    A, B, C, D = (np.array(data[k], float) for k in "ABCD")
+    K = control.ss(A, B, C, D)
+    r = hankel_norm_approximation(K, 3, keep_slow=0.1)
+    Kr = control.ss(r.sys)
+    Ar, Br, Cr, Dr = (np.asarray(x, float) for x in (Kr.A, Kr.B, Kr.C, Kr.D))
+
+    def err_mp(logw):
+        w = 10.0 ** logw
+        return abs(_mp_response(A, B, C, D, w) - _mp_response(Ar, Br, Cr, Dr, w))
+
+    # locate the peak on a coarse log grid in high precision, then refine it (bounded Brent)
+    lw = np.linspace(-4, 6, 41)
+    e = [err_mp(x) for x in lw]
+    k = int(np.argmax(e))
+    res = minimize_scalar(lambda x: -err_mp(x), bounds=(lw[max(k - 1, 0)], lw[min(k + 1, 40)]),
+                          method="bounded", options={"xatol": 1e-6})
+    ref = max(-res.fun, max(e))
+    assert r.linf_error == pytest.approx(ref, rel=1e-6)
