@@ -421,7 +421,7 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
             deltas.append(delta)
     tightened = 0
     if lower and tighten_upper:
-        tightened = _tighten(H, structure, up, lo, gap_aim)
+        tightened = _tighten(H, structure, up, lo, gap_aim, deltas)
     kp = int(np.argmax(up))
     kl = int(np.argmax(lo)) if lower else kp
     delta_peak = deltas[kp] if lower else np.zeros((structure.n_w, structure.n_z))
@@ -458,14 +458,19 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
                    n_upper_tightened=tightened)
 
 
-def _tighten(H, structure, up, lo, gap_aim):
+def _tighten(H, structure, up, lo, gap_aim, deltas):
     """Replace AB13MD's bound by the optimal D-G one where the gap exceeds ``gap_aim`` (in place).
 
-    Returns the number of frequencies changed.  The new bound is verified by
-    its LMI; it is kept only where smaller, and never below the verified
-    lower bound (where it would be, by round-off, it is set to it).
+    Returns the number of frequencies whose upper bound changed.  The new
+    bound is verified by its LMI; it is kept only where smaller, and never
+    below the verified lower bound (where it would be, by round-off, it is
+    set to it).  Where the gap still exceeds the aim, the lower bound is
+    searched again in full (the sweep's lighter search away from the peak
+    is what falls short there on the shipped presets) and kept if higher,
+    with its perturbation.
     """
     from .mu_dg import dg_upper_bounds
+    from .mu_lower_bound import mixed_lower_bound
 
     sel = np.nonzero(up - lo > gap_aim * up)[0]
     if not len(sel):
@@ -475,4 +480,12 @@ def _tighten(H, structure, up, lo, gap_aim):
         if r.bound < up[k]:
             up[k] = max(r.bound, lo[k])
             n += 1
+    for k in sel:
+        if up[k] - lo[k] > gap_aim * up[k]:
+            lb = mixed_lower_bound(H[k], structure, upper=up[k])
+            if lb.bound > lo[k]:
+                if lb.bound > up[k] * (1 + CLIP_TOL):
+                    up[k] = lb.bound  # both verified: cannot happen beyond round-off, but never report upper < lower
+                lo[k] = min(lb.bound, up[k])
+                deltas[k] = lb.delta
     return n

@@ -161,3 +161,25 @@ def test_drive_rs_matrix_where_ab13md_is_loose():
     _check_valid(M, st, r)
     assert lo <= r.bound * (1 + 1e-9)
     assert r.bound <= 1.02 * lo
+
+
+def test_sweep_tightened_where_the_gap_exceeds_the_aim():
+    """mu_sweep(tighten_upper=True) on eq. 22's RS channel, 1-4 rad/s: gaps within 2 %, bounds consistent."""
+    from controller.design.models import PAPER_K1_EQ22, generalized_plant, tf_from_coeffs
+    from controller.design.mu import frequency_response, mu_sweep
+
+    gp = generalized_plant()
+    i, o = gp.channels("RS")
+    st = gp.structure("RS")
+    w = np.geomspace(1.0, 4.0, 8)
+    H = frequency_response(gp.closed_loop(tf_from_coeffs(*PAPER_K1_EQ22)), w)[:, o][:, :, i]
+    old = mu_sweep(H, st, w)
+    new = mu_sweep(H, st, w, tighten_upper=True)
+    assert np.sum(old.upper - old.lower > 0.02 * old.upper) >= 4  # AB13MD loose here (can fail if it improves)
+    assert new.n_upper_tightened >= 4
+    assert np.all(new.upper <= old.upper * (1 + 1e-8))
+    assert np.all(new.lower <= new.upper * (1 + 1e-6))
+    assert np.all(new.upper - new.lower <= 0.02 * new.upper)
+    for k in range(len(w)):
+        # the upper bound never below an independently computed verified lower bound
+        assert new.upper[k] >= mu_lower(H[k], st)[0] * (1 - 1e-9)
