@@ -4,7 +4,10 @@ Upper bound
     SLICOT ``AB13MD`` through :func:`slycot.ab13md` (Fan, Tits and Doyle,
     1991: D and G scalings).  AB13MD needs square blocks, so a non-square
     full block (the fictitious performance block) is padded with zero rows
-    or columns, which leaves mu unchanged.
+    or columns, which leaves mu unchanged.  AB13MD can stop far above the
+    optimum of its own D-G problem; :mod:`controller.design.mu_dg` solves that
+    problem to its optimum (``mu_sweep(..., tighten_upper=True)`` applies it
+    where the gap to the lower bound exceeds the aim).
 
 Lower bound
     Every bound returned comes with the perturbation that attains it, and

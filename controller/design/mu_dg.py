@@ -11,8 +11,8 @@ real, nonzero only on the real blocks, with
 For fixed (D, G) the smallest such β² is the largest eigenvalue of the
 pencil (M^H D M + j(GM - M^H G), D): every (D, G) gives a valid bound, the
 optimum over (D, G) is the Fan-Tits-Doyle bound.  SLICOT AB13MD aims at it
-but stops far from it on the drive's RS matrices (its bound 0.16 where the
-optimum is 0.046 at 1.37 rad/s for eq. 22, see docs/reproduction.md), so it
+but stops far from it on the drive's RS matrices (eq. 22 at 1.37 rad/s:
+AB13MD 0.1602, the optimum 0.0460, the verified lower bound 0.0460), so it
 is solved here properly.
 
 Method: in the scaled variables M_t = D^{1/2} M D^{-1/2}, G_t = G D^{-1}
