@@ -4,7 +4,10 @@ Upper bound
     SLICOT ``AB13MD`` through :func:`slycot.ab13md` (Fan, Tits and Doyle,
     1991: D and G scalings).  AB13MD needs square blocks, so a non-square
     full block (the fictitious performance block) is padded with zero rows
-    or columns, which leaves mu unchanged.
+    or columns, which leaves mu unchanged.  AB13MD can stop far above the
+    optimum of its own D-G problem; :mod:`controller.design.mu_dg` solves that
+    problem to its optimum (``mu_sweep(..., tighten_upper=True)`` applies it
+    where the gap to the lower bound exceeds the aim).
 
 Lower bound
     Every bound returned comes with the perturbation that attains it, and
@@ -296,6 +299,9 @@ class MuSweep:
     n_upper_raised : int
         Frequencies where it exceeded the upper bound by more, so that the
         upper bound (AB13MD) was not valid there and was raised to it.
+    n_upper_tightened : int
+        Frequencies where the optimal D-G bound (:mod:`controller.design.mu_dg`,
+        ``tighten_upper=True``) replaced AB13MD's.
     """
 
     omega: np.ndarray
@@ -309,6 +315,7 @@ class MuSweep:
     delta_peak: np.ndarray
     n_clipped: int = 0
     n_upper_raised: int = 0
+    n_upper_tightened: int = 0
 
     @property
     def gap(self) -> float:
@@ -354,7 +361,8 @@ def _refine_peaks(response, structure, omega, up, n_peaks: int = 3, xtol: float 
     return best_w, best_u
 
 
-def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=None) -> MuSweep:
+def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=None,
+             tighten_upper: bool = False, gap_aim: float = 0.02) -> MuSweep:
     """Upper and lower bounds of mu of N(jω) on a frequency grid, the peak refined between grid points.
 
     Parameters
@@ -369,6 +377,14 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
     response : callable, optional
         ω -> N(jω) (see :func:`response_function`); built from N if N is a
         system.  Without it (N an array) the peak is the grid's.
+    tighten_upper : bool
+        Where the relative gap (upper - lower)/upper after AB13MD exceeds
+        ``gap_aim``, solve the D-G scaling problem to its optimum
+        (:func:`controller.design.mu_dg.dg_upper_bounds`, verified by its
+        LMI) and keep the smaller bound.  Needs ``lower``.  About 0.05-0.25 s
+        per such frequency (benchmarks/bench_design.py), so off by default.
+    gap_aim : float
+        Relative gap above which ``tighten_upper`` works on a frequency.
 
     Returns
     -------
@@ -406,6 +422,9 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
                     up[k] = lo[k]
                     raised += 1
             deltas.append(delta)
+    tightened = 0
+    if lower and tighten_upper:
+        tightened = _tighten(H, structure, up, lo, gap_aim, deltas)
     kp = int(np.argmax(up))
     kl = int(np.argmax(lo)) if lower else kp
     delta_peak = deltas[kp] if lower else np.zeros((structure.n_w, structure.n_z))
@@ -413,6 +432,17 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
     peak_l, w_peak_l = (float(lo[kl]) if lower else float("nan")), float(omega[kl])
     if response is not None and len(omega) >= 3:
         w_peak, peak_u = _refine_peaks(response, structure, omega, up)
+        if lower and tighten_upper and w_peak != float(omega[kp]):
+            # the refined peak is AB13MD's; where that is loose the tightened grid may top it
+            from .mu_dg import dg_upper_bound
+
+            Mp = response(w_peak)
+            lb_p = mu_lower(Mp, structure, upper=peak_u)[0]
+            if peak_u - lb_p > gap_aim * peak_u:
+                peak_u = max(min(peak_u, dg_upper_bound(Mp, structure, target=lb_p * 1.005).bound),
+                             float(up[kp]), lb_p)
+                if peak_u == float(up[kp]):
+                    w_peak = float(omega[kp])
         if lower and w_peak != float(omega[kp]):
             from .mu_lower_bound import mixed_lower_bound
 
@@ -427,4 +457,38 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
                 peak_l, w_peak_l = min(lb.bound, peak_u), w_peak
     return MuSweep(omega=omega, upper=up, lower=lo, d=dd, peak_upper=peak_u, peak_lower=peak_l,
                    omega_peak=w_peak, omega_peak_lower=w_peak_l,
-                   delta_peak=delta_peak, n_clipped=clipped, n_upper_raised=raised)
+                   delta_peak=delta_peak, n_clipped=clipped, n_upper_raised=raised,
+                   n_upper_tightened=tightened)
+
+
+def _tighten(H, structure, up, lo, gap_aim, deltas):
+    """Replace AB13MD's bound by the optimal D-G one where the gap exceeds ``gap_aim`` (in place).
+
+    Returns the number of frequencies whose upper bound changed.  The new
+    bound is verified by its LMI; it is kept only where smaller, and never
+    below the verified lower bound (where it would be, by round-off, it is
+    set to it).  Where the gap still exceeds the aim, the lower bound is
+    searched again in full (the sweep's lighter search away from the peak
+    is what falls short there on the shipped presets) and kept if higher,
+    with its perturbation.
+    """
+    from .mu_dg import dg_upper_bounds
+    from .mu_lower_bound import mixed_lower_bound
+
+    sel = np.nonzero(up - lo > gap_aim * up)[0]
+    if not len(sel):
+        return 0
+    n = 0
+    for k, r in zip(sel, dg_upper_bounds(H[sel], structure, targets=lo[sel] * 1.005)):
+        if r.bound < up[k]:
+            up[k] = max(r.bound, lo[k])
+            n += 1
+    for k in sel:
+        if up[k] - lo[k] > gap_aim * up[k]:
+            lb = mixed_lower_bound(H[k], structure, upper=up[k])
+            if lb.bound > lo[k]:
+                if lb.bound > up[k] * (1 + CLIP_TOL):
+                    up[k] = lb.bound  # both verified: cannot happen beyond round-off, but never report upper < lower
+                lo[k] = min(lb.bound, up[k])
+                deltas[k] = lb.delta
+    return n
