@@ -53,9 +53,6 @@ VERIFY_TOL = 1e-10
 #: stage) only runs where the power iteration falls short.
 REFINE_RTOL = 1e-3
 
-#: In a sweep, frequencies whose upper bound is below this fraction of the
-#: sweep's peak get the light local search (see :func:`sweep_lower_bounds`).
-LIGHT_BELOW = 0.5
 
 
 @dataclass(frozen=True)
@@ -522,7 +519,7 @@ def _grid_seed(blocks, n_real, hi, lo, n_side=None, n_scale=16):
 
 def mixed_lower_bound(M, structure: BlockStructure, upper: float | None = None, d_upper=None,
                       warm_real=None, refine: bool = True, rtol: float = REFINE_RTOL,
-                      light: bool = False, rng=None) -> LowerBound:
+                      rng=None) -> LowerBound:
     """Verified lower bound of μ(M) for real scalar and complex full blocks.
 
     Parameters
@@ -540,11 +537,6 @@ def mixed_lower_bound(M, structure: BlockStructure, upper: float | None = None, 
         Run the local search over the real parameters (stage 2).
     rtol : float
         Relative gap to ``upper`` below which the search stops.
-    light : bool
-        One local search with a smaller budget instead of up to three (for
-        frequencies far below a sweep's peak, where the upper bound may be
-        loose and a full search cannot close a gap that is not the lower
-        bound's).
     rng : numpy.random.Generator, optional
         For the random start vectors (default: seeded, reproducible).
 
@@ -552,8 +544,6 @@ def mixed_lower_bound(M, structure: BlockStructure, upper: float | None = None, 
     -------
     LowerBound
     """
-    from scipy.optimize import minimize
-
     M = np.asarray(M, dtype=complex)
     parts = _Parts.of(structure)
     rng = np.random.default_rng(0) if rng is None else rng
@@ -597,38 +587,22 @@ def mixed_lower_bound(M, structure: BlockStructure, upper: float | None = None, 
     if done() or not refine:
         return search.best
 
-    # stage 2: the scale of each proposal (balance 1/max|δ| against the complex bound),
-    # then a local search over δ
+    # stage 2: batched level scan and pattern search over δ from the proposals,
+    # the best so far, a grid of the box (one complex block) and its vertices
     hi = upper if upper is not None else float(np.linalg.svd(M, compute_uv=False)[0])
-    vertices = [np.asarray(v) / hi for v in itertools.product((-1.0, 1.0), repeat=parts.n_real)]
     seeds = proposals + ([search.best.real_values] if np.any(search.best.real_values) else [])
     if parts.n_complex == 1 and parts.n_real <= 3:
         seeds.append(_grid_seed(search.blocks, parts.n_real, hi, max(search.best.bound, 1e-3 * hi)))
-    scored = []
-    for d in seeds + vertices:
-        nr = np.max(np.abs(d))
-        if nr == 0:
-            continue
-        t = d / nr
-        # levels β in (best, hi]: δ = t/β; keep the best verified
-        for beta in np.geomspace(hi, max(search.best.bound, 1e-3 * hi), 4 if light else 8):
-            v = search.value(t / beta)
-            scored.append((v, t / beta))
-            if v >= beta * (1 - 1e-9):
-                break
-    scored.sort(key=lambda x: -x[0])
-    # within 1 % already: one local search polishes; further away, three starts
-    n_starts = 1 if light or (upper is not None and search.best.bound >= upper * 0.99) else 3
-    tried = 0
-    for v, d0 in scored:
-        if done() or tried >= n_starts:
-            break
-        tried += 1
-        step = 0.05 * np.max(np.abs(d0))
-        simplex = [d0] + [d0 + step * e for e in np.eye(parts.n_real)]
-        minimize(lambda d: -search.value(d, iters=15), d0, method="Nelder-Mead",
-                 options={"initial_simplex": np.array(simplex), "xatol": 1e-9 * np.max(np.abs(d0)),
-                          "fatol": 1e-10 * max(v, 1e-300), "maxfev": (20 + 10 * parts.n_real) if light else (60 + 30 * parts.n_real)})
+    seeds += [np.asarray(v) / hi for v in itertools.product((-1.0, 1.0), repeat=parts.n_real)]
+    ev = _BatchEval(tuple(x[None] for x in search.blocks), parts,
+                    None if search.d_c is None else search.d_c[None])
+    idx = np.array([0])
+    X, f, data, m = _batch_stage2(ev, idx, np.array(seeds)[None], np.array([search.best.bound]),
+                                  np.array([hi]), np.array([target]), rng)
+    res = _verified_finals(ev, M[None], structure, parts, idx, X, f, data, m,
+                           np.array([search.best.bound]))[0]
+    if res is not None and res.bound > search.best.bound:
+        search.best = res
     return search.best
 
 
@@ -737,18 +711,325 @@ def _verify_batch(H, structure, D, bound, tol: float = VERIFY_TOL):
     return ok & (smin <= tol * scale)
 
 
+# --------------------------------------------------------------------------
+# stage 2 on a stack: batched evaluation and a batched pattern search
+
+
+#: Relative step (of ‖δ‖∞) below which a pattern search has converged: the
+#: Nelder–Mead search it replaced stopped at 1e-9 in δ.
+SEARCH_XTOL = 1e-9
+
+#: Random directions added to the lattice ones in every round: the bound is
+#: the minimum of 1/‖δ‖∞ and the complex bound, whose maximum lies on a ridge
+#: that fixed directions cross but may not follow.
+N_RANDOM_DIRECTIONS = 6
+
+#: Evaluations per search and (2 + real parameter): 30 was the budget of the
+#: sequential Nelder–Mead; the batched one costs little per evaluation, and
+#: more evaluations converge the thin ridges of the RS sweeps (lower bounds
+#: measured equal or higher at every frequency of the preset sweeps).
+MAXFEV_PER_REAL = 120
+
+
+def _stack_blocks(H, P):
+    """(M_rr, M_rc, M_cr, M_cc) of a stack (K, n_z, n_w)."""
+    return (H[:, P.rrow][:, :, P.rcol], H[:, P.rrow][:, :, P.ccol],
+            H[:, P.crow][:, :, P.rcol], H[:, P.crow][:, :, P.ccol])
+
+
+class _BatchEval:
+    """min(1/‖δ‖∞, complex bound of F(δ)) for many δ of many matrices in one numpy call.
+
+    The complex bound is exact for one complex full block (|f| or σ̄ of F)
+    and the power iteration (:func:`_batch_complex_power`) for more, warm
+    started from a given vector or from the top right singular vectors of
+    D F D^-1 (upper bound's D) and of F.
+    """
+
+    def __init__(self, blocks, parts, d_c):
+        self.blocks, self.p = blocks, parts
+        self.single = parts.n_complex == 1
+        self.scalar = self.single and len(parts.crow) == 1 and len(parts.ccol) == 1
+        K = blocks[0].shape[0]
+        d_c = np.ones((K, parts.n_complex)) if d_c is None else np.asarray(d_c, dtype=float)
+        self.dzc = np.concatenate([np.repeat(d_c[:, [k]], r.stop - r.start, axis=1)
+                                   for k, r in enumerate(parts.cslices_row)], axis=1)
+        self.dwc = np.concatenate([np.repeat(d_c[:, [k]], c.stop - c.start, axis=1)
+                                   for k, c in enumerate(parts.cslices_col)], axis=1)
+
+    def __call__(self, idx, D, B=None, iters: int = 15):
+        """Values (len(idx), m) of the δ in D (len(idx), m, n_real) and the data building Δ_c.
+
+        Returns ``(vals, data)``; ``data`` holds, per flattened row
+        j = i*m + s, what :meth:`delta_c` needs, and the warm-start vectors
+        ``data["b"]`` (multi-block case, else None).
+        """
+        Mrr, Mrc, Mcr, Mcc = self.blocks
+        Kp, m, n = D.shape
+        N = Kp * m
+        Df = D.reshape(N, n)
+        rep = np.repeat(idx, m)
+        X = np.eye(n)[None] - Mrr[rep] * Df[:, None, :]
+        R = Mrc[rep]
+        if n <= 2:
+            # Cramer's rule: batched LAPACK on 1x1 and 2x2 systems costs mostly its overhead
+            if n == 1:
+                det = X[:, 0, 0]
+            else:
+                det = X[:, 0, 0] * X[:, 1, 1] - X[:, 0, 1] * X[:, 1, 0]
+            ok = np.abs(det) > 1e-12
+            inv = 1.0 / np.where(ok, det, 1.0)
+            if n == 1:
+                Y = R * inv[:, None, None]
+            else:
+                Y = np.empty_like(R)
+                Y[:, 0] = (X[:, 1, 1, None] * R[:, 0] - X[:, 0, 1, None] * R[:, 1]) * inv[:, None]
+                Y[:, 1] = (X[:, 0, 0, None] * R[:, 1] - X[:, 1, 0, None] * R[:, 0]) * inv[:, None]
+        else:
+            ok = np.abs(np.linalg.det(X)) > 1e-12
+            X[~ok] = np.eye(n)
+            Y = np.linalg.solve(X, R)
+        F = Mcc[rep] + (Mcr[rep] * Df[:, None, :]) @ Y
+        ok &= np.all(np.isfinite(F), axis=(1, 2))
+        F[~ok] = 0.0
+        data = {"F": F, "b": None}
+        if self.scalar:
+            c = np.abs(F[:, 0, 0])
+        elif self.single:
+            U, s, Vh = np.linalg.svd(F)
+            c = s[:, 0]
+            data.update(U=U[:, :, 0], s=s[:, 0], V=Vh[:, 0, :])
+        else:
+            P = self.p
+            if B is None:
+                c, a, b = _batch_complex_power(F, P.cslices_row, P.cslices_col,
+                                               _top_right_vector(F, self.dzc[rep], self.dwc[rep]), iters)
+                c2, a2, b2 = _batch_complex_power(F, P.cslices_row, P.cslices_col,
+                                                  _top_right_vector(F, np.ones_like(self.dzc[rep]),
+                                                                    np.ones_like(self.dwc[rep])), iters)
+                better = c2 > c
+                c[better], a[better], b[better] = c2[better], a2[better], b2[better]
+            else:
+                c, a, b = _batch_complex_power(F, P.cslices_row, P.cslices_col, B.reshape(N, -1), iters)
+            data.update(a=a, b=b)
+        nr = np.max(np.abs(Df), axis=1) if n else np.zeros(N)
+        lim = np.where(nr > 0, 1.0 / np.where(nr > 0, nr, 1.0), np.inf)
+        vals = np.where(ok & (c > 0), np.minimum(lim, c), 0.0)
+        data["c"], data["lim"] = np.where(ok, c, 0.0), lim
+        return vals.reshape(Kp, m), data
+
+    def delta_c(self, data, j):
+        """Complex part Δ_c (of norm 1/bound_c) of flattened row j."""
+        P = self.p
+        if self.scalar:
+            return np.array([[1.0 / data["F"][j, 0, 0]]])
+        if self.single:
+            return np.outer(data["V"][j].conj(), data["U"][j].conj()) / data["s"][j]
+        return _rank_one_perturbation(data["a"][j], data["b"][j], P.cslices_row, P.cslices_col,
+                                      len(P.ccol), len(P.crow))
+
+
+def _lattice_directions(n):
+    """Directions of the pattern search: {-1, 0, 1}^n without 0 (n ≤ 3), else ±e_i and ±e_i ± e_j."""
+    if n <= 3:
+        L = np.array([v for v in itertools.product((-1.0, 0.0, 1.0), repeat=n) if any(v)])
+    else:
+        E = np.eye(n)
+        L = [s * E[i] for i in range(n) for s in (1.0, -1.0)]
+        L += [E[i] + s * E[j] for i in range(n) for j in range(i + 1, n) for s in (1.0, -1.0)]
+        L = np.array(L + [-v for v in L[2 * n:]])
+    return L / np.max(np.abs(L), axis=1, keepdims=True)
+
+
+def _batch_stage2(ev, idx, seeds, best, hi, target, rng, rounds: int = 60, n_starts: int = 3):
+    """Local search over the real parameters for the matrices ``idx`` at once.
+
+    1. Every seed direction t = d/‖d‖∞ at 8 levels β in (best, hi]: δ = t/β
+       (the scale that balances 1/‖δ‖∞ against the complex bound is not
+       known in advance).
+    2. From the ``n_starts`` best of those per matrix, a pattern search in δ:
+       per round the lattice directions, ``N_RANDOM_DIRECTIONS`` fresh random
+       ones and ±δ itself (the scale), at the step h‖δ‖∞ and h/4 of it, all
+       evaluated in one call; the best neighbour is taken if it improves
+       (h doubled, at most 0.2), else h is divided by 4, until h falls below
+       ``SEARCH_XTOL`` or the matrix's bound reaches ``target``.
+
+    Parameters
+    ----------
+    ev : _BatchEval
+    idx : (K',) int array
+        Matrices of ``ev`` to search.
+    seeds : (K', S, n_real) array
+        Proposed δ per matrix (zero rows are ignored).
+    best, hi, target : (K',) arrays
+        Best verified bound so far, the level scan's top (the upper bound),
+        and the bound at which a matrix's search stops.
+
+    Returns
+    -------
+    X, f, data, m : final δ (K', n_starts, n_real), their values, the
+        evaluation data of ``X`` (for :meth:`_BatchEval.delta_c`; row
+        i*n_starts + s) and n_starts.
+    """
+    Kp, S, n = seeds.shape
+    nr = np.max(np.abs(seeds), axis=2)
+    T = np.where(nr[:, :, None] > 0, seeds / np.where(nr > 0, nr, 1.0)[:, :, None], 0.0)
+    lo = np.maximum(best, 1e-3 * hi)
+    levels = np.geomspace(hi, lo, 8, axis=-1)  # (K', 8)
+    D = np.concatenate([(T[:, :, None, :] / levels[:, None, :, None]).reshape(Kp, S * 8, n), seeds], axis=1)
+    vals, data = ev(idx, D)
+    vals[:, :S * 8][np.repeat(nr == 0, 8, axis=1)] = 0.0
+    vals[:, S * 8:][nr == 0] = 0.0
+    n_starts = min(n_starts, S * 9)
+    order = np.argsort(-vals, axis=1)[:, :n_starts]
+    X = np.take_along_axis(D, order[:, :, None], axis=1)
+    f = np.take_along_axis(vals, order, axis=1)
+    B = None
+    if data["b"] is not None:
+        bb = data["b"].reshape(Kp, S * 9, -1)
+        B = np.take_along_axis(bb, order[:, :, None], axis=1)
+    X, f, B = _batch_nelder_mead(ev, idx, X, f, B, target, maxfev=MAXFEV_PER_REAL * (2 + n))
+    # one restart from a fresh simplex at each search's end (a collapsed simplex on a ridge
+    # stops short of its top)
+    X, f, B = _batch_nelder_mead(ev, idx, X, f, B, target, maxfev=MAXFEV_PER_REAL * (2 + n) // 2)
+    # the finals once more for their Δ_c (from the warm vectors: the same values or higher)
+    f2, data = ev(idx, X, B)
+    return X, np.maximum(f2, 0.0), data, n_starts
+
+
+def _batch_nelder_mead(ev, idx, X0, f0, B0, target, maxfev):
+    """Nelder–Mead (scipy's coefficients and stopping rule) maximising the bound, many searches at once.
+
+    Search s of matrix i starts from X0[i, s] with the simplex of the
+    search it replaces (steps of 0.05‖δ‖∞ along the axes); every step
+    (reflection; expansion or contraction; shrink) is one batched
+    evaluation of all searches that need it.  A matrix's searches stop once
+    one of them reaches ``target[i]``.  Returns the best vertex per search,
+    its value and warm vector.
+    """
+    Kp, S, n = X0.shape
+    P = Kp * S
+    owner = np.repeat(np.arange(Kp), S)
+    sim = np.empty((P, n + 1, n))
+    x0 = X0.reshape(P, n)
+    sim[:, 0] = x0
+    step = 0.05 * np.max(np.abs(x0), axis=1)
+    sim[:, 1:] = x0[:, None, :] + step[:, None, None] * np.eye(n)[None]
+    Bw = None if B0 is None else B0.reshape(P, -1)
+    fs = np.empty((P, n + 1))
+    fs[:, 0] = -f0.reshape(P)
+    v, dat = ev(idx[owner], sim[:, 1:], None if Bw is None else np.repeat(Bw[:, None], n, axis=1))
+    fs[:, 1:] = -v
+    Bs = None if Bw is None else np.concatenate([Bw[:, None], dat["b"].reshape(P, n, -1)], axis=1)
+    nfev = np.full(P, n + 1)
+    xatol = SEARCH_XTOL * np.max(np.abs(x0), axis=1)
+    fatol = 1e-10 * np.maximum(f0.reshape(P), 1e-300)
+
+    def evaluate(rows, pts):
+        bw = None if Bs is None else Bs[rows, :1].repeat(pts.shape[1], axis=1)
+        v, d = ev(idx[owner[rows]], pts, bw)
+        return -v, (None if Bs is None else d["b"].reshape(len(rows), pts.shape[1], -1))
+
+    for _ in range(10 * maxfev):
+        order = np.argsort(fs, axis=1)
+        sim = np.take_along_axis(sim, order[:, :, None], axis=1)
+        fs = np.take_along_axis(fs, order, axis=1)
+        if Bs is not None:
+            Bs = np.take_along_axis(Bs, order[:, :, None], axis=1)
+        conv = (np.max(np.abs(sim[:, 1:] - sim[:, :1]), axis=(1, 2)) <= xatol) & \
+               (np.max(np.abs(fs[:, :1] - fs[:, 1:]), axis=1) <= fatol)
+        reached = np.zeros(Kp, dtype=bool)
+        np.logical_or.at(reached, owner, -fs[:, 0] >= target[owner])
+        act = np.nonzero(~conv & (nfev < maxfev) & ~reached[owner] & (fs[:, 0] < 0))[0]
+        if not len(act):
+            break
+        s_, f_ = sim[act], fs[act]
+        xbar = np.mean(s_[:, :-1], axis=1)
+        xr = 2 * xbar - s_[:, -1]
+        fr, br = evaluate(act, xr[:, None])
+        fr = fr[:, 0]
+        nfev[act] += 1
+        expand = fr < f_[:, 0]
+        middle = ~expand & (fr < f_[:, -2])
+        outside = ~expand & ~middle & (fr < f_[:, -1])
+        inside = ~expand & ~middle & ~outside
+        x2 = np.where(expand[:, None], 3 * xbar - 2 * s_[:, -1],
+                      np.where(outside[:, None], 1.5 * xbar - 0.5 * s_[:, -1], 0.5 * xbar + 0.5 * s_[:, -1]))
+        need2 = np.nonzero(~middle)[0]
+        f2 = np.full(len(act), np.inf)
+        b2 = None
+        if len(need2):
+            ff, bb = evaluate(act[need2], x2[need2][:, None])
+            f2[need2] = ff[:, 0]
+            nfev[act[need2]] += 1
+            if bb is not None:
+                b2 = np.zeros_like(br)
+                b2[need2] = bb
+        new_x, new_f = xr.copy(), fr.copy()
+        new_b = br
+        take2 = (expand & (f2 < fr)) | (outside & (f2 <= fr)) | (inside & (f2 < f_[:, -1]))
+        new_x[take2], new_f[take2] = x2[take2], f2[take2]
+        if new_b is not None and b2 is not None:
+            new_b = np.where(take2[:, None, None], b2, br)
+        shrink = (outside | inside) & ~take2
+        keep = ~shrink
+        rows = act[keep]
+        sim[rows, -1], fs[rows, -1] = new_x[keep], new_f[keep]
+        if Bs is not None:
+            Bs[rows, -1] = new_b[keep, 0]
+        sh = act[shrink]
+        if len(sh):
+            pts = sim[sh, :1] + 0.5 * (sim[sh, 1:] - sim[sh, :1])
+            ff, bb = evaluate(sh, pts)
+            sim[sh, 1:], fs[sh, 1:] = pts, ff
+            nfev[sh] += n
+            if Bs is not None:
+                Bs[sh, 1:] = bb
+    k = np.argmin(fs, axis=1)
+    X = sim[np.arange(P), k].reshape(Kp, S, n)
+    f = -fs[np.arange(P), k].reshape(Kp, S)
+    B = None if Bs is None else Bs[np.arange(P), k].reshape(Kp, S, -1)
+    return X, f, B
+
+
+def _verified_finals(ev, M, structure, parts, idx, X, f, data, m, floor):
+    """Per matrix the best final that verifies and beats ``floor``, else None."""
+    Kp = len(idx)
+    out = [None] * Kp
+    order = np.argsort(-f, axis=1)
+    pending = np.arange(Kp)
+    for rank in range(m):
+        if not len(pending):
+            break
+        js = order[pending, rank]
+        cand = f[pending, js] > floor[pending]
+        pending = pending[cand]
+        js = js[cand]
+        if not len(pending):
+            break
+        Ds = []
+        for i, j in zip(pending, js):
+            Ds.append(parts.assemble(X[i, j], ev.delta_c(data, i * m + j)))
+        Ds = np.array(Ds)
+        ok = _verify_batch(M[idx[pending]], structure, Ds, f[pending, js])
+        for t, i in enumerate(pending):
+            if ok[t]:
+                out[i] = LowerBound(float(f[i, js[t]]), Ds[t], X[i, js[t]].copy())
+        pending = pending[~ok]
+    return out
+
+
 def sweep_lower_bounds(H, structure: BlockStructure, upper, d_upper, rtol: float = REFINE_RTOL,
                        iters: int = 60):
     """Verified lower bounds for a stack of matrices (one frequency sweep).
 
     Stage 1 (both power iterations and the closing of the real loops) runs
-    on all matrices at once; the exact real roots and the local search
-    (:func:`mixed_lower_bound`) run per matrix, the latter only where stage
-    1 stays more than ``rtol`` below ``upper``, warm-started from stage 1's
-    δ and from the neighbouring frequency's; with a smaller budget where the
-    upper bound is below ``LIGHT_BELOW`` times the sweep's peak (measured on
-    the RS sweeps of the presets: 23 times the upper bound's time with the
-    full search everywhere, where AB13MD is loose at half the frequencies).
+    on all matrices at once.  Where it stays more than ``rtol`` below
+    ``upper``, the exact real roots run per matrix and the local search
+    (:func:`_batch_stage2`) on all those matrices at once, seeded with
+    stage 1's δ, the neighbouring frequencies' stage-1 δ, a grid of the box
+    (one complex block) and its vertices.  Structures without real or
+    without complex blocks go to :func:`mixed_lower_bound` per matrix.
 
     Parameters
     ----------
@@ -787,7 +1068,10 @@ def sweep_lower_bounds(H, structure: BlockStructure, upper, d_upper, rtol: float
         best_real = np.zeros((K, P.n_real))
         best_a = np.zeros((K, len(P.crow)), dtype=complex)
         best_b = np.zeros((K, len(P.ccol)), dtype=complex)
-        starts = [_top_right_vector(H, dz, dw), _top_right_vector(H, np.ones_like(dz), np.ones_like(dw))]
+        # the per-matrix search's starts: D-scaled and unscaled singular vectors, one seeded random vector
+        rng = np.random.default_rng(0)
+        starts = [_top_right_vector(H, dz, dw), _top_right_vector(H, np.ones_like(dz), np.ones_like(dw)),
+                  np.broadcast_to(rng.standard_normal(nw) + 1j * rng.standard_normal(nw), (K, nw)).copy()]
         proposals = [np.zeros((K, P.n_real))]
         for b0 in starts:
             beta, q = _batch_mixed_power(H, structure, b0, iters)
@@ -814,21 +1098,56 @@ def sweep_lower_bounds(H, structure: BlockStructure, upper, d_upper, rtol: float
             D[np.ix_(np.arange(K), P.ccol[c], P.crow[r])] = blk
         ok = _verify_batch(H, structure, D, best)
         stage1 = [LowerBound(float(best[k]), D[k], best_real[k]) if ok[k] else None for k in range(K)]
-    out = []
-    warm = None
-    peak = float(np.max(upper)) if K else 0.0
-    for k in range(K):
-        s1 = stage1[k]
-        if s1 is not None and s1.bound >= upper[k] * (1 - rtol):
-            # stage 1 is within rtol of the upper bound; the real-only roots cannot
-            # beat the upper bound by more than round-off, so they are not needed
-            res = s1
-        else:
-            res = mixed_lower_bound(H[k], structure, upper=upper[k], d_upper=d_upper[k],
-                                    warm_real=(s1.real_values if s1 is not None and s1.bound > 0 else warm),
-                                    rtol=rtol, light=bool(upper[k] < LIGHT_BELOW * peak))
-            if s1 is not None and s1.bound > res.bound:
-                res = s1
-        warm = res.real_values if res.bound > 0 else None
-        out.append(res)
+    if not (parts.n_real and parts.n_complex):
+        return [s if s is not None and s.bound >= upper[k] * (1 - rtol) else
+                mixed_lower_bound(H[k], structure, upper=upper[k], d_upper=d_upper[k], rtol=rtol)
+                for k, s in enumerate(stage1)]
+    out = [s if s is not None else LowerBound(0.0, np.zeros((nw, nz), dtype=complex), np.zeros(P.n_real))
+           for s in stage1]
+    # stage 1 within rtol of the upper bound: done (the real-only roots cannot beat
+    # the upper bound by more than round-off)
+    need = np.array([k for k in range(K) if out[k].bound < upper[k] * (1 - rtol)], dtype=int)
+    if not len(need):
+        return out
+    for k in need:
+        for d in _real_only(Mrr[k]):
+            nr = np.max(np.abs(d))
+            if nr > 0 and 1.0 / nr > out[k].bound:
+                D = P.assemble(d, None)
+                if verify_perturbation(H[k], structure, D, 1.0 / nr):
+                    out[k] = LowerBound(float(1.0 / nr), D, np.asarray(d, dtype=float).copy())
+    best_k = np.array([out[k].bound for k in need])
+    hi = upper[need]
+    target = upper[need] * (1 - rtol)
+    ev = _BatchEval((Mrr, Mrc, Mcr, Mcc), P, cstruct_d)
+    seeds = [pr[need] for pr in proposals[1:]] + [best_real[need], best_real[np.maximum(need - 1, 0)],
+                                                  best_real[np.minimum(need + 1, K - 1)],
+                                                  np.array([o.real_values for o in (out[k] for k in need)])]
+    if P.n_complex == 1 and P.n_real <= 3:
+        seeds.append(_batch_grid_seed(ev, need, P.n_real, hi, np.maximum(best_k, 1e-3 * hi)))
+    seeds += [np.broadcast_to(np.asarray(v), (len(need), P.n_real)) / hi[:, None]
+              for v in itertools.product((-1.0, 1.0), repeat=P.n_real)]
+    X, f, data, m = _batch_stage2(ev, need, np.stack(seeds, axis=1), best_k, hi, target, rng)
+    res = _verified_finals(ev, H, structure, P, need, X, f, data, m, best_k)
+    for i, k in enumerate(need):
+        if res[i] is not None and res[i].bound > out[k].bound:
+            out[k] = res[i]
+    return out
+
+
+def _batch_grid_seed(ev, idx, n_real, hi, lo, n_scale: int = 16, chunk: int = 40000):
+    """:func:`_grid_seed` for the matrices ``idx`` of ``ev`` at once: the best δ per matrix."""
+    n_side = {1: 41, 2: 21, 3: 9}[n_real]
+    g = np.linspace(-1.0, 1.0, n_side)
+    T = np.array(list(itertools.product(g, repeat=n_real)))
+    T = T[np.max(np.abs(T), axis=1) == 1.0]
+    S = np.geomspace(1.0 / hi, 1.0 / lo, n_scale, axis=-1)  # (K', n_scale)
+    G = n_scale * len(T)
+    per = max(1, chunk // G)
+    out = np.zeros((len(idx), n_real))
+    for c0 in range(0, len(idx), per):
+        sl = slice(c0, c0 + per)
+        D = (S[sl, :, None, None] * T[None, None]).reshape(-1, G, n_real)
+        v, _ = ev(idx[sl], D)
+        out[sl] = D[np.arange(D.shape[0]), np.argmax(v, axis=1)]
     return out
