@@ -4,12 +4,13 @@ Run: ``python benchmarks/bench_design.py [--repeat N]``.  Prints (best of N):
 
 * the full design of ``drive-ecu design`` (D-K, DG-K, Hankel reduction of K1 and
   K2, the μ residual generator), target under 60 s;
-* one mu analysis of eq. 23 on a 200-point grid: upper bound only, and upper
-  plus lower bound (mixed power iteration, local search over the real
-  parameters, every bound verified), for the RP structure (δk, δa real, Δp
-  complex, full performance block) and the RS structure (δk, δa real, Δp
-  complex); the lower bound's own share is the difference, the upper bound
-  (SLICOT AB13MD) measured in the same run is the reference.
+* one mu analysis on a 200-point grid of eq. 23 and of the ``designed``
+  preset's K1: upper bound only, and upper plus lower bound (mixed power
+  iteration, batched local search over the real parameters, every bound
+  verified), for the RP structure (δk, δa real, Δp complex, full performance
+  block) and the RS structure (δk, δa real, Δp complex); the lower bound's
+  own share is the difference, the upper bound (SLICOT AB13MD) measured in
+  the same run is the reference.
 
 ``--mu-only`` skips the full design.
 """
@@ -38,34 +39,34 @@ def main() -> int:
     warnings.filterwarnings("ignore")
     import numpy as np
 
+    from controller.design.analyze import _lti_from_spec
     from controller.design.fdi import design_residual
     from controller.design.models import PAPER_K2_EQ23, generalized_plant, tf_from_coeffs
     from controller.design.mu import frequency_response, mu_sweep
     from controller.design.synthesis import K1_SPEC, K2_SPEC, design_speed_controller
+    from controller.preset import load_preset
 
     def full_design():
         k1 = design_speed_controller(K1_SPEC)
         design_speed_controller(K2_SPEC)
         design_residual(k1.K)
 
-    gp = generalized_plant()
-    N = gp.closed_loop(tf_from_coeffs(*PAPER_K2_EQ23))
     w = np.geomspace(1e-3, 1e5, 200)
-    H = frequency_response(N, w)
-
-    def mu_run(kind, lower):
-        i, o = gp.channels(kind)
-        mu_sweep(H[:, o][:, :, i], gp.structure(kind), w, lower=lower)
+    cases = [("eq. 23", generalized_plant(), tf_from_coeffs(*PAPER_K2_EQ23)),
+             ("designed K1", generalized_plant(weights=K1_SPEC.weights), _lti_from_spec(load_preset("designed").K1))]
 
     if not args.mu_only:
         t_design = _best(full_design, args.repeat)
         print(f"full design (K1, K2 D-K, DG-K, Hankel; FDI filter): {t_design:8.2f} s   (target < 60 s)")
-    for kind in ("RP", "RS"):
-        t_up = _best(lambda: mu_run(kind, False), args.repeat)
-        t_both = _best(lambda: mu_run(kind, True), args.repeat)
-        print(f"mu {kind}, 200 points, upper bound only (AB13MD):  {t_up:8.2f} s")
-        print(f"mu {kind}, 200 points, upper and lower bounds:     {t_both:8.2f} s   "
-              f"(lower bound {t_both - t_up:.2f} s, aim <= 1 s; {t_both / t_up:.1f} x the upper bound)")
+    for name, gp, K in cases:
+        H = frequency_response(gp.closed_loop(K), w)
+        for kind in ("RP", "RS"):
+            i, o = gp.channels(kind)
+            Hk, st = H[:, o][:, :, i], gp.structure(kind)
+            t_up = _best(lambda: mu_sweep(Hk, st, w, lower=False), args.repeat)
+            t_both = _best(lambda: mu_sweep(Hk, st, w, lower=True), args.repeat)
+            print(f"mu {kind} {name:12s} 200 points: upper only (AB13MD) {t_up:6.2f} s, upper and lower "
+                  f"{t_both:6.2f} s, lower bound {t_both - t_up:5.2f} s (aim <= 1 s; {t_both / t_up:4.2f} x upper only)")
     return 0
 
 

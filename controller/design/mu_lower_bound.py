@@ -892,6 +892,17 @@ def _batch_stage2(ev, idx, seeds, best, hi, target, rng, rounds: int = 60, n_sta
     # one restart from a fresh simplex at each search's end (a collapsed simplex on a ridge
     # stops short of its top)
     X, f, B = _batch_nelder_mead(ev, idx, X, f, B, target, maxfev=MAXFEV_PER_REAL * (2 + n) // 2)
+    # the box's corner through each final, on a fine scale grid: a maximum on the
+    # kink |δ_i| = |δ_j| of ‖δ‖∞ is where the simplex collapses short of the top
+    G = np.geomspace(0.97, 1.03, 61)
+    Cc = (np.sign(X) * np.max(np.abs(X), axis=2, keepdims=True))[:, :, None, :] * G[None, None, :, None]
+    Bc = None if B is None else np.repeat(B, len(G), axis=1)
+    vc, _ = ev(idx, Cc.reshape(Kp, n_starts * len(G), n), Bc)
+    vc = vc.reshape(Kp, n_starts, len(G))
+    kc = np.argmax(vc, axis=2)
+    vb = np.take_along_axis(vc, kc[:, :, None], axis=2)[:, :, 0]
+    better = vb > f
+    X = np.where(better[:, :, None], np.take_along_axis(Cc, kc[:, :, None, None], axis=2)[:, :, 0, :], X)
     # the finals once more for their Δ_c (from the warm vectors: the same values or higher)
     f2, data = ev(idx, X, B)
     return X, np.maximum(f2, 0.0), data, n_starts
@@ -1132,6 +1143,19 @@ def sweep_lower_bounds(H, structure: BlockStructure, upper, d_upper, rtol: float
     for i, k in enumerate(need):
         if res[i] is not None and res[i].bound > out[k].bound:
             out[k] = res[i]
+    # second pass seeded with the neighbours' results (what the sequential search
+    # had as its warm start), where a neighbour's δ does better than our own
+    again = [k for k in need if out[k].bound < upper[k] * (1 - rtol)]
+    if again:
+        again = np.array(again, dtype=int)
+        R = np.array([o.real_values for o in out])
+        nb = np.stack([R[np.maximum(again - 1, 0)], R[np.minimum(again + 1, K - 1)], R[again]], axis=1)
+        best2 = np.array([out[k].bound for k in again])
+        X, f, data, m = _batch_stage2(ev, again, nb, best2, upper[again], upper[again] * (1 - rtol), rng)
+        res = _verified_finals(ev, H, structure, P, again, X, f, data, m, best2)
+        for i, k in enumerate(again):
+            if res[i] is not None and res[i].bound > out[k].bound:
+                out[k] = res[i]
     return out
 
 

@@ -207,3 +207,33 @@ def test_refined_peak_does_not_depend_on_the_grid():
     assert w50 == pytest.approx(w400, rel=1e-2)
     # the 50-point grid alone misses the peak by more than the refined values differ
     assert abs(g50 - p400) > abs(p50 - p400)
+
+
+def test_batched_search_at_least_a_dense_grid_on_random_mixed_structures():
+    """The batched search against a brute-force grid of the real parameters.
+
+    δ1, δ2 real, one complex scalar: μ is the largest min(1/‖δ‖∞, |F(δ)|), so
+    a dense grid (121² directions x 120 scales) is a lower estimate of μ that
+    any good search must reach; 2e-3 allows for the grid's spacing.  One real
+    scalar and one 2x1 complex block: μ is the largest min(1/|δ|, σ̄(F(δ))),
+    a 1-D grid of 200001 points.
+    """
+    rng = np.random.default_rng(77)
+    st = BlockStructure((Block(real=True), Block(real=True), Block(1, 1)))
+    for _ in range(4):
+        M = _complex(rng, 3, 3)
+        ub, d, _ = mu_upper(M, st)
+        lb = mixed_lower_bound(M, st, upper=ub, d_upper=d)
+        assert verify_perturbation(M, st, lb.delta, lb.bound)
+        assert lb.bound >= min(_rs_brute(M), ub) * (1 - 2e-3)
+    st = BlockStructure((Block(real=True), Block(1, 2)))
+    x = np.linspace(-50, 50, 200001)
+    for _ in range(4):
+        M = _complex(rng, 3, 2)
+        ub, d, _ = mu_upper(M, st)
+        lb = mixed_lower_bound(M, st, upper=ub, d_upper=d)
+        assert verify_perturbation(M, st, lb.delta, lb.bound)
+        # F(δ) = M_cc + M_cr δ (1 - M_rr δ)^-1 M_rc, a 2x1 block: σ̄ is its 2-norm
+        F = M[1:, 1:][None] + (M[1:, :1][None] * x[:, None, None]) * (M[:1, 1:][None] / (1 - M[0, 0] * x)[:, None, None])
+        val = np.minimum(1 / np.abs(x), np.linalg.norm(F, axis=(1, 2)))
+        assert lb.bound >= min(float(np.max(val)), ub) * (1 - 2e-3)
