@@ -180,18 +180,36 @@ def doc_block(preset: str, wg: dict, sm: dict, rows: list[dict]) -> str:
     lines += ["", "The linear figures are the continuous design model (K continuous, no sampling, no "
               "limits); the bench runs K discretised at 1 ms behind the sampled current loops. A "
               "window gain is a lower bound of the loop's H∞ norm, so every one must stay below the "
-              "worst-case gain's upper bound.", "", END]
+              "worst-case gain's upper bound.", ""]
+    lines += _reading(wg, sm, rows)
+    lines += ["", END]
     return "\n".join(lines)
 
 
-def _poly(c) -> str:
-    n = len(c) - 1
-    terms = []
-    for i, a in enumerate(c):
-        power = n - i
-        s = "s" if power == 1 else (f"s^{power}" if power > 1 else "")
-        terms.append(f"{a:+.4g}{(' ' + s) if s else ''}")
-    return " ".join(terms)
+def _reading(wg: dict, sm: dict, rows: list[dict]) -> list[str]:
+    """What the figures say, computed from them (so that it follows a regeneration)."""
+    by = {r["plant"]: r for r in rows}
+    worst, bare, nom = by["worst case"], by["worst case, Δp = 0"], by["nominal"]
+    out = ["What the figures say:", ""]
+    out.append(f"- The worst member's gain is {100 * (wg['lower'] / wg['nominal'] - 1):.2f} % above the nominal "
+               f"one and the skewed-μ bound {100 * (wg['upper'] / wg['lower'] - 1):.2f} % above the worst gain "
+               f"found: the bounds pin the worst case, and the loop's weighted performance hardly depends on "
+               f"the set. The worst plant has J {100 * (worst['J'] / nom['J'] - 1):+.0f} %, "
+               f"fv {100 * (worst['fv'] / nom['fv'] - 1):+.0f} %, at {wg['omega_critical']:.3g} rad/s.")
+    for name, r, lin in (("worst", worst, bare["dip_linear"]), ("nominal", nom, nom["dip_linear"])):
+        out.append(f"- Load dip, {name} plant: bench {r['dip_bench']:.1f} rpm against {lin:.1f} rpm from the "
+                   f"continuous model without Δp ({100 * (r['dip_bench'] / lin - 1):+.1f} %): what the model "
+                   "leaves out (one period of computation, the sampled current loops) beyond the bound Wp.")
+    ok = all(r["gain_bench"] is None or r["gain_bench"] <= wg["upper"] for r in rows)
+    gains = ", ".join(f"{r['gain_bench']:.3f}" for r in rows if r["gain_bench"] is not None)
+    out.append(f"- Measured window gains {gains}: {'all below' if ok else 'NOT all below'} the worst-case "
+               f"bound {wg['upper']:.4g}" + (", as they must be." if ok else ": the bench is outside the model."))
+    d = sm["destabilizing"]
+    if d:
+        out.append(f"- Robust stability margin {sm['lower']:.3g}: lost at {sm['omega_critical']:.3g} rad/s "
+                   f"with δk = {d['delta_k']:+.2f} (1/J {100 * (d['k'] * nom['J'] - 1):+.0f} %) and |Δp| = "
+                   f"{math.hypot(*d['delta_p']):.2f} times the modelled delay.")
+    return out
 
 
 if __name__ == "__main__":

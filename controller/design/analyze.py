@@ -87,7 +87,7 @@ class ControllerAnalysis:
 
 def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: bool = False,
                        omega=None, lower: bool = True, progress=None,
-                       worst_case: bool = False) -> ControllerAnalysis:
+                       worst_case: bool = False, tighten_upper: bool = True) -> ControllerAnalysis:
     """Margins and mu bounds of one speed controller.
 
     Parameters
@@ -106,6 +106,10 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
     progress : callable, optional
         Called with one line of text before each μ sweep and after it (with
         its wall time), so that a long analysis is not silent.
+    tighten_upper : bool
+        Where AB13MD's upper bound leaves a gap above 2 % to the lower bound,
+        solve the optimal D-G bound (:mod:`controller.design.mu_dg`; AB13MD
+        stops short of it on the RS sweeps). Needs ``lower``.
     worst_case : bool
         Also the robust stability margin and the worst-case gain
         (:mod:`controller.design.worst_case`; needs ``lower``).
@@ -133,7 +137,8 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
         t0 = time.perf_counter()
         say(f"{name}: μ {kind}, {len(omega)} frequencies{' with lower bounds' if lower else ''} ...")
         sw = mu_sweep(H[:, o][:, :, i], gp.structure(kind), omega, lower=lower,
-                      response=response_function(N, rows=o, cols=i))
+                      response=response_function(N, rows=o, cols=i),
+                      tighten_upper=lower and tighten_upper)
         # ω = 0 as well: there the real-parameter entries are exactly real and
         # the lower bound finds the k -> 0 vertex that the log grid only approaches
         sw0 = mu_sweep(H0[:, o][:, :, i], gp.structure(kind), [0.0], lower=lower)
@@ -143,7 +148,8 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
             sw = replace(sw, peak_lower=sw0.peak_lower, omega_peak_lower=0.0)
         sweeps[kind] = sw
         say(f"{name}: μ {kind} done in {time.perf_counter() - t0:.1f} s (peak {sw.peak_upper:.4f} "
-            f"at {sw.omega_peak:.3g} rad/s)")
+            f"at {sw.omega_peak:.3g} rad/s" + (f"; D-G bound at {sw.n_upper_tightened} frequencies"
+                                               if sw.n_upper_tightened else "") + ")")
     rp = sweeps["RP"]
     dp = np.diag(rp.delta_peak[:3, :3]) if rp.delta_peak.size else np.zeros(3)
     kp = int(np.argmax(rp.upper))
@@ -241,6 +247,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--plots", default=None, metavar="DIR", help="write PNG plots into DIR")
     parser.add_argument("--points", type=int, default=200, help="frequency grid points (default 200)")
     parser.add_argument("--no-lower", action="store_true", help="skip the (slower) lower bounds")
+    parser.add_argument("--no-tighten", action="store_true",
+                        help="AB13MD's upper bound only (default: the optimal D-G bound where AB13MD "
+                             "leaves a gap above 2 %% to the lower bound)")
     parser.add_argument("--weights", choices=("paper", "design"), default=None,
                         help="performance weights: the paper's eq. 21 or those of drive-ecu design "
                              "(controller/design/synthesis.py); default: the preset's [design] weights "
@@ -339,6 +348,7 @@ def main(args) -> int:
     for (name, K), with_fault, W in zip(items, roles, wts):
         res = analyze_controller(K, name=name, unc=unc, weights=W, with_fault=with_fault, omega=omega,
                                  lower=not args.no_lower, worst_case=args.worst_case,
+                                 tighten_upper=not args.no_tighten,
                                  progress=lambda line: print(f"drive-ecu analyze: {line}", file=sys.stderr,
                                                              flush=True))
         results.append(res)

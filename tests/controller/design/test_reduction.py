@@ -115,7 +115,7 @@ def test_k1_reduction_error_matches_a_high_precision_evaluation():
     import json
     from pathlib import Path
 
-    pytest.importorskip("mpmath")
+    import mpmath  # noqa: F401  (a test dependency in the lock: missing means a broken install, not a skip)
     from scipy.optimize import minimize_scalar
 
     data = json.loads((Path(__file__).resolve().parents[2] / "data" / "design" / "k1_full.json").read_text())
