@@ -209,7 +209,8 @@ def _scan(buf, ts_digits, ts_decimals, ids, ext, dlc, data, strict, line_no, lin
                 ident = ident * 16 + h
                 nid += 1
                 i += 1
-            if ok and (i >= stop or not (nid == 3 or (nid == 8 and ident < 0x20000000))):
+            # a 3-digit identifier is an 11-bit one: at most 7FF (A00 is no CAN frame)
+            if ok and (i >= stop or not ((nid == 3 and ident <= 0x7FF) or (nid == 8 and ident < 0x20000000))):
                 ok = False
             i += 1
             # data: 0..16 hex digits in pairs; '#' (FD) or 'R' (remote) go to python-can

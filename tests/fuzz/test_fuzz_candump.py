@@ -55,6 +55,7 @@ def _fields(msg):
 @example(["(1_000.5) vcan0 100#00 T"])
 @example(["nan vcan0 0#", "(1.) vcan0 000#"])  # found: the scanner took "1.", the reader did not
 @example(["(.5) vcan0 000#"])  # found: the scanner took ".5", the reader did not
+@example(["(999.7) virtual A00#A3 T"])  # found by make fuzz: the scanner took a 12-bit standard id
 def test_both_engines_agree_and_follow_python_can(text_lines):
     text = "".join(ln + "\n" for ln in text_lines)
     try:
