@@ -20,6 +20,53 @@ except ImportError:  # pragma: no cover - exercised only without numba
     _njit = None
 
 
+def _register_numpy_without_blas_probe() -> bool:
+    """Import numba's NumPy implementations without its probe for scipy's BLAS; True if skipped.
+
+    The first call of any compiled function, a load from the cache too,
+    makes numba import its NumPy implementations (``numba.np.arraymath``),
+    and that module imports ``scipy.linalg`` at import only to decide
+    whether ``np.correlate``/``np.convolve`` may call BLAS
+    (``arraymath._HAVE_BLAS``). scipy.linalg costs more than everything
+    else a warm ``drive-ecu replay`` starts with (numba's own start-up
+    included), and none of the kernels here calls those two functions.
+    So the probe answers "no BLAS" (they would loop in compiled code) while
+    the module is imported, and numba's own probe is put back for everything
+    else: ``np.dot`` and ``np.linalg`` in a kernel check for scipy
+    themselves when they are compiled and still work. Nothing is changed
+    where scipy.linalg is imported already (the probe then costs nothing)
+    or numba's layout is not the one this was written for (numba 0.6x).
+    """
+    if _njit is None or "numba.np.arraymath" in sys.modules or "scipy.linalg" in sys.modules:
+        return False
+    try:
+        from numba.core.compiler_lock import global_compiler_lock
+        from numba.np import linalg as nb_linalg
+    except ImportError:  # pragma: no cover - another numba layout
+        return False
+    probe = getattr(nb_linalg, "ensure_blas", None)
+    if probe is None:  # pragma: no cover - another numba layout
+        return False
+
+    def no_blas():
+        raise ImportError("numba's BLAS probe skipped at start-up (dbc.jit)")
+
+    # numba imports this module under its compiler lock (arraymath says so)
+    with global_compiler_lock:
+        nb_linalg.ensure_blas = no_blas
+        try:
+            from numba.np import arraymath
+        finally:
+            nb_linalg.ensure_blas = probe
+        if getattr(arraymath, "ensure_blas", None) is no_blas:
+            arraymath.ensure_blas = probe
+    return True
+
+
+#: whether numba's BLAS probe was skipped in this process (see the function above)
+BLAS_PROBE_SKIPPED = _register_numpy_without_blas_probe()
+
+
 def compiled(fn):
     """*fn* compiled by numba (machine code cached in ``__pycache__``), or *fn* without numba.
 
