@@ -11,8 +11,28 @@ only this package.
 from __future__ import annotations
 
 import sys
+import time
 
-__all__ = ["compiled"]
+__all__ = ["compiled", "jit_time"]
+
+#: seconds this process spent in numba's first calls (compiling, or loading
+#: from the cache) and how many of them compiled / loaded (see jit_time)
+_JIT = {"seconds": 0.0, "compiled": 0, "loaded": 0, "depth": 0}
+
+
+def jit_time() -> tuple[float, int, int]:
+    """Seconds spent so far in this process making compiled code ready, and how it was made.
+
+    Returns
+    -------
+    seconds : float
+        Wall time (s) of the dispatchers' compile steps (a kernel called
+        inside another is counted once, in the outer one).
+    compiled, loaded : int
+        Of those steps, how many compiled machine code and how many loaded it
+        from numba's cache (a warm cache: all loaded).
+    """
+    return _JIT["seconds"], _JIT["compiled"], _JIT["loaded"]
 
 try:
     from numba import njit as _njit
@@ -75,7 +95,37 @@ def compiled(fn):
     """
     if _njit is None:  # pragma: no cover - exercised only without numba
         return fn
-    return _rebuild_damaged_entries(_njit(cache=True)(fn))
+    return _timed_compiles(_rebuild_damaged_entries(_njit(cache=True)(fn)))
+
+
+def _timed_compiles(dispatcher):
+    """Count the time of *dispatcher*'s compile steps (cache loads included) in :func:`jit_time`.
+
+    numba makes a signature ready in ``Dispatcher.compile`` (it looks in the
+    cache first); the outermost of nested calls is timed, and its cache
+    statistics say whether it compiled.
+    """
+    compile_ = getattr(dispatcher, "compile", None)
+    stats = getattr(dispatcher, "stats", None)
+    if compile_ is None or stats is None:  # pragma: no cover - another numba layout
+        return dispatcher
+
+    def timed(sig):
+        if sig in dispatcher.overloads or _JIT["depth"]:
+            return compile_(sig)
+        misses = sum(dispatcher.stats.cache_misses.values())
+        _JIT["depth"] += 1
+        t0 = time.perf_counter()
+        try:
+            return compile_(sig)
+        finally:
+            _JIT["depth"] -= 1
+            _JIT["seconds"] += time.perf_counter() - t0
+            compiled = sum(dispatcher.stats.cache_misses.values()) > misses
+            _JIT["compiled" if compiled else "loaded"] += 1
+
+    dispatcher.compile = timed
+    return dispatcher
 
 
 def _rebuild_damaged_entries(dispatcher):

@@ -341,6 +341,8 @@ def virtual_bus() -> BusChoice:
 
 
 def main(args: argparse.Namespace) -> int:
+    # the start-up is counted from the command's start (emulator.cli), else from here
+    started = getattr(args, "_started", None) or time.perf_counter()
     from dbc import BusSpecError, load_contract
     from controller.preset import PresetError, load_preset
     from emulator.scenario import ScenarioError, load_scenario
@@ -370,7 +372,7 @@ def main(args: argparse.Namespace) -> int:
                             mode=args.mode, rerun=args.rerun, record=args.record,
                             timeout=args.timeout, startup_timeout=args.startup_timeout,
                             quiet=args.quiet, contract=contract, stamp=stamp,
-                            junit=getattr(args, "junit", None))
+                            junit=getattr(args, "junit", None), started=started)
     except BusSpecError as exc:  # run_bench opens a named bus before it writes anything
         print(f"drive-emulator bench: {exc}", file=err)
         return EXIT_CODES["bad_input"]
@@ -382,7 +384,7 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
               record: str | None = None, timeout: float = 2.0, startup_timeout: float = 120.0,
               quiet: bool = True, contract: Any = None, stamp: str | None = None,
               stdout: Any = None, err: Any = None, junit: str | None = None,
-              plots: bool = True) -> BenchOutcome:
+              plots: bool = True, started: float | None = None) -> BenchOutcome:
     """Run one scenario against one ECU preset and write the run's folder *out*.
 
     Parameters
@@ -406,6 +408,10 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
         Also write the requirement verdicts as JUnit XML to this file.
     plots
         Draw the report's PNG plots (a campaign leaves them out: same KPIs).
+    started
+        ``time.perf_counter()`` when the command started: the last line then
+        gives the start-up (from there to the first period, numba's share
+        apart) beside the run time.
 
     Returns
     -------
@@ -562,7 +568,8 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
         for b in (emu_bus, ecu_bus):
             if b is not None:
                 b.shutdown()
-    wall = time.perf_counter() - clock[0]
+    loop_start = clock[0]
+    wall = time.perf_counter() - loop_start
     state.status, exit_code = run_outcome(state.error, node.done, node.stats.corrupted,
                                           len(truth_rows), ecu_exited, state.interrupted)
 
@@ -646,8 +653,10 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
     # the scenario's [[expect]] requirements: a failed one makes the exit status 1
     verdicts_passed = write_verdicts(out, scenario.expect, _load_json(files.json), cols,
                                      junit, scenario.name, stdout)
+    # the run loop's time first, as before (scripts read it); the start-up after it
     print(f"bench: {state.status}: {len(truth_rows)} periods ({sim:.2f} s simulated) "
-          f"in {wall:.1f} s wall, real-time factor {meta['real_time_factor'] or 0:.1f}x", file=err)
+          f"in {wall:.1f} s wall, real-time factor {meta['real_time_factor'] or 0:.1f}x"
+          + (_startup_text(loop_start - started, wall) if started is not None else ""), file=err)
     print(f"bench: wrote {out}/ (bus.log, trace.parquet, report.md, report.json"
           f"{', run.rrd' if sink.startswith('save:') else ''})", file=err)
     if state.error:
@@ -686,6 +695,23 @@ class _LateInterrupt:
             signal.signal(signal.SIGINT, self._previous)
             self._previous = None
         return self.seen
+
+
+def _startup_text(startup: float, run: float) -> str:
+    """``"; start-up 1.9 s (numba compile 1.2 s), run 2.4 s"``: the bench's start-up beside its run.
+
+    *startup* is the time (s) from the command's start to the first period
+    (imports, scenario, preset, the plant and the ECU, numba's machine
+    code); numba's share is :func:`dbc.jit.jit_time`'s, "load" when every
+    kernel came from the cache, "compile" when any was compiled.
+    """
+    from dbc.jit import jit_time
+
+    seconds, compiled, loaded = jit_time()
+    numba = ""
+    if compiled or loaded:
+        numba = f" (numba {'compile' if compiled else 'cache load'} {seconds:.1f} s)"
+    return f"; start-up {startup:.1f} s{numba}, run {run:.1f} s"
 
 
 def _check_outputs(out: Path, record: str | None) -> str | None:

@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import sys
+import time
+
+#: when the command started (perf_counter, s): a command's start-up time is
+#: counted from here (the interpreter's own start before it is not)
+STARTED = time.perf_counter()
+
+import argparse  # noqa: E402 - after STARTED on purpose
+import importlib  # noqa: E402
+import sys  # noqa: E402
 
 #: sub-command -> module exposing ``add_arguments(parser)`` and ``main(args) -> int``
 COMMANDS = {
@@ -31,6 +37,7 @@ def build_parser(prog: str, commands: dict[str, tuple[str, str]],
     """
     chosen = _command_in(argv, commands)
     parser = argparse.ArgumentParser(prog=prog)
+    parser.set_defaults(_started=STARTED)
     sub = parser.add_subparsers(dest="command", required=True)
     for name, (module_name, help_text) in commands.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
