@@ -9,13 +9,17 @@ Each repetition runs, one after the other, in fresh processes:
   command of this project starts from;
 * ``python -m controller replay LOG --json FILE`` with an empty temporary
   ``NUMBA_CACHE_DIR`` (cold: numba compiles the candump scanner and writes
-  its cache), then again with the same folder (warm: numba loads it).
+  its cache), then again with the same folder (warm: numba loads it);
+* the same replay of the log's first 100 periods (warm): its process does
+  the whole start-up and almost no replay, so its CPU time is the start-up's.
 
 Printed, best of ``--repeat``: the process's wall time and CPU time (user +
 system, from the children's resource usage), the replay proper (the
 ``run.wall_time`` of the replay's JSON: reading, stepping, comparing), and
 the start-up = process wall time - replay proper (interpreter, imports,
-preset, contract, numba's compile or cache load, the ECU core). ``--root``
+preset, contract, numba's compile or cache load, the ECU core, the report at
+the end); "(in replay)" is the part the replay itself reports (``run.startup_time``:
+preset, contract, numba, after the imports of the command). ``--root``
 runs another checkout of the project (e.g. the parent commit in a second
 worktree) with the same interpreter, for an old/new comparison in the same
 session: ``python -m`` puts the working folder first on ``sys.path``, and
@@ -63,6 +67,25 @@ def _bench_log(folder: Path) -> Path:
     return folder / "bus.log"
 
 
+#: periods of the short log (its replay takes a few ms)
+SHORT_PERIODS = 100
+
+
+def _head(log: Path, dest: Path, periods: int) -> Path:
+    """The first *periods* periods of the candump *log*: every line before its SimSync number
+    ``periods + 1`` (0x7F0), so that the last period is complete with the ECU's answer."""
+    lines, syncs = [], 0
+    with open(log, encoding="ascii", errors="replace") as f:
+        for line in f:
+            if " 7F0#" in line:
+                syncs += 1
+                if syncs > periods:
+                    break
+            lines.append(line)
+    dest.write_text("".join(lines))
+    return dest
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--log", type=Path, default=None,
@@ -80,6 +103,7 @@ def main() -> int:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     where = subprocess.run([sys.executable, "-c", "import controller; print(controller.__file__)"],
                            cwd=root, env=env, capture_output=True, text=True).stdout.strip()
+    short = _head(log, work / "short.log", SHORT_PERIODS)
     py = sys.executable
     best: dict[str, list[float]] = {}
 
@@ -100,6 +124,11 @@ def main() -> int:
             run = json.loads(out.read_text())["run"]
             keep(label, wall, cpu, run["wall_time"], wall - run["wall_time"],
                  run["startup_time"])
+        label = f"replay {SHORT_PERIODS} periods, warm"
+        wall, cpu = _run([py, "-m", "controller", "replay", str(short), "--json", str(out)],
+                         root, dict(env, NUMBA_CACHE_DIR=str(cache)))
+        run = json.loads(out.read_text())["run"]
+        keep(label, wall, cpu, run["wall_time"], wall - run["wall_time"], run["startup_time"])
 
     print(f"bench_startup: {log.name} replayed by {where}, best of {args.repeat}")
     print(f"  {'':28s} {'wall s':>8s} {'CPU s':>8s} {'replay s':>9s} {'start-up s':>11s} "
@@ -107,14 +136,16 @@ def main() -> int:
     for name in ("python -c pass", "python -c 'import numpy'"):
         wall, cpu = best[name]
         print(f"  {name:28s} {wall:8.3f} {cpu:8.3f}")
-    for name in ("replay, cold numba cache", "replay, warm numba cache"):
+    for name in ("replay, cold numba cache", "replay, warm numba cache",
+                 f"replay {SHORT_PERIODS} periods, warm"):
         wall, cpu, replay, startup, inside = best[name]
         print(f"  {name:28s} {wall:8.3f} {cpu:8.3f} {replay:9.3f} {startup:11.3f} {inside:12.3f}")
     numpy_wall = best["python -c 'import numpy'"][0]
     warm = best["replay, warm numba cache"]
     cold = best["replay, cold numba cache"]
-    print(f"  warm start-up = {warm[3] / numpy_wall:.1f}x `import numpy`; "
-          f"cold - warm (numba compile) = {cold[3] - warm[3]:.2f} s")
+    short_cpu = best[f"replay {SHORT_PERIODS} periods, warm"][1]
+    print(f"  warm start-up = {warm[3] / numpy_wall:.1f}x `import numpy` (wall), "
+          f"{short_cpu:.2f} s CPU; cold - warm (numba compile) = {cold[3] - warm[3]:.2f} s wall")
     tmp.cleanup()
     return 0
 
