@@ -1213,7 +1213,12 @@ def run_replay(args) -> dict[str, Any]:
     # The start-up's objects (modules, preset, DBC) live as long as the
     # process: out of the cyclic collector's way, its first full pass does
     # not fall into the replay (it cost about as much as the whole ECU there).
-    gc.collect()
+    # The first replay of a process does not collect before: that took 50 ms
+    # of a 1 s start-up, to free what the imports left behind (a few cycles,
+    # kept now, frozen with the rest). A later one (a corpus worker's next
+    # log) collects first, so no replay's garbage is frozen for good.
+    if gc.get_freeze_count():
+        gc.collect()
     gc.freeze()
     replay0 = time.perf_counter()  # start-up (imports, preset, contract) is timed apart
     startup = replay0 - wall0
