@@ -27,6 +27,12 @@ period 0, 6 when the run completed but an output was lost (the Rerun sink
 failed when it was closed; the report says which), 130 on Ctrl-C. Whenever
 the run started, the report, its plots and the KPI table are written from
 what the run got to, marked incomplete with the cause.
+
+The last line gives the run loop's wall time and real-time factor (simulated
+time / that wall time), then the start-up apart: from the command's start to
+the first period, numba's share (compiling the plant's kernel, or loading it
+from numba's cache on a second run) in brackets, e.g. ``... in 9.0 s wall,
+real-time factor 2.0x; start-up 1.9 s (numba compile 1.2 s), run 9.0 s``.
 """
 
 from __future__ import annotations
