@@ -269,6 +269,10 @@ class EcuCore:
         self.preset = preset
         self.Ts = Ts
         self._rx = contract.receiver(preset.safety.max_delta_counter, names=RECEIVED)
+        # the operator's requests are for the plant node (docs/live-bench.md):
+        # seen here, counted apart, never an unknown identifier
+        self._operator_ids = frozenset(contract.frame_id(n) for n in contract.sent_by("OPERATOR"))
+        self.operator_frames = 0
         self._tx_cmd = contract.transmitter("DriveCommand")
         self._tx_frame = contract.transmitter("DriveFrame")
         self._tx_status = contract.transmitter("EcuStatus")
@@ -387,6 +391,8 @@ class EcuCore:
                     reset_edge |= self._apply_setpoint(
                         v["SpeedRef"], v["FluxRef"], v["Enable"], v["ControllerMode"],
                         v["FdiEnable"], v["ResetSafeState"])
+            elif status is FrameStatus.UNKNOWN_ID and msg.arbitration_id in self._operator_ids:
+                self.operator_frames += 1
             else:
                 self._reject(status)
         # A period without a usable frame widens the counter jump the next

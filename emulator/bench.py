@@ -382,7 +382,7 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
               record: str | None = None, timeout: float = 2.0, startup_timeout: float = 120.0,
               quiet: bool = True, contract: Any = None, stamp: str | None = None,
               stdout: Any = None, err: Any = None, junit: str | None = None,
-              plots: bool = True) -> BenchOutcome:
+              plots: bool = True, control: Any = None) -> BenchOutcome:
     """Run one scenario against one ECU preset and write the run's folder *out*.
 
     Parameters
@@ -406,6 +406,12 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
         Also write the requirement verdicts as JUnit XML to this file.
     plots
         Draw the report's PNG plots (a campaign leaves them out: same KPIs).
+    control
+        In-process lockstep only: the control hook, ``control(k, t) -> frames``,
+        called before each period k; its frames (``emulator.control.OperatorTool``'s
+        requests, or any frame) go on the virtual bus from a third bus end, as
+        ``drive-emulator setpoint``/``inject``/``clear`` would send them, and
+        the plant applies what it takes from period k + 1 (docs/live-bench.md).
 
     Returns
     -------
@@ -426,7 +432,10 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
     choice = virtual_bus() if bus is None else bus
     stamp = time.strftime("%Y%m%d-%H%M%S") if stamp is None else stamp
     out = Path(out)
-    emu_bus = ecu_bus = None
+    emu_bus = ecu_bus = op_bus = None
+    if control is not None and not (choice.in_process and mode == "lockstep"):
+        raise ValueError("the control hook needs the in-process lockstep bench; a bench on a "
+                         "real bus takes drive-emulator setpoint/inject/clear")
     if not choice.in_process:
         from dbc.busspec import open_bus
 
@@ -513,9 +522,21 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
             emu_bus = LockstepVirtualBus(channel=channel, preserve_timestamps=True)
             ecu_bus = LockstepVirtualBus(channel=channel, preserve_timestamps=True)
             ecu = InProcessEcu(EcuCore(preset, contract, scenario.control_period), ecu_bus, contract)
+            before_period = None
+            if control is not None:
+                op_bus = LockstepVirtualBus(channel=channel, preserve_timestamps=True)
+
+                def before_period(k: int, t: float) -> None:
+                    from emulator.control import iter_frames
+
+                    op_bus.drain()  # it hears every frame; nothing of it is for the operator
+                    for f in iter_frames(control(k, t)):
+                        f.timestamp = t
+                        op_bus.send(f)
             clock[0] = time.perf_counter()
             run_lockstep(node, emu_bus, ecu_service=ecu.service, on_period=on_period,
-                         on_frame=frame_log, timeout=timeout, should_stop=should_stop)
+                         on_frame=frame_log, timeout=timeout, should_stop=should_stop,
+                         before_period=before_period)
         else:
             cmd = [sys.executable, "-m", "controller", "run", "--bus", choice.spec,
                    "--preset", preset_name, "--mode", mode,
@@ -559,7 +580,7 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
             _stop_child(ecu_proc, err)
             if ecu_proc.returncode != 0 and state.error is None:
                 state.error = f"the ECU process exited with status {ecu_proc.returncode}"
-        for b in (emu_bus, ecu_bus):
+        for b in (emu_bus, ecu_bus, op_bus):
             if b is not None:
                 b.shutdown()
     wall = time.perf_counter() - clock[0]
@@ -590,8 +611,17 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
     from emulator.scenario import Event
 
     decisions = decision_events(cols)
-    events = sorted([*scenario.events(), *(Event(t, kind, text) for t, kind, text, _ in decisions)],
+    # the operator's changes (docs/live-bench.md) as events beside the scenario's
+    operator_events = node.control.events
+    events = sorted([*scenario.events(), *operator_events,
+                     *(Event(t, kind, text) for t, kind, text, _ in decisions)],
                     key=lambda e: e.t)
+    for ev in operator_events:
+        rerun.event(ev.t, f"operator: {ev.text}" if not ev.text.startswith("operator")
+                    else ev.text)
+    for k, reason, detail in node.control.stats.details:
+        rerun.event(scenario.time_of(k), f"operator frame refused ({reason}): {detail}",
+                    "WARN")
     for t, _, text, level in decisions:
         ecu_rerun.event(t, text, level)
     if rerun.enabled and len(truth_rows) % SETTLE_RERUN_EVERY:
@@ -625,6 +655,8 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
         "ecu_plausibility": None if ecu_counts is None else ecu_counts["plausibility"],
         "ecu_process_status": None if ecu_proc is None else ecu_proc.returncode,
         "emulator_commands": node.stats.as_dict(),
+        "operator": dict(node.control.stats.as_dict(),
+                         ecu_operator_frames=None if ecu is None else ecu.core.operator_frames),
         "bus_load": {label: bus_load(contract, rate, scenario.control_period).drive_load
                      for label, rate in (("500k", 500e3), ("1M", 1e6))},
         "limit_counters": _limit_counts(cols, node.plant.power_stage),

@@ -297,17 +297,43 @@ class FaultInjector:
                 raise ValueError(f"{f.name}: the injector does not send {f.message!r}")
         self._tx = {name: contract.transmitter(name) for name in SIGNAL_SOURCES}
         self._states = [_State(f, seed) for f in self.faults]
-        # per message, prepared once (frames() runs every period): its signal
-        # sources, the fault states acting on it by layer, its wrapping signals
+        self._seed = seed
+        self._scenario_faults = self.faults
+        # runtime slot -> its state (emulator.control: the operator's BenchFault)
+        self._runtime: dict[int, _State] = {}
+        self._build_plan()
+
+    def _build_plan(self) -> None:
+        # per message, prepared once (frames() runs every period; again when a
+        # runtime slot changes): its signal sources, the fault states acting on
+        # it by layer, its wrapping signals
+        states = self._states + [self._runtime[s] for s in sorted(self._runtime)]
+        self.faults = self._scenario_faults + tuple(st.fault for st in states[len(self._states):])
         self._plan = tuple(
             (name, tuple(sources.items()),
-             tuple(s for s in self._states if s.fault.message == name and s.fault.kind in SIGNAL_FAULTS),
-             tuple(s for s in self._states if s.fault.message == name and s.fault.kind in COUNTER_FAULTS),
-             tuple(s for s in self._states if s.fault.message == name
+             tuple(s for s in states if s.fault.message == name and s.fault.kind in SIGNAL_FAULTS),
+             tuple(s for s in states if s.fault.message == name and s.fault.kind in COUNTER_FAULTS),
+             tuple(s for s in states if s.fault.message == name
                    and s.fault.kind in FRAME_FAULTS - COUNTER_FAULTS),
              tuple((sig, modulo) for (msg_name, sig), modulo in WRAPPING_SIGNALS.items()
                    if msg_name == name))
             for name, sources in SIGNAL_SOURCES.items())
+
+    def set_runtime(self, slot: int, fault: Fault | None) -> None:
+        """Put *fault* into runtime *slot* (None: empty it), acting from the next :meth:`frames`.
+
+        A runtime fault acts after the scenario's faults on the same message;
+        its generator is seeded from ``(seed, fault.index)`` like a scenario
+        fault's (emulator.control gives slot s the index 1000 + s). Emptying a
+        slot drops its state (a delay's queued frames are lost, as at a stop).
+        """
+        if fault is None:
+            self._runtime.pop(slot, None)
+        else:
+            if fault.kind not in FAULT_KINDS or fault.message not in SIGNAL_SOURCES:
+                raise ValueError(f"{fault.name}: not a fault the injector can apply")
+            self._runtime[slot] = _State(fault, self._seed)
+        self._build_plan()
 
     @classmethod
     def from_scenario(cls, scenario: Any, contract: Any = None) -> "FaultInjector":

@@ -153,6 +153,11 @@ class PlantNode:
         self.contract = contract
         self.plant: DrivePlant = plant if plant is not None else scenario.plant()
         self.injector = FaultInjector.from_scenario(scenario, contract)
+        from emulator.control import PlantControl
+
+        # the operator's requests (BenchControl, BenchFault): docs/live-bench.md
+        self.control = PlantControl(scenario, contract, self.injector)
+        self._control_ids = self.control.ids
         self.rx = contract.receiver(max_delta_counter=max_delta_counter)
         self._setpoint_tx = contract.transmitter("BenchSetpoint")
         self._sync_tx = contract.transmitter("SimSync")
@@ -189,6 +194,9 @@ class PlantNode:
     def outgoing(self) -> list[can.Message]:
         """The frames of period k: feedback (faults applied) and set-points."""
         t = self.t
+        # what the operator asked for in the previous period acts from this one
+        if self.control.has_pending:
+            self.control.apply(self.k, t)
         self.measurements = self.plant.sample()
         frames = self.injector.frames(self.k, t, self.measurements)
         if self.k % SETPOINT_EVERY == 0:
@@ -196,13 +204,18 @@ class PlantNode:
         return frames
 
     def setpoint_frame(self, t: float) -> can.Message:
-        """BenchSetpoint at time *t*: the scenario's set-points (the node plays BENCH)."""
+        """BenchSetpoint at time *t*: the scenario's set-points (the node plays BENCH).
+
+        An operator's override (``self.control``: BenchControl) replaces the
+        scenario's speed, flux or enable from the period it was applied in.
+        """
         sp = self.scenario.setpoints
+        ctl = self.control
         return self._setpoint_tx.pack({
-            "SpeedRef": sp.speed_ref_at(t),
-            "FluxRef": sp.flux_ref,
-            "Enable": 1,
-            "ResetSafeState": 0,
+            "SpeedRef": sp.speed_ref_at(t) if ctl.speed_ref is None else ctl.speed_ref,
+            "FluxRef": sp.flux_ref if ctl.flux_ref is None else ctl.flux_ref,
+            "Enable": 1 if ctl.enable is None else int(ctl.enable),
+            "ResetSafeState": ctl.reset_bit(),
             "ControllerMode": _CONTROLLER_MODES[sp.controller_mode],
             "FdiEnable": int(sp.fdi_enable),
         }, timestamp=t)
@@ -233,7 +246,9 @@ class PlantNode:
         arb = msg.arbitration_id
         name = self._ids.get(arb)
         if name is None:
-            if arb in self._own_ids:
+            if arb in self._control_ids:
+                self.control.take(msg, self.k)  # checked there, applied next period
+            elif arb in self._own_ids:
                 stats.foreign_own_id += 1
             elif arb not in self._ecu_ids:
                 stats.ignore("unknown_id")
@@ -360,6 +375,7 @@ def run_lockstep(
     startup_timeout: float = 60.0,
     send_sync: bool = True,
     should_stop: Callable[[], bool] | None = None,
+    before_period: Callable[[int, float], None] | None = None,
 ) -> None:
     """Run *node* to the end of its scenario in lockstep over *bus*.
 
@@ -384,6 +400,10 @@ def run_lockstep(
         Send SimSync after each period's frames (needed over a real bus).
     should_stop : callable, optional
         Polled once per period; True ends the run early (Ctrl-C, a child died).
+    before_period : callable, optional
+        Called with ``(k, t)`` before period k's frames are made: the bench's
+        in-process control hook puts the operator's frames on the bus there
+        (the plant reads them in period k and applies them from k + 1).
 
     Raises
     ------
@@ -398,6 +418,8 @@ def run_lockstep(
         if should_stop is not None and should_stop():
             return
         t = node.t
+        if before_period is not None:
+            before_period(node.k, t)
         sent = node.outgoing()
         if send_sync:
             sent.append(node.sync_frame())

@@ -518,6 +518,8 @@ def compute_kpis(
             "status": meta.get("status"),
             "error": meta.get("error"),
             "emulator_commands": meta.get("emulator_commands"),
+            # the operator's requests (docs/live-bench.md): received, applied, refused by reason
+            "operator": meta.get("operator"),
             "ecu_plausibility": meta.get("ecu_plausibility"),
             "periods": int(len(t)),
             # None for a run that ended before period 0 (its report says why)
@@ -580,6 +582,14 @@ def _summary_rows(k: Mapping[str, Any]) -> list[tuple[str, str]]:
          + (f": {k['run']['error']}" if k["run"].get("error") else "")),
         ("plant: frames not the ECU's (rejected / out of period / on its own ids)",
          _foreign_counts(k["run"].get("emulator_commands"))),
+    ]
+    op = k["run"].get("operator")
+    if op and op.get("received"):
+        # only when an operator sent something: a run without one reads as before
+        refused = ", ".join(f"{r} {n}" for r, n in sorted(op["refused"].items())) or "none"
+        rows.append(("operator requests: applied / refused",
+                     f"{op['applied']} / {sum(op['refused'].values())} ({refused})"))
+    rows += [
         ("first fault start", _fmt(det["first_fault_start_s"], "s")),
         ("speed-fault onset", _fmt(det["speed_fault_start_s"], "s")),
         ("alarms (rising edges)", _fmt(len(det["alarm_times_s"]) if det["alarm_times_s"] is not None else None)),

@@ -25,7 +25,8 @@ from dbc import (
 from dbc.e2e import protect_p01
 
 PROTECTED = ("EncoderFeedback", "PhaseCurrents", "DriveCommand", "DriveFrame",
-             "EcuStatus", "EcuFdi", "EcuDiagnostics", "BenchSetpoint")
+             "EcuStatus", "EcuFdi", "EcuDiagnostics", "BenchSetpoint", "BenchControl",
+             "BenchFault")
 PLAIN = ("SimSync",)
 
 
@@ -90,6 +91,10 @@ def test_api_lookups(wc) -> None:
     assert wc.is_protected("DriveCommand") and not wc.is_protected("SimSync")
     # every message that can change the drive's state has its own data ID
     assert wc.data_id("BenchSetpoint") == 5121
+    # the operator's requests (docs/live-bench.md): event-driven, no cycle time
+    assert (wc.data_id("BenchControl"), wc.data_id("BenchFault")) == (5122, 5123)
+    assert wc.cycle_time("BenchControl") is None and wc.cycle_time("BenchFault") is None
+    assert set(wc.sent_by("OPERATOR")) == {"BenchControl", "BenchFault"}
     ids = [wc.data_id(n) for n in PROTECTED]
     assert len(set(ids)) == len(ids)
     assert wc.name_of(0x90) == "DriveCommand" and wc.name_of(0x90, True) is None

@@ -16,7 +16,8 @@ import pytest
 
 from controller import ftc, safety
 from dbc import default_dbc_path
-from emulator import scenario, verdicts
+from emulator import control, scenario, verdicts
+from emulator.fault_injection import FAULT_KINDS
 
 DB = cantools.database.load_file(str(default_dbc_path()))
 SIGNALS = [(m, s) for m in DB.messages for s in m.signals]
@@ -25,6 +26,9 @@ SIGNALS = [(m, s) for m in DB.messages for s in m.signals]
 CODE_ENUMS = {name: cls for module in (ftc, safety)
               for name, cls in inspect.getmembers(module, inspect.isclass)
               if issubclass(cls, enum.IntEnum) and cls.__module__ == module.__name__}
+#: the operator's requests are the plant node's to decode: emulator.control's enumerations
+OPERATOR_ENUMS = {name: cls for name, cls in inspect.getmembers(control, inspect.isclass)
+                  if issubclass(cls, enum.IntEnum) and cls.__module__ == control.__name__}
 
 
 def _table(choices) -> dict[int, str]:
@@ -78,6 +82,8 @@ def test_value_tables_match_the_code_enumerations(message, signal):
     table = _table(signal.choices)
     if name in CODE_ENUMS:
         assert table == {e.value: e.name for e in CODE_ENUMS[name]}, name
+    elif message.senders == ["OPERATOR"] and name in OPERATOR_ENUMS:
+        assert table == {e.value: e.name for e in OPERATOR_ENUMS[name]}, name
     else:
         # only flags may go without a code enumeration: a wider table is a
         # state or a reason that the ECU's code must name the same way
@@ -102,6 +108,20 @@ def test_emulator_side_copies_match_the_value_tables():
                        ("ActiveController", verdicts.ACTIVE_CONTROLLERS),
                        ("SwitchReason", verdicts.SWITCH_REASONS)):
         assert {v: k for k, v in copy.items()} == tables[name], name
+
+
+def test_operator_tables_are_the_plant_side_enumerations():
+    assert set(OPERATOR_ENUMS) == {"FaultAction", "FaultKind", "FaultTarget", "EnableRequest"}
+    for name, cls in OPERATOR_ENUMS.items():
+        assert _table(DB.dbc.value_tables[name]) == {e.value: e.name for e in cls}, name
+    # the kind table is the fault registry, in its order
+    assert [e.name.lower() for e in control.FaultKind] == list(FAULT_KINDS)
+    # every faultable signal and message is a target, named as the DBC names them
+    for target, (message, signal) in control.TARGETS.items():
+        msg = DB.get_message_by_name(message)
+        assert not signal or f"{message}_{signal}" in [s.name for s in msg.signals], target
+    slot = DB.get_message_by_name("BenchFault").get_signal_by_name("BenchFault_Slot")
+    assert (slot.minimum, slot.maximum) == (0, control.RUNTIME_FAULT_SLOTS - 1)
 
 
 def test_a_missing_unit_or_comment_is_caught(tmp_path):

@@ -92,6 +92,12 @@ def test_every_dbc_message_with_id_sender_cycle_and_comment(capsys):
     db = cantools.database.load_file(str(default_dbc_path()))
     assert set(rows) == {m.name for m in db.messages}
     for m in db.messages:
+        if m.cycle_time is None:
+            # the operator's requests are event-driven (GenMsgSendType Event)
+            f = rows[m.name].split(None, 4)
+            assert f[3] == "event" and m.dbc.attributes["GenMsgSendType"].value == 1, m.name
+            assert f[4] == " ".join(m.comment.split()), m.name
+            continue
         f = rows[m.name].split(None, 5)
         assert f[0] == f"0x{m.frame_id:03X}" and f[2] == ",".join(m.senders), m.name
         assert f"{f[3]} {f[4]}" == f"{m.cycle_time} ms", m.name
