@@ -273,6 +273,7 @@ class EcuCore:
         # seen here, counted apart, never an unknown identifier
         self._operator_ids = frozenset(contract.frame_id(n) for n in contract.sent_by("OPERATOR"))
         self.operator_frames = 0
+        self._unknown_id = FrameStatus.UNKNOWN_ID
         self._tx_cmd = contract.transmitter("DriveCommand")
         self._tx_frame = contract.transmitter("DriveFrame")
         self._tx_status = contract.transmitter("EcuStatus")
@@ -391,7 +392,7 @@ class EcuCore:
                     reset_edge |= self._apply_setpoint(
                         v["SpeedRef"], v["FluxRef"], v["Enable"], v["ControllerMode"],
                         v["FdiEnable"], v["ResetSafeState"])
-            elif status is FrameStatus.UNKNOWN_ID and msg.arbitration_id in self._operator_ids:
+            elif status is self._unknown_id and msg.arbitration_id in self._operator_ids:
                 self.operator_frames += 1
             else:
                 self._reject(status)
