@@ -335,6 +335,10 @@ class OperatorTool:
         """The next alive counter of each message (for :meth:`CounterStore.save`)."""
         return dict(self._next)
 
+    def frame(self, name: str, values: Mapping[str, float], t: float = 0.0) -> can.Message:
+        """Any *values* of an operator message, unchecked, with the next counter (tests)."""
+        return self._pack(name, values, t)
+
     def _pack(self, name: str, values: Mapping[str, float], t: float) -> can.Message:
         counter = self._next[name]
         self._next[name] = (counter + 1) % 15

@@ -119,3 +119,99 @@ offset = 25.0
     # the operator's frames are in bus.log; the ECU counted them apart, not as unknown ids
     assert op["ecu_operator_frames"] == 3
     assert live_report["run"]["status"] == "completed"
+
+
+def _fault_values(**changes) -> dict:
+    values = {"Action": 0, "Slot": 0, "Kind": 1, "Target": 2, "Duration": 0.0, "Value": 100}
+    values.update(changes)
+    return values
+
+
+def _raw_field(msg, start: int, length: int, raw: int):
+    """*msg* with one bit field set to *raw* (beyond what the transmitter would clamp), CRC valid."""
+    import can
+
+    from dbc.e2e import protect_p01
+
+    word = int.from_bytes(msg.data, "little")
+    mask = ((1 << length) - 1) << start
+    word = (word & ~mask) | ((raw << start) & mask)
+    data = protect_p01(word.to_bytes(8, "little"), WC.data_id("BenchFault"))
+    return can.Message(arbitration_id=msg.arbitration_id, is_extended_id=False, data=data)
+
+
+def test_bad_control_frames_are_refused_counted_and_never_applied(tmp_path):
+    scenario = _scenario(tmp_path, "clean", duration=0.5)
+    clean_report, clean_cols = _run(tmp_path, scenario, "clean")
+    tool = OperatorTool(WC)
+    good = tool.inject("bias", "EncoderFeedback.Speed", {"offset": 25.0}, slot=1)
+    flipped = bytearray(good.data)
+    flipped[5] ^= 0x10  # the offset's raw value: a CRC error, not another fault
+    import can
+
+    corrupt = can.Message(arbitration_id=good.arbitration_id, is_extended_id=False,
+                          data=flipped)
+    schedule = {
+        350: [_raw_field(tool.frame("BenchFault", _fault_values()), 14, 3, 5)],  # no slot 5
+        360: [tool.frame("BenchFault", _fault_values(Value=8_000_000))],  # 80 000 rad/s bias
+        370: [tool.frame("BenchFault", _fault_values(Kind=0, Target=0))],  # noise on a frame
+        380: [_raw_field(tool.frame("BenchFault", _fault_values()), 17, 4, 12)],  # no kind 12
+        390: [corrupt],                                               # wrong E2E (CRC)
+        400: [tool.frame("BenchControl", {"SetSpeed": 1, "SpeedRef": 50.0}) for _ in range(1)],
+    }
+    repeat = schedule[400][0]
+    schedule[410] = [repeat]                                          # the same frame again
+    live_report, live_cols = _run(tmp_path, scenario, "bad", _hook(schedule))
+    op = live_report["run"]["operator"]
+    assert op["received"] == 7
+    assert op["refused"] == {"OUT_OF_RANGE": 2, "bad_request": 2, "WRONG_CRC": 1, "REPEATED": 1}
+    # the one good frame (speed 50 rad/s at 400) acts; nothing of the bad ones does:
+    # the trace is the clean run's up to the step, and after it the step's alone
+    assert op["applied"] == 1
+    assert [d["reason"] for d in op["refusals"]] == ["OUT_OF_RANGE", "bad_request",
+                                                      "bad_request", "OUT_OF_RANGE",
+                                                      "WRONG_CRC", "REPEATED"]
+    assert "Slot" in op["refusals"][0]["detail"]
+    assert "outside" in op["refusals"][1]["detail"]
+    n = 401  # the step acts from period 401, its BenchSetpoint from 410
+    for c in ("speed_true", "torque_ref", "speed_meas", "residual"):
+        np.testing.assert_array_equal(np.asarray(live_cols[c])[:n], np.asarray(clean_cols[c])[:n])
+    ref = _scenario(tmp_path, "step", f"""
+[[setpoints.speed_changes]]
+t = {scenario.time_of(401)!r}
+speed_ref = 50.0
+""", duration=0.5)
+    _, step_cols = _run(tmp_path, ref, "step")
+    for c in ref_cols_names(step_cols):
+        np.testing.assert_array_equal(np.asarray(live_cols[c]), np.asarray(step_cols[c]), err_msg=c)
+    assert live_report["run"]["status"] == "completed"  # refused requests do not invalidate a run
+
+
+def ref_cols_names(cols: dict) -> list[str]:
+    return [c for c in cols if c not in ("wall",)]
+
+
+def test_reset_through_the_operator_path_follows_the_reset_rule(tmp_path):
+    scenario = _scenario(tmp_path, "reset", duration=0.6)
+    tool = OperatorTool(WC)
+    # packed in the order they are sent, as the CLI would send them
+    schedule = {
+        350: [tool.inject("dropout", "EncoderFeedback", slot=0, duration=0.2)],
+        450: tool.setpoint(reset=True),      # while the encoder is lost: the cause is present
+        650: tool.setpoint(reset=True)[:1],  # one frame of a request: never a reset
+        660: tool.setpoint(),                # a frame without the bit ends that run
+        700: tool.setpoint(reset=True),      # confirmed, the cause gone
+    }
+    assert len(schedule[700]) == 3
+    report, cols = _run(tmp_path, scenario, "reset", _hook(schedule))
+    state = np.asarray(cols["state"])
+    SAFE, RUN = 3, 2
+    assert state[360] == SAFE                       # the encoder lost: safe state
+    assert (state[450:700] == SAFE).all()           # early and lone requests: not honoured
+    assert state[-1] == RUN                         # the confirmed one, cause gone: left
+    left = int(np.flatnonzero(state[700:] != SAFE)[0]) + 700
+    # applied from 701; BenchSetpoint frames at 710, 720, 730 carry the bit, the
+    # ECU takes the third in period 730
+    assert left == 730, left
+    events = [e["text"] for e in report["events"] if "reset" in e["text"]]
+    assert len(events) == 2  # the plant took the early request and the last one
