@@ -471,6 +471,7 @@ class PlantControl:
         self._reset_frames = 0
         self.slots: list[Fault | None] = [None] * RUNTIME_FAULT_SLOTS
         self._planned_stop: dict[int, Event] = {}
+        self._used = False
 
     @property
     def has_pending(self) -> bool:
@@ -571,6 +572,7 @@ class PlantControl:
                       stop=t + duration if duration > 0.0 else math.inf,
                       params=types.MappingProxyType(params), index=RUNTIME_SEED_KEY + slot)
         self.slots[slot] = fault
+        self._used = True
         self.injector.set_runtime(slot, fault)
         # the scenario's texts (Scenario.events), so that the report's KPIs
         # (detection from the first fault_start on the speed) read them alike
@@ -580,7 +582,9 @@ class PlantControl:
             self.events.append(self._planned_stop[slot])
 
     def active_slots(self, t: float) -> int:
-        """Bit mask of the runtime slots whose fault acts at *t* (s)."""
+        """Bit mask of the runtime slots whose fault acts at *t* (s) (the trace's ``runtime_faults``)."""
+        if not self._used:
+            return 0  # every period of a run without an operator: one attribute read
         return sum(1 << i for i, f in enumerate(self.slots) if f is not None and f.in_span(t))
 
 

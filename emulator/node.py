@@ -358,6 +358,8 @@ class PeriodRecord(NamedTuple):
     truth: TruthSample
     j: float
     f_v: float
+    #: bit mask of the operator's runtime fault slots acting in the period (bit N: slot N)
+    runtime_faults: int = 0
 
 
 #: ``on_frame(msg, t, is_rx)``: every frame sent (is_rx False) or received, with its period's time
@@ -447,7 +449,7 @@ def run_lockstep(
         truth = node.advance()
         if on_period is not None:
             on_period(PeriodRecord(node.k - 1, t, sent, received, measurements, truth,
-                                  *node.scenario.mechanics_at(t)))
+                                  *node.scenario.mechanics_at(t), node.control.active_slots(t)))
 
 
 def _wait_for_ecu(node: PlantNode, bus: can.BusABC, timeout: float,
@@ -562,7 +564,7 @@ def run_realtime(
         truth = node.advance()
         if on_period is not None:
             on_period(PeriodRecord(node.k - 1, t, sent, received, measurements, truth,
-                                  *node.scenario.mechanics_at(t)))
+                                  *node.scenario.mechanics_at(t), node.control.active_slots(t)))
         if overrun:
             node.stats.overruns += 1
             next_start = time.monotonic()
@@ -650,7 +652,8 @@ _ROW_HEAD = ("period", "t", "speed_wire", "j", "f_v")
 _TRUTH_NAMES = {"t": "t_end", "speed": "speed_true", "torque": "torque_true",
                 "flux": "flux_true", "isd_ref": "isd_ref_ps", "isq_ref": "isq_ref_ps"}
 #: truth columns the plant node contributes to the trace, in row order
-TRUTH_COLUMNS = _ROW_HEAD + tuple(_TRUTH_NAMES.get(f, f) for f in TruthSample._fields)
+TRUTH_COLUMNS = (_ROW_HEAD + tuple(_TRUTH_NAMES.get(f, f) for f in TruthSample._fields)
+                 + ("runtime_faults",))
 
 
 def truth_row(rec: PeriodRecord) -> tuple:
@@ -662,4 +665,5 @@ def truth_row(rec: PeriodRecord) -> tuple:
     truth columns are the plant state at the end of period k (``t_end`` =
     t + Ts), the result of period k's command.
     """
-    return (rec.k, rec.t, rec.measurements.encoder_speed, rec.j, rec.f_v) + rec.truth
+    return (rec.k, rec.t, rec.measurements.encoder_speed, rec.j, rec.f_v) + rec.truth + (
+        rec.runtime_faults,)

@@ -31,7 +31,7 @@ ECU_COLUMNS = (
 
 #: columns stored as int32 in the parquet file (-1 where unknown)
 INTEGER_COLUMNS = frozenset({"period", "alarm", "active_controller", "state", "fault_code",
-                             "switch_reason", "enable", "i_limit_active"})
+                             "switch_reason", "enable", "i_limit_active", "runtime_faults"})
 
 
 class TraceColumn(NamedTuple):
@@ -94,6 +94,8 @@ COLUMNS: tuple[TraceColumn, ...] = (
                 "the start"),
     TraceColumn("enabled", "-", _P, "1 when the inverter was enabled in the period (the "
                 "plant's view of the ECU's enable)"),
+    TraceColumn("runtime_faults", "-", _P, "bit mask of the operator's runtime fault slots "
+                "acting in the period, bit N for slot N (BenchFault, docs/live-bench.md; int32)"),
     TraceColumn("speed_ref", "rad/s", _E, "mechanical speed reference in use"),
     TraceColumn("speed_meas", "rad/s", _E, "measured mechanical speed the ECU holds (from "
                 "EncoderFeedback, faults included)"),

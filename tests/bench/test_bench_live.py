@@ -112,7 +112,15 @@ offset = 25.0
     assert ref_report["detection"]["first_alarm_after_fault_s"] is not None
     assert _kpis(live_report) == _kpis(ref_report)
     for c in ref_cols:
-        np.testing.assert_array_equal(np.asarray(live_cols[c]), np.asarray(ref_cols[c]), err_msg=c)
+        if c != "runtime_faults":
+            np.testing.assert_array_equal(np.asarray(live_cols[c]), np.asarray(ref_cols[c]),
+                                          err_msg=c)
+    # the trace marks the slot (bit 2) exactly over the scenario fault's window
+    t = np.asarray(ref_cols["t"])
+    in_window = (t >= t_fault - 1e-9) & (t < t_clear - 1e-9)
+    np.testing.assert_array_equal(np.asarray(live_cols["runtime_faults"]),
+                                  np.where(in_window, 4, 0))
+    assert not np.any(ref_cols["runtime_faults"])
     op = live_report["run"]["operator"]
     assert op["received"] == 3 and op["applied"] == 3 and op["refused"] == {}
     assert ref_report["run"]["operator"]["received"] == 0
