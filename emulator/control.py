@@ -530,7 +530,7 @@ class PlantControl:
                                      f"{self.speed_ref / RPM_TO_RAD_S:.6g} rpm (step)"))
         if v["SetFlux"] >= 0.5:
             self.flux_ref = v["FluxRef"]
-            self.events.append(Event(t, "speed_ref", f"operator: flux reference {self.flux_ref:g} Wb"))
+            self.events.append(Event(t, "operator", f"operator: flux reference {self.flux_ref:g} Wb"))
         req = EnableRequest(int(v["Enable"]))
         if req is not EnableRequest.KEEP:
             self.enable = req is EnableRequest.ENABLE

@@ -165,7 +165,7 @@ def test_bad_control_frames_are_refused_counted_and_never_applied(tmp_path):
         370: [tool.frame("BenchFault", _fault_values(Kind=0, Target=0))],  # noise on a frame
         380: [_raw_field(tool.frame("BenchFault", _fault_values()), 17, 4, 12)],  # no kind 12
         390: [corrupt],                                               # wrong E2E (CRC)
-        400: [tool.frame("BenchControl", {"SetSpeed": 1, "SpeedRef": 50.0}) for _ in range(1)],
+        400: [tool.frame("BenchControl", {"SetSpeed": 1, "SpeedRef": 50.0})],
     }
     repeat = schedule[400][0]
     schedule[410] = [repeat]                                          # the same frame again
@@ -190,13 +190,9 @@ t = {scenario.time_of(401)!r}
 speed_ref = 50.0
 """, duration=0.5)
     _, step_cols = _run(tmp_path, ref, "step")
-    for c in ref_cols_names(step_cols):
+    for c in step_cols:
         np.testing.assert_array_equal(np.asarray(live_cols[c]), np.asarray(step_cols[c]), err_msg=c)
     assert live_report["run"]["status"] == "completed"  # refused requests do not invalidate a run
-
-
-def ref_cols_names(cols: dict) -> list[str]:
-    return [c for c in cols if c not in ("wall",)]
 
 
 def test_reset_through_the_operator_path_follows_the_reset_rule(tmp_path):
@@ -223,3 +219,29 @@ def test_reset_through_the_operator_path_follows_the_reset_rule(tmp_path):
     assert left == 730, left
     events = [e["text"] for e in report["events"] if "reset" in e["text"]]
     assert len(events) == 2  # the plant took the early request and the last one
+
+
+def test_disable_enable_and_release_through_the_operator_path(tmp_path):
+    scenario = _scenario(tmp_path, "enable", duration=0.6)
+    tool = OperatorTool(WC)
+    schedule = {
+        500: tool.setpoint(enable=False),
+        650: tool.setpoint(enable=True, flux=0.9),
+        750: tool.setpoint(speed=50.0),
+        800: tool.setpoint(release=True),
+    }
+    report, cols = _run(tmp_path, scenario, "enable", _hook(schedule))
+    state = np.asarray(cols["state"])
+    DISABLED = 4
+    # applied from 501; the next BenchSetpoint (period 510) carries Enable 0
+    assert state[509] != DISABLED and state[510] == DISABLED
+    assert (state[510:660] == DISABLED).all() and state[660] != DISABLED
+    flux_ref = np.asarray(cols["flux_ref"])
+    assert flux_ref[659] == 1.0 and flux_ref[660] == pytest.approx(0.9)
+    speed_ref = np.asarray(cols["speed_ref"])
+    assert speed_ref[760] == pytest.approx(50.0) and speed_ref[759] == pytest.approx(120.0)
+    # released: the scenario's set-points again (120 rad/s, 1 Wb)
+    assert speed_ref[810] == pytest.approx(120.0) and flux_ref[810] == 1.0
+    kinds = [(e["kind"], e["text"]) for e in report["events"] if e["text"].startswith(
+        ("operator", "speed reference 477"))]
+    assert [k for k, _ in kinds] == ["operator", "operator", "operator", "speed_ref", "speed_ref"]
