@@ -212,5 +212,15 @@ def _reading(wg: dict, sm: dict, rows: list[dict]) -> list[str]:
     return out
 
 
+def _poly(c) -> str:
+    n = len(c) - 1
+    terms = []
+    for i, a in enumerate(c):
+        power = n - i
+        s = "s" if power == 1 else (f"s^{power}" if power > 1 else "")
+        terms.append(f"{a:+.4g}{(' ' + s) if s else ''}")
+    return " ".join(terms)
+
+
 if __name__ == "__main__":
     raise SystemExit(main())
