@@ -311,6 +311,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--junit", metavar="FILE",
                         help="also write the scenario's requirement verdicts as JUnit XML")
+    from emulator.rt_options import add_arguments as add_rt_arguments
+
+    add_rt_arguments(parser, "the plant's realtime loop (this process; the ECU child is not "
+                     "affected)")
     parser.epilog = ("exit status: 0 completed and every requirement passed; 1 incomplete "
                      "(stopped early: the report says why) or a requirement failed; 2 bad input; "
                      "3 invalid (ran to the end, but foreign or out-of-period frames were on the "
@@ -366,6 +370,14 @@ def main(args: argparse.Namespace) -> int:
         print("drive-emulator bench: realtime needs the ECU in its own process; "
               "give a real bus with --bus (e.g. socketcan:vcan0)", file=err)
         return 2
+    from emulator import rt_options
+
+    rt = rt_options.from_args(args)
+    try:
+        rt_options.check(rt, args.mode)
+    except rt_options.RtSetupError as exc:
+        print(f"drive-emulator bench: {exc}", file=err)
+        return EXIT_CODES["bad_input"]
 
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{stamp}"
@@ -378,8 +390,9 @@ def main(args: argparse.Namespace) -> int:
                             mode=args.mode, rerun=args.rerun, record=args.record,
                             timeout=args.timeout, startup_timeout=args.startup_timeout,
                             quiet=args.quiet, contract=contract, stamp=stamp,
-                            junit=getattr(args, "junit", None), started=started)
-    except BusSpecError as exc:  # run_bench opens a named bus before it writes anything
+                            junit=getattr(args, "junit", None), started=started, rt=rt)
+    except (BusSpecError, rt_options.RtSetupError) as exc:
+        # run_bench opens a named bus before it writes anything
         print(f"drive-emulator bench: {exc}", file=err)
         return EXIT_CODES["bad_input"]
     return outcome.exit_code
@@ -390,7 +403,8 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
               record: str | None = None, timeout: float = 2.0, startup_timeout: float = 120.0,
               quiet: bool = True, contract: Any = None, stamp: str | None = None,
               stdout: Any = None, err: Any = None, junit: str | None = None,
-              plots: bool = True, started: float | None = None, control: Any = None) -> BenchOutcome:
+              plots: bool = True, started: float | None = None, control: Any = None,
+              rt: Any = None) -> BenchOutcome:
     """Run one scenario against one ECU preset and write the run's folder *out*.
 
     Parameters
@@ -424,6 +438,11 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
         requests, or any frame) go on the virtual bus from a third bus end, as
         ``drive-emulator setpoint``/``inject``/``clear`` would send them, and
         the plant applies what it takes from period k + 1 (docs/live-bench.md).
+    rt
+        Realtime only: :class:`emulator.rt_options.RtOptions` of the plant's
+        loop (priority, CPU, busy wait, GC), applied once the ECU child runs.
+        Every realtime run records its timing (``timing.realtime`` in
+        report.json, ``timing.png``, the ``realtime/*`` Rerun series).
 
     Returns
     -------
@@ -434,6 +453,7 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
     from emulator.node import (LockstepTimeout, PlantNode, PlantNotFinite, run_lockstep,
                                run_realtime, truth_row)
     from emulator.report import kpi_table, write_report
+    from emulator.rt_options import RtSetupError
 
     if contract is None:
         from dbc import load_contract
@@ -487,7 +507,10 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
     for ev in scenario.events():
         rerun.event(ev.t, ev.text)
 
+    from emulator.rt_timing import TimingRecorder
+
     node = PlantNode(scenario, contract)
+    timing = TimingRecorder()
     state = RunState()
     truth_rows = state.truth
     # wall clock of the run loop only: set again when the loop starts, so that
@@ -568,10 +591,13 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
                              should_stop=should_stop)
             else:
                 run_realtime(node, emu_bus, on_period=on_period, on_frame=frame_log,
-                             should_stop=should_stop, startup_timeout=startup_timeout)
+                             should_stop=should_stop, startup_timeout=startup_timeout,
+                             timing=timing, rt=rt)
         if state.error is None and stopping["flag"]:
             state.error = "stopped by SIGTERM"
     except (LockstepTimeout, PlantNotFinite) as exc:
+        state.error = str(exc)
+    except RtSetupError as exc:  # checked before the run; the OS changed its mind since
         state.error = str(exc)
     except EcuFailure as exc:
         state.error = str(exc)
@@ -637,6 +663,10 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
                     "WARN")
     for t, _, text, level in decisions:
         ecu_rerun.event(t, text, level)
+    rt_block = None
+    if not lockstep and len(timing):
+        rt_block = _realtime_timing(out, timing, truth_rows, scenario.control_period, rt, rerun,
+                                    plots, lost, err)
     if rerun.enabled and len(truth_rows) % SETTLE_RERUN_EVERY:
         tail = len(truth_rows) % SETTLE_RERUN_EVERY
         _rerun_block(rerun, ecu_rerun, truth_rows[-tail:], ecu.signals[-tail:] if ecu else None)
@@ -674,6 +704,9 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
                      for label, rate in (("500k", 500e3), ("1M", 1e6))},
         "limit_counters": _limit_counts(cols, node.plant.power_stage),
         "clamped_on_send": node.injector.clamped,
+        "realtime_timing": rt_block,
+        "realtime_timing_reason": (None if rt_block is not None else
+                                   _rt_timing_reason(lockstep)),
     }
     try:
         files = write_report(out, cols, events, meta, plots=plots)
@@ -697,6 +730,10 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
           + (_startup_text(loop_start - started, wall) if started is not None else ""), file=err)
     print(f"bench: wrote {out}/ (bus.log, trace.parquet, report.md, report.json"
           f"{', run.rrd' if sink.startswith('save:') else ''})", file=err)
+    if rt_block is not None:
+        from emulator.rt_timing import timing_line
+
+        print(f"bench: {timing_line(rt_block)}", file=err)
     if state.error:
         print(f"bench: stopped early: {state.error}", file=err)
     if state.status == "invalid":
@@ -713,6 +750,38 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
         exit_code = EXIT_CODES["interrupted"]
     return BenchOutcome(state.status, exit_code, state.error, out, Path(files.json),
                         out / "trace.parquet", out / "bus.log", verdicts_passed)
+
+
+def _rt_timing_reason(lockstep: bool) -> str:
+    from emulator.rt_timing import LOCKSTEP_REASON
+
+    return LOCKSTEP_REASON if lockstep else "the realtime run ended before its first period"
+
+
+def _realtime_timing(out: Path, timing: Any, truth_rows: list[tuple], period: float, rt: Any,
+                     rerun: Any, plots: bool, lost: list[str], err: Any) -> dict:
+    """The ``timing.realtime`` block; ``timing.png`` and the ``realtime/*`` Rerun series beside it."""
+    from emulator.rt_timing import per_period, summarise, timing_figure
+
+    stamps = timing.arrays()
+    block = summarise(stamps, period, options=None if rt is None else rt.as_dict())
+    n = block["periods"]
+    if plots:
+        try:
+            timing_figure(stamps, period).savefig(out / "timing.png")
+            block["figure"] = "timing.png"
+        except OSError as exc:
+            lost.append(f"timing.png could not be written: {exc}")
+            print(f"bench: {lost[-1]}", file=err)
+    if rerun.enabled and n:
+        f = per_period(stamps, period)
+        rows = truth_rows[:n]
+        rerun.log_block(np.array([r[1] for r in rows]),
+                        {"rt_start_jitter": f["jitter"], "rt_response": f["response"],
+                         "rt_overrun": f["overrun"].astype(np.float64),
+                         "rt_missing": f["missing"].astype(np.float64)},
+                        period=np.array([r[0] for r in rows], dtype=np.int64))
+    return block
 
 
 class _LateInterrupt:

@@ -36,7 +36,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import can
 
@@ -46,6 +46,10 @@ from emulator.fault_injection import FaultInjector
 from emulator.plant import DrivePlant, Measurements, TruthSample
 from emulator.power_stage import CurrentCommand
 from emulator.scenario import Scenario
+
+if TYPE_CHECKING:
+    from emulator.rt_options import RtOptions
+    from emulator.rt_timing import TimingRecorder
 
 
 #: BenchSetpoint cycle, in control periods (GenMsgCycleTime 10 ms at Ts = 1 ms)
@@ -496,6 +500,8 @@ def run_realtime(
     on_frame: FrameSink | None = None,
     should_stop: Callable[[], bool] | None = None,
     startup_timeout: float | None = None,
+    timing: TimingRecorder | None = None,
+    rt: RtOptions | None = None,
 ) -> None:
     """Run *node* on the wall clock: one period per control period, latest command held.
 
@@ -509,37 +515,74 @@ def run_realtime(
     first frame (an ECU in another process takes a while to start; without
     the wait the scenario's first periods would run with no ECU at all).
 
+    *timing* (an :class:`emulator.rt_timing.TimingRecorder`) gets five
+    timestamps a period from the loop's clock (planned and actual start,
+    PhaseCurrents sent, DriveFrame taken, own work done);
+    :func:`emulator.rt_timing.summarise` makes the report's figures of them.
+    *rt* (:class:`emulator.rt_options.RtOptions`): SCHED_FIFO priority, CPU
+    and the GC frozen for the loop only (after the start-up wait), and the
+    last ``busy_wait_us`` of each wait spent polling the bus.
+
     Raises
     ------
     LockstepTimeout
         No frame from the ECU within *startup_timeout*.
+    emulator.rt_options.RtSetupError
+        The OS refused an option of *rt*.
     """
-    Ts = node.scenario.control_period
     if startup_timeout is not None:
         if not _wait_for_ecu(node, bus, startup_timeout, on_frame, None, should_stop):
             return
+    from emulator.rt_options import RtOptions, applied
+
+    rt = rt if rt is not None else RtOptions()
+    with applied(rt):
+        _realtime_loop(node, bus, on_period, on_frame, should_stop, timing,
+                       rt.busy_wait_us * 1e-6)
+
+
+def _realtime_loop(node: PlantNode, bus: can.BusABC, on_period, on_frame, should_stop,
+                   timing: TimingRecorder | None, busy_wait: float) -> None:
+    """The loop of :func:`run_realtime` (*busy_wait* in s)."""
+    Ts = node.scenario.control_period
+    phase_id = node.contract.frame_id("PhaseCurrents")
+    nan = math.nan
+    if timing is not None:
+        planned_, start_, sent_, received_, done_ = (
+            timing.planned.append, timing.start.append, timing.sent.append,
+            timing.received.append, timing.done.append)
     next_start = time.monotonic()
     while not node.done:
         if should_stop is not None and should_stop():
             return
+        start = time.monotonic()
         t = node.t
         sent = node.outgoing()
+        sent_at = nan
         for msg in sent:
             bus.send(msg)
+            if msg.arbitration_id == phase_id:
+                sent_at = time.monotonic()  # the ECU steps on this frame
             if on_frame is not None:
                 on_frame(msg, time.time(), False)
         end = next_start + Ts
         # The period's own work (the previous integration, this feedback and
         # its sends) ran past the period's end before any waiting began.
-        overrun = time.monotonic() > end
+        done = time.monotonic()
+        overrun = done > end
+        received_at = nan
         received: list[can.Message] = []
         complete = False
         late_reads = 0
         while True:
             now = time.monotonic()
             remaining = end - now
-            if remaining > 0.0:
-                msg = bus.recv(timeout=remaining)
+            if remaining > busy_wait:
+                msg = bus.recv(timeout=remaining - busy_wait)
+            elif remaining > 0.0:
+                # the last busy_wait of the period: poll, so that the next
+                # period starts without the OS's wake-up latency
+                msg = bus.recv(timeout=0.0)
             elif complete or late_reads >= MAX_FRAMES_PER_PERIOD:
                 break
             else:
@@ -553,13 +596,23 @@ def run_realtime(
                 late_reads += 1
                 msg = bus.recv(timeout=0.0)
             if msg is None:
+                if busy_wait > 0.0 and time.monotonic() < end:
+                    continue  # woke for the poll phase, or polled nothing yet
                 break
             received.append(msg)
             if on_frame is not None:
                 on_frame(msg, msg.timestamp, True)
-            complete = node.accept(msg) or complete
+            if node.accept(msg):
+                complete = True
+                received_at = time.monotonic()
         if not complete:
             node.no_command()
+        if timing is not None:
+            planned_(next_start)
+            start_(start)
+            sent_(sent_at)
+            received_(received_at)
+            done_(done)
         measurements = node.measurements
         truth = node.advance()
         if on_period is not None:
@@ -586,6 +639,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--startup-timeout", type=float, default=60.0,
                         help="seconds to wait for the ECU's first frame before the run starts")
     parser.add_argument("--trace", help="write the truth trace to this parquet file")
+    from emulator.rt_options import add_arguments as add_rt_arguments
+
+    add_rt_arguments(parser)
 
 
 def main(args) -> int:
@@ -607,6 +663,18 @@ def main(args) -> int:
     except BusSpecError as exc:
         print(f"drive-emulator: {exc}", file=sys.stderr)
         return 2
+    from emulator import rt_options
+
+    rt = rt_options.from_args(args)
+    try:
+        rt_options.check(rt, args.mode)
+    except rt_options.RtSetupError as exc:
+        bus.shutdown()
+        print(f"drive-emulator: {exc}", file=sys.stderr)
+        return 2
+    from emulator.rt_timing import TimingRecorder
+
+    timing = TimingRecorder()
     node = PlantNode(scenario, contract)
     rows: list[dict] = []
 
@@ -624,13 +692,16 @@ def main(args) -> int:
                          startup_timeout=args.startup_timeout, should_stop=lambda: stop["flag"])
         else:
             run_realtime(node, bus, on_period=record, should_stop=lambda: stop["flag"],
-                         startup_timeout=args.startup_timeout)
+                         startup_timeout=args.startup_timeout, timing=timing, rt=rt)
         if stop["flag"]:
             print(f"drive-emulator: stopped by SIGTERM at t = {node.t:.3f} s", file=sys.stderr)
             status = 143
     except LockstepTimeout as exc:
         print(f"drive-emulator: {exc}; trace kept up to t = {node.t:.3f} s", file=sys.stderr)
         status = 1
+    except rt_options.RtSetupError as exc:
+        print(f"drive-emulator: {exc}", file=sys.stderr)
+        status = 2
     except KeyboardInterrupt:
         print("drive-emulator: interrupted", file=sys.stderr)
         status = 130
@@ -642,6 +713,10 @@ def main(args) -> int:
             write_parquet(join_columns(rows, []), args.trace)
     print(f"drive-emulator: {node.k} periods, commands held {node.stats.held}, "
           f"rejected {node.stats.rejected or 0}, late {node.stats.late}, overruns {node.stats.overruns}")
+    if args.mode == "realtime" and len(timing):
+        from emulator.rt_timing import summarise, timing_line
+
+        print(f"drive-emulator: {timing_line(summarise(timing.arrays(), scenario.control_period))}")
     return status
 
 

@@ -548,6 +548,11 @@ def compute_kpis(
             "wall_time_s": wall,
             "sim_time_s": sim,
             "real_time_factor": (sim / wall) if (wall and sim is not None) else None,
+            # realtime runs: the plant loop's figures (emulator.rt_timing.summarise);
+            # None with the reason otherwise
+            "realtime": meta.get("realtime_timing"),
+            "realtime_reason": None if meta.get("realtime_timing") is not None else (
+                meta.get("realtime_timing_reason") or "no realtime timing recorded"),
         },
     }
     # one pass through json proves the dict is serialisable (numpy scalars
@@ -717,6 +722,9 @@ def _markdown(kpis: Mapping[str, Any], plots: Sequence[Path]) -> str:
         )
     for name, n in k["limits"]["counters"].items():
         md.append(f"- counter {name}: {n}")
+    from emulator.rt_timing import markdown as timing_markdown
+
+    md += [""] + timing_markdown(k["timing"].get("realtime"), k["timing"].get("realtime_reason"))
     md += ["", "## Plots", ""]
     md += [f"![{p.stem}]({p.name})" for p in plots]
     md.append("")

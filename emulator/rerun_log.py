@@ -99,6 +99,11 @@ ENTITIES: dict[str, Entity] = {
     "state": Entity("status/state", 1.0, "ECU state"),
     "v_limit_active": Entity("limits/voltage", 1.0, "voltage limit"),
     "i_limit_active": Entity("limits/current", 1.0, "current limit"),
+    # realtime runs only (emulator.rt_timing): the plant loop's timing per period
+    "rt_start_jitter": Entity("realtime/start_jitter", 1e6, "period start jitter (us)"),
+    "rt_response": Entity("realtime/response", 1e6, "ECU response (us)"),
+    "rt_overrun": Entity("realtime/overrun", 1.0, "overrun"),
+    "rt_missing": Entity("realtime/missing", 1.0, "command missing"),
 }
 
 #: (view origin, view name) of the default layout, in the order of the report
