@@ -358,6 +358,14 @@ def main(args: argparse.Namespace) -> int:
     from emulator.scenario import ScenarioError, load_scenario
 
     err = sys.stderr
+    from emulator import rt_options
+
+    rt = rt_options.from_args(args)
+    try:
+        rt_options.check(rt, args.mode)
+    except rt_options.RtSetupError as exc:
+        print(f"drive-emulator bench: {exc}", file=err)
+        return EXIT_CODES["bad_input"]
     contract = load_contract()
     try:
         scenario = load_scenario(args.scenario, contract)
@@ -370,14 +378,6 @@ def main(args: argparse.Namespace) -> int:
         print("drive-emulator bench: realtime needs the ECU in its own process; "
               "give a real bus with --bus (e.g. socketcan:vcan0)", file=err)
         return 2
-    from emulator import rt_options
-
-    rt = rt_options.from_args(args)
-    try:
-        rt_options.check(rt, args.mode)
-    except rt_options.RtSetupError as exc:
-        print(f"drive-emulator bench: {exc}", file=err)
-        return EXIT_CODES["bad_input"]
 
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{stamp}"
