@@ -73,6 +73,9 @@ def add_arguments(parser) -> None:
                         help="lockstep: after S seconds without a SimSync once the run has "
                              "started, take the plant as gone: step into the safe state and "
                              f"exit {EXIT_PLANT_SILENT} (default {PLANT_SILENCE_S:g})")
+    from dbc.rt_options import add_arguments as add_rt_arguments
+
+    add_rt_arguments(parser, "the ECU's realtime loop", busy_wait=False)
 
 
 #: periods per Rerun batch (1 s at 1 ms)
@@ -349,6 +352,15 @@ def main(args) -> int:
         except ValueError as exc:
             print(f"drive-ecu: {exc}", file=sys.stderr)
             return 2
+    from dbc import rt_options
+
+    rt = rt_options.from_args(args)
+    try:
+        rt_options.check(rt, args.mode)
+    except rt_options.RtSetupError as exc:
+        bus.shutdown()
+        print(f"drive-ecu: {exc}", file=sys.stderr)
+        return 2
     stop = _Stop()
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     rows = _Rows(rerun.log_rows if rerun is not None else None)
@@ -366,8 +378,9 @@ def main(args) -> int:
                 print(f"drive-ecu: {exc}", file=sys.stderr, flush=True)
                 status = EXIT_PLANT_SILENT
         else:
-            overruns = run_realtime(core, bus, args.t0, args.period, stop, rows,
-                                    args.max_periods)
+            with rt_options.applied(rt):
+                overruns = run_realtime(core, bus, args.t0, args.period, stop, rows,
+                                        args.max_periods)
     finally:
         bus.shutdown()
         for sig, handler in previous.items():

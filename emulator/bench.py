@@ -311,10 +311,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--junit", metavar="FILE",
                         help="also write the scenario's requirement verdicts as JUnit XML")
-    from emulator.rt_options import add_arguments as add_rt_arguments
+    from dbc.rt_options import add_arguments as add_rt_arguments
 
     add_rt_arguments(parser, "the plant's realtime loop (this process; the ECU child is not "
-                     "affected)")
+                     "affected: --ecu-rt-priority, --ecu-cpu)")
+    g = parser.add_argument_group("the ECU child's realtime options (drive-ecu run)")
+    g.add_argument("--ecu-rt-priority", type=int, metavar="N",
+                   help="the ECU child's loop under SCHED_FIFO at priority N")
+    g.add_argument("--ecu-cpu", type=int, metavar="N", help="pin the ECU child's loop to CPU N")
     parser.epilog = ("exit status: 0 completed and every requirement passed; 1 incomplete "
                      "(stopped early: the report says why) or a requirement failed; 2 bad input; "
                      "3 invalid (ran to the end, but foreign or out-of-period frames were on the "
@@ -358,11 +362,15 @@ def main(args: argparse.Namespace) -> int:
     from emulator.scenario import ScenarioError, load_scenario
 
     err = sys.stderr
-    from emulator import rt_options
+    from dbc import rt_options
 
     rt = rt_options.from_args(args)
+    ecu_rt = rt_options.RtOptions(getattr(args, "ecu_rt_priority", None),
+                                  getattr(args, "ecu_cpu", None), 0.0, rt.gc_freeze)
     try:
         rt_options.check(rt, args.mode)
+        # the child would refuse the same: refused here, in one line, before anything runs
+        rt_options.check(ecu_rt, args.mode, prefix="ecu-")
     except rt_options.RtSetupError as exc:
         print(f"drive-emulator bench: {exc}", file=err)
         return EXIT_CODES["bad_input"]
@@ -390,7 +398,8 @@ def main(args: argparse.Namespace) -> int:
                             mode=args.mode, rerun=args.rerun, record=args.record,
                             timeout=args.timeout, startup_timeout=args.startup_timeout,
                             quiet=args.quiet, contract=contract, stamp=stamp,
-                            junit=getattr(args, "junit", None), started=started, rt=rt)
+                            junit=getattr(args, "junit", None), started=started, rt=rt,
+                            ecu_rt=ecu_rt)
     except (BusSpecError, rt_options.RtSetupError) as exc:
         # run_bench opens a named bus before it writes anything
         print(f"drive-emulator bench: {exc}", file=err)
@@ -404,7 +413,7 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
               quiet: bool = True, contract: Any = None, stamp: str | None = None,
               stdout: Any = None, err: Any = None, junit: str | None = None,
               plots: bool = True, started: float | None = None, control: Any = None,
-              rt: Any = None) -> BenchOutcome:
+              rt: Any = None, ecu_rt: Any = None) -> BenchOutcome:
     """Run one scenario against one ECU preset and write the run's folder *out*.
 
     Parameters
@@ -439,10 +448,13 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
         ``drive-emulator setpoint``/``inject``/``clear`` would send them, and
         the plant applies what it takes from period k + 1 (docs/live-bench.md).
     rt
-        Realtime only: :class:`emulator.rt_options.RtOptions` of the plant's
+        Realtime only: :class:`dbc.rt_options.RtOptions` of the plant's
         loop (priority, CPU, busy wait, GC), applied once the ECU child runs.
         Every realtime run records its timing (``timing.realtime`` in
         report.json, ``timing.png``, the ``realtime/*`` Rerun series).
+    ecu_rt
+        Realtime only: the ECU child's :class:`~dbc.rt_options.RtOptions`
+        (priority, CPU, GC), passed to ``drive-ecu run``.
 
     Returns
     -------
@@ -453,7 +465,7 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
     from emulator.node import (LockstepTimeout, PlantNode, PlantNotFinite, run_lockstep,
                                run_realtime, truth_row)
     from emulator.report import kpi_table, write_report
-    from emulator.rt_options import RtSetupError
+    from dbc.rt_options import RtSetupError
 
     if contract is None:
         from dbc import load_contract
@@ -578,6 +590,10 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
                    "--t0", repr(scenario.time_of(0)), "--period", repr(scenario.control_period),
                    "--trace", str(ecu_trace_path), "--rerun", ecu_sink,
                    "--recording-id", recording_id]
+            if ecu_rt is not None and not lockstep:
+                cmd += (["--rt-priority", str(ecu_rt.rt_priority)] if ecu_rt.rt_priority is not None
+                        else []) + (["--cpu", str(ecu_rt.cpu)] if ecu_rt.cpu is not None else []
+                                    ) + (["--gc-freeze"] if ecu_rt.gc_freeze else [])
             if lockstep:
                 # should this process die, the child steps into its safe state and exits
                 # on its own instead of waiting for a SimSync for ever

@@ -48,7 +48,7 @@ from emulator.power_stage import CurrentCommand
 from emulator.scenario import Scenario
 
 if TYPE_CHECKING:
-    from emulator.rt_options import RtOptions
+    from dbc.rt_options import RtOptions
     from emulator.rt_timing import TimingRecorder
 
 
@@ -519,7 +519,7 @@ def run_realtime(
     timestamps a period from the loop's clock (planned and actual start,
     PhaseCurrents sent, DriveFrame taken, own work done);
     :func:`emulator.rt_timing.summarise` makes the report's figures of them.
-    *rt* (:class:`emulator.rt_options.RtOptions`): SCHED_FIFO priority, CPU
+    *rt* (:class:`dbc.rt_options.RtOptions`): SCHED_FIFO priority, CPU
     and the GC frozen for the loop only (after the start-up wait), and the
     last ``busy_wait_us`` of each wait spent polling the bus.
 
@@ -527,13 +527,13 @@ def run_realtime(
     ------
     LockstepTimeout
         No frame from the ECU within *startup_timeout*.
-    emulator.rt_options.RtSetupError
+    dbc.rt_options.RtSetupError
         The OS refused an option of *rt*.
     """
     if startup_timeout is not None:
         if not _wait_for_ecu(node, bus, startup_timeout, on_frame, None, should_stop):
             return
-    from emulator.rt_options import RtOptions, applied
+    from dbc.rt_options import RtOptions, applied
 
     rt = rt if rt is not None else RtOptions()
     with applied(rt):
@@ -639,7 +639,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--startup-timeout", type=float, default=60.0,
                         help="seconds to wait for the ECU's first frame before the run starts")
     parser.add_argument("--trace", help="write the truth trace to this parquet file")
-    from emulator.rt_options import add_arguments as add_rt_arguments
+    from dbc.rt_options import add_arguments as add_rt_arguments
 
     add_rt_arguments(parser)
 
@@ -663,7 +663,7 @@ def main(args) -> int:
     except BusSpecError as exc:
         print(f"drive-emulator: {exc}", file=sys.stderr)
         return 2
-    from emulator import rt_options
+    from dbc import rt_options
 
     rt = rt_options.from_args(args)
     try:

@@ -211,3 +211,8 @@ def test_limit_counters_reach_the_report_and_agree_with_the_trace(tmp_path):
     assert counters["voltage_limit_periods"] == np.count_nonzero(v > 0) > 0
     assert counters["voltage_limit_inner_steps"] == int(round(v.sum() * n_inner))
     assert report["limits"]["voltage"]["periods"] == counters["voltage_limit_periods"]
+    # a lockstep run has no wall-clock schedule: no realtime timing, and the report says why
+    assert report["timing"]["realtime"] is None
+    assert "lockstep" in report["timing"]["realtime_reason"]
+    md = (tmp_path / "report.md").read_text()
+    assert "## Realtime timing" in md and not (tmp_path / "timing.png").exists()

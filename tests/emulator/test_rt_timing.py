@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from dbc import load_contract
-from emulator import rt_options
+from dbc import rt_options
 from emulator.node import PlantNode
 from emulator.rt_timing import TimingRecorder, markdown, per_period, stats, summarise, timing_figure
 from emulator.scenario import load_scenario
@@ -234,3 +234,86 @@ def test_commands_exit_2_on_a_refused_option(argv, match, capsys):
         assert main(head + argv) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and match in err[0], err
+
+
+def test_the_ecu_side_refuses_in_one_line(capsys):
+    """drive-ecu run --cpu 4096 and the bench's --ecu-cpu 4096: exit 2, the option named."""
+    from controller.cli import main as ecu_main
+    from emulator.cli import main
+
+    assert ecu_main(["run", "--bus", "virtual:rt-ecu-refuse", "--mode", "realtime",
+                     "--cpu", "4096"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--cpu 4096: no such CPU" in err[0], err
+    assert main(["bench", "--scenario", "short-noise", "--mode", "realtime", "--rerun", "off",
+                 "--ecu-cpu", "4096"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--ecu-cpu 4096: no such CPU" in err[0], err
+
+
+def test_a_realtime_bench_writes_the_timing_block_png_and_section(tmp_path, monkeypatch):
+    """The bench in realtime, its ECU "child" a thread on a virtual bus (this host has no vcan):
+    report.json's timing.realtime is the summary of the loop's own stamps (its overruns and
+    missing commands are the node's counts), report.md has the section, timing.png exists.
+    Nothing is timed: the figures' sizes depend on the machine, their consistency does not."""
+    import threading
+
+    import dbc.busspec
+    from controller import node as ecu_node
+    from controller.core import EcuCore
+    from controller.preset import load_preset
+    from emulator import bench
+
+    contract = load_contract()
+    scenario = load_scenario("short-noise", contract)
+    channel = f"rt-bench-{os.getpid()}"
+    ecu_bus = bench.LockstepVirtualBus(channel=channel)
+    monkeypatch.setattr(dbc.busspec, "open_bus", lambda spec: bench.LockstepVirtualBus(channel=channel))
+
+    class ThreadEcu:
+        """What the bench uses of a Popen: poll, returncode, send_signal, wait."""
+
+        def __init__(self, cmd) -> None:
+            assert "--gc-freeze" in cmd  # the ECU options reach the child's command line
+            core = EcuCore(load_preset("default"), contract, scenario.control_period)
+            self.stop = ecu_node._Stop()
+            self.returncode = None
+
+            def body():
+                ecu_bus.send(core.hello(scenario.time_of(0)))
+                ecu_node.run_realtime(core, ecu_bus, scenario.time_of(0),
+                                      scenario.control_period, self.stop, [], None)
+
+            self.thread = threading.Thread(target=body)
+            self.thread.start()
+
+        def poll(self):
+            return self.returncode
+
+        def send_signal(self, sig):
+            self.stop.flag = True
+
+        def wait(self, timeout=None):
+            self.thread.join(timeout)
+            self.returncode = 0
+            return 0
+
+    monkeypatch.setattr(bench.subprocess, "Popen", ThreadEcu)
+    try:
+        out = bench.run_bench(scenario, load_preset("default"), out=tmp_path, mode="realtime",
+                              bus=bench.BusChoice("socketcan:fake", False, "test"),
+                              rerun="off", contract=contract, startup_timeout=10.0,
+                              rt=rt_options.RtOptions(gc_freeze=True),
+                              ecu_rt=rt_options.RtOptions(gc_freeze=True))
+    finally:
+        ecu_bus.shutdown()
+    report = json.loads(out.report_json.read_text())
+    block = report["timing"]["realtime"]
+    cmds = report["run"]["emulator_commands"]
+    assert block["periods"] == report["run"]["periods"] > 0
+    assert block["overruns"] == cmds["overruns"] and block["missing_commands"] == cmds["late"]
+    assert block["options"]["gc_freeze"] is True and report["timing"]["realtime_reason"] is None
+    j = block["start_jitter_s"]
+    assert 0.0 <= j["p50"] <= j["p99"] <= j["p99_9"] <= j["max"]
+    assert (tmp_path / "timing.png").stat().st_size > 0
+    assert "## Realtime timing" in (tmp_path / "report.md").read_text()

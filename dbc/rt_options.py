@@ -5,8 +5,11 @@ system would refuse (one line, :class:`RtSetupError`) before a run starts;
 :func:`applied` sets the priority and the affinity of the calling process
 for the realtime loop only and puts the previous ones back after it (the
 outputs are then written at the ordinary priority, and a child process
-started before the loop inherits nothing). The busy wait and the GC are the
-loop's own business (``emulator.node.run_realtime``). ``docs/live-bench.md``,
+started before the loop inherits nothing). The busy wait is the plant loop's own
+business (``emulator.node.run_realtime``); the ECU (``drive-ecu run``) takes
+the priority, the CPU and the GC (it steps on frames, not on a timer, so a
+busy wait would change nothing there). Shared by both nodes, so it lives
+beside the other shared helpers in ``dbc``. ``docs/live-bench.md``,
 section "Realtime timing", says what each does and how it is measured.
 """
 
@@ -65,19 +68,20 @@ def from_args(args) -> RtOptions:
                      bool(getattr(args, "gc_freeze", False)))
 
 
-def add_arguments(parser, who: str = "the plant's realtime loop") -> None:
-    """``--rt-priority``, ``--cpu``, ``--busy-wait-us``, ``--gc-freeze`` (realtime mode only)."""
+def add_arguments(parser, who: str = "the plant's realtime loop", busy_wait: bool = True) -> None:
+    """``--rt-priority``, ``--cpu``, ``--busy-wait-us`` (with *busy_wait*), ``--gc-freeze``."""
     g = parser.add_argument_group("realtime options (--mode realtime only)")
     g.add_argument("--rt-priority", type=int, metavar="N",
                    help=f"run {who} under SCHED_FIFO at priority N (needs CAP_SYS_NICE)")
     g.add_argument("--cpu", type=int, metavar="N", help=f"pin {who} to CPU N")
-    g.add_argument("--busy-wait-us", type=float, default=0.0, metavar="US",
-                   help="poll instead of sleeping for the last US microseconds of each wait")
+    if busy_wait:
+        g.add_argument("--busy-wait-us", type=float, default=0.0, metavar="US",
+                       help="poll instead of sleeping for the last US microseconds of each wait")
     g.add_argument("--gc-freeze", action="store_true",
                    help="freeze and disable Python's garbage collector during the loop")
 
 
-def check(opts: RtOptions, mode: str = "realtime") -> None:
+def check(opts: RtOptions, mode: str = "realtime", prefix: str = "") -> None:
     """Refuse options the OS (or the mode) will not take; nothing stays changed.
 
     The priority is tried on this process and the previous policy put back at
@@ -87,7 +91,7 @@ def check(opts: RtOptions, mode: str = "realtime") -> None:
     Raises
     ------
     RtSetupError
-        One line naming the option and the reason.
+        One line naming the option (``--{prefix}cpu``...) and the reason.
     """
     if not opts.active:
         return
@@ -97,18 +101,18 @@ def check(opts: RtOptions, mode: str = "realtime") -> None:
     if opts.busy_wait_us < 0 or opts.busy_wait_us != opts.busy_wait_us:
         raise RtSetupError(f"--busy-wait-us {opts.busy_wait_us:g}: must be >= 0")
     if opts.cpu is not None:
-        _check_cpu(opts.cpu)
+        _check_cpu(opts.cpu, prefix)
     if opts.rt_priority is not None:
-        with _fifo(opts.rt_priority):
+        with _fifo(opts.rt_priority, prefix):
             pass
 
 
-def _check_cpu(cpu: int) -> None:
+def _check_cpu(cpu: int, prefix: str = "") -> None:
     if not hasattr(os, "sched_getaffinity"):
-        raise RtSetupError("--cpu: this operating system has no CPU affinity (os.sched_setaffinity)")
+        raise RtSetupError(f"--{prefix}cpu: this operating system has no CPU affinity (os.sched_setaffinity)")
     allowed = sorted(os.sched_getaffinity(0))
     if cpu not in allowed:
-        raise RtSetupError(f"--cpu {cpu}: no such CPU for this process (it may use CPUs "
+        raise RtSetupError(f"--{prefix}cpu {cpu}: no such CPU for this process (it may use CPUs "
                            f"{_ranges(allowed)})")
 
 
@@ -123,25 +127,25 @@ def _ranges(cpus: list[int]) -> str:
 
 
 @contextlib.contextmanager
-def _fifo(priority: int) -> Iterator[None]:
+def _fifo(priority: int, prefix: str = "") -> Iterator[None]:
     """SCHED_FIFO at *priority* for the block, the previous policy and priority after it."""
     if not hasattr(os, "sched_setscheduler"):
-        raise RtSetupError("--rt-priority: this operating system has no SCHED_FIFO "
+        raise RtSetupError(f"--{prefix}rt-priority: this operating system has no SCHED_FIFO "
                            "(os.sched_setscheduler)")
     lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
     if not lo <= priority <= hi:
-        raise RtSetupError(f"--rt-priority {priority}: SCHED_FIFO priorities are {lo}..{hi}")
+        raise RtSetupError(f"--{prefix}rt-priority {priority}: SCHED_FIFO priorities are {lo}..{hi}")
     policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except PermissionError:
         raise RtSetupError(
-            f"--rt-priority {priority}: the OS refuses SCHED_FIFO to this process (it needs "
+            f"--{prefix}rt-priority {priority}: the OS refuses SCHED_FIFO to this process (it needs "
             "CAP_SYS_NICE or an RLIMIT_RTPRIO of at least the priority: run as root, "
             "`setcap cap_sys_nice+ep` on the interpreter, or raise rtprio in "
             "/etc/security/limits.conf)") from None
     except OSError as exc:
-        raise RtSetupError(f"--rt-priority {priority}: the OS refuses SCHED_FIFO: "
+        raise RtSetupError(f"--{prefix}rt-priority {priority}: the OS refuses SCHED_FIFO: "
                            f"{exc.strerror or exc}") from None
     try:
         yield
