@@ -74,12 +74,8 @@ def main() -> None:
         try:
             check(opts)
         except RtSetupError as exc:
-            # the refused options are dropped, the rest of the row still runs
-            print(f"{label:<20} refused: {exc}")
-            if opts.rt_priority is None or opts == configs[4][1]:
-                continue
-            opts = RtOptions(None, opts.cpu, opts.busy_wait_us, opts.gc_freeze)
-            label += " (no FIFO)"
+            print(f"{label:<20} refused: {exc}")  # e.g. SCHED_FIFO without CAP_SYS_NICE
+            continue
         s = run_once(opts, a.periods, f"rt-bench-{i}")
         j, r = s["start_jitter_s"], s["response_s"]
         if base is None:

@@ -114,6 +114,8 @@ VIEWS = (
     ("flux", "Rotor flux (Wb)"),
     ("residual", "Residual, threshold, alarm"),
     ("controller", "Active controller"),
+    # realtime runs only (empty in lockstep): start jitter, ECU response (us), overruns
+    ("realtime", "Realtime timing"),
 )
 
 
