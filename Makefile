@@ -20,7 +20,10 @@ $(STAMP): pyproject.toml $(LOCK)
 bench: $(STAMP)
 	$(BIN)/drive-emulator bench --scenario paper-test2 --preset default
 
+# tools/install-browser.sh: headless Chromium for the report.html browser test
+# (apt-get, softly: nothing when installed, one line when it cannot)
 test: $(STAMP)
+	bash tools/install-browser.sh
 	$(BIN)/python -m pytest -q
 
 # The guest's own time limit (RUN_WITH_VCAN_TIMEOUT) is set for a busy machine:

@@ -12,7 +12,8 @@ node and drives an ECU:
 
 Outputs (``--out``, default ``runs/<scenario>-<time>/``): ``bus.log`` (every
 frame, candump format, written as the run goes), ``trace.parquet`` (one row per
-control period), ``report.json`` / ``report.md`` with PNG plots, ``run.rrd``
+control period), ``report.json`` / ``report.md`` with PNG plots, ``report.html``
+(all of it in one self-contained page; ``--open`` opens it), ``run.rrd``
 when Rerun saves to a file, ``verdicts.json`` with the scenario's
 ``[[expect]]`` requirements checked (``--junit FILE``: also as JUnit XML).
 Whatever happens (the child exits, a node times out, Ctrl-C) the bench
@@ -311,6 +312,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--junit", metavar="FILE",
                         help="also write the scenario's requirement verdicts as JUnit XML")
+    parser.add_argument("--open", action="store_true",
+                        help="open report.html in the browser after the run")
     parser.epilog = ("exit status: 0 completed and every requirement passed; 1 incomplete "
                      "(stopped early: the report says why) or a requirement failed; 2 bad input; "
                      "3 invalid (ran to the end, but foreign or out-of-period frames were on the "
@@ -382,7 +385,26 @@ def main(args: argparse.Namespace) -> int:
     except BusSpecError as exc:  # run_bench opens a named bus before it writes anything
         print(f"drive-emulator bench: {exc}", file=err)
         return EXIT_CODES["bad_input"]
+    if getattr(args, "open", False):
+        open_report(outcome.out / "report.html", err)
     return outcome.exit_code
+
+
+def open_report(path: Path, err: Any) -> bool:
+    """Open *path* in the user's browser; one line and False when there is none (never raises)."""
+    import webbrowser
+
+    if not path.is_file():
+        print(f"bench: --open: {path} was not written", file=err)
+        return False
+    try:
+        opened = webbrowser.open(path.resolve().as_uri())
+    except Exception as exc:  # a broken browser setup must not fail a run that is done
+        print(f"bench: --open: could not start a browser: {type(exc).__name__}: {exc}", file=err)
+        return False
+    if not opened:
+        print(f"bench: --open: no browser found; open {path} yourself", file=err)
+    return bool(opened)
 
 
 def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "default",
@@ -695,7 +717,7 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
     print(f"bench: {state.status}: {len(truth_rows)} periods ({sim:.2f} s simulated) "
           f"in {wall:.1f} s wall, real-time factor {meta['real_time_factor'] or 0:.1f}x"
           + (_startup_text(loop_start - started, wall) if started is not None else ""), file=err)
-    print(f"bench: wrote {out}/ (bus.log, trace.parquet, report.md, report.json"
+    print(f"bench: wrote {out}/ (bus.log, trace.parquet, report.md, report.html, report.json"
           f"{', run.rrd' if sink.startswith('save:') else ''})", file=err)
     if state.error:
         print(f"bench: stopped early: {state.error}", file=err)
@@ -707,12 +729,56 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
               file=err)
     if exit_code == 0 and not verdicts_passed:
         exit_code = EXIT_CODES["requirement_failed"]
+    # last, from the files above: a failure here (any, the page is a view) costs
+    # report.html alone, the run's status in report.json stays what it was
+    try:
+        from emulator.report_html import write_report_html
+
+        write_report_html(out, _reproduce_commands(scenario, preset_name, choice, mode, timeout),
+                          exit_code)
+    except Exception as exc:
+        print(f"bench: report.html could not be written: {type(exc).__name__}: {exc}", file=err)
+        if exit_code == 0:
+            exit_code = EXIT_CODES["output_lost"]
     if late_interrupt.release():
         print("bench: interrupted (Ctrl-C) while the outputs were written; they are complete",
               file=err)
         exit_code = EXIT_CODES["interrupted"]
     return BenchOutcome(state.status, exit_code, state.error, out, Path(files.json),
                         out / "trace.parquet", out / "bus.log", verdicts_passed)
+
+
+def _reproduce_commands(scenario: Any, preset_name: str, choice: BusChoice, mode: str,
+                        timeout: float) -> list[str]:
+    """The shell commands that run this bench again: the commit, the environment, the run."""
+    from emulator.report_html import reproduce_command
+    from emulator.scenario import SCENARIO_DIR
+
+    source = Path(scenario.source)
+    shipped = source.resolve() == (SCENARIO_DIR / f"{scenario.name}.toml").resolve()
+    # the bench's own virtual channel is random: left out, the bench picks it again
+    auto = choice.in_process and choice.spec.startswith("virtual:bench-")
+    extra = [] if timeout == 2.0 else ["--timeout", repr(timeout)]
+    cmds = []
+    commit = _git_commit()
+    if commit:
+        cmds.append(f"git checkout {commit}")
+    cmds.append("make .venv/.installed")
+    cmds.append(".venv/bin/" + reproduce_command(scenario.name if shipped else str(source),
+                                                 preset_name, None if auto else choice.spec,
+                                                 mode, extra))
+    return cmds
+
+
+def _git_commit() -> str | None:
+    """The commit of the checkout this package runs from, if it is one (else None)."""
+    here = Path(__file__).resolve().parent
+    try:
+        res = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
+                             text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return (res.stdout.strip() or None) if res.returncode == 0 else None
 
 
 class _LateInterrupt:
