@@ -762,7 +762,8 @@ def _reproduce_commands(scenario: Any, preset_name: str, choice: BusChoice, mode
     cmds = []
     commit = _git_commit()
     if commit:
-        cmds.append(f"git checkout {commit}")
+        cmds.append(f"git checkout {commit[0]}" + ("" if commit[1] else
+                    "  # the run's checkout had uncommitted changes"))
     cmds.append("make .venv/.installed")
     cmds.append(".venv/bin/" + reproduce_command(scenario.name if shipped else str(source),
                                                  preset_name, None if auto else choice.spec,
@@ -770,15 +771,19 @@ def _reproduce_commands(scenario: Any, preset_name: str, choice: BusChoice, mode
     return cmds
 
 
-def _git_commit() -> str | None:
-    """The commit of the checkout this package runs from, if it is one (else None)."""
+def _git_commit() -> tuple[str, bool] | None:
+    """(commit, no local changes) of the checkout this package runs from, or None."""
     here = Path(__file__).resolve().parent
     try:
         res = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
                              text=True, timeout=5)
+        if res.returncode != 0 or not res.stdout.strip():
+            return None
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain",
+                                "--untracked-files=no"], capture_output=True, text=True, timeout=5)
     except (OSError, subprocess.SubprocessError):
         return None
-    return (res.stdout.strip() or None) if res.returncode == 0 else None
+    return res.stdout.strip(), dirty.returncode == 0 and not dirty.stdout.strip()
 
 
 class _LateInterrupt:

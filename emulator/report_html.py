@@ -36,6 +36,10 @@ EXIT_MEANINGS = {
     130: "interrupted (Ctrl-C)",
 }
 
+#: the page may load nothing but its own inline style and data: images; a
+#: browser refuses (and logs to its console) anything else
+CSP = "default-src 'none'; img-src data:; style-src 'unsafe-inline'"
+
 # Inline and small: the page must not fetch anything.
 _CSS = """
 body{font-family:sans-serif;margin:1.5em;max-width:1200px;color:#222}
@@ -135,7 +139,7 @@ def report_html(kpis: Mapping[str, Any], verdicts: Mapping[str, Any] | None,
     str
         A complete HTML5 document.
     """
-    from emulator.report import _summary_rows
+    from emulator.report import _fmt, _summary_rows
 
     run = kpis.get("run", {})
     title = f"Bench run report: {run.get('scenario') or 'unnamed scenario'}"
@@ -167,7 +171,8 @@ def report_html(kpis: Mapping[str, Any], verdicts: Mapping[str, Any] | None,
         rows, classes = [], []
         for i, v in enumerate(vs):
             m = v["measured"]
-            measured = "-" if m is None else (json.dumps(m) if isinstance(m, float) else str(m))
+            # as report.md writes it
+            measured = "-" if m is None else f"{m:.6g}" if isinstance(m, float) else str(m)
             if m is not None and v.get("unit"):
                 measured += f" {v['unit']}"
             rows.append((i, ("PASS" if v["passed"] else "FAIL", "verdict"), v["requirement"]["check"],
@@ -186,8 +191,8 @@ def report_html(kpis: Mapping[str, Any], verdicts: Mapping[str, Any] | None,
     body.append(_table(("phase (s)", "starts with", "std speed_true (rpm)",
                         "std torque_true (N·m)", "mean error (rpm)"),
                        [(f"{p['start_s']:.3f}-{p['end_s']:.3f}", p["starts_with"],
-                         json.dumps(p["speed_std_rpm"]), json.dumps(p["torque_std_nm"]),
-                         json.dumps(p["speed_error_mean_rpm"]))
+                         _fmt(p["speed_std_rpm"], "", 2), _fmt(p["torque_std_nm"]),
+                         _fmt(p["speed_error_mean_rpm"], "", 2))
                         for p in kpis.get("phases", [])], "phases"))
 
     body.append("<h2>Plots</h2>")
@@ -207,6 +212,7 @@ def report_html(kpis: Mapping[str, Any], verdicts: Mapping[str, Any] | None,
     body.append("</details>")
 
     return ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+            f'<meta http-equiv="Content-Security-Policy" content="{CSP}">\n'
             f"<title>{_e(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
             + "\n".join(body) + "\n</body>\n</html>\n")
 
