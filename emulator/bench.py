@@ -39,6 +39,7 @@ real-time factor 2.0x; start-up 1.9 s (numba compile 1.2 s), run 9.0 s``.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import signal
 import subprocess
@@ -713,11 +714,26 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
     # the scenario's [[expect]] requirements: a failed one makes the exit status 1
     verdicts_passed = write_verdicts(out, scenario.expect, _load_json(files.json), cols,
                                      junit, scenario.name, stdout)
+    if exit_code == 0 and not verdicts_passed:
+        exit_code = EXIT_CODES["requirement_failed"]
+    # last, from the files above: a failure here (any, the page is only a view)
+    # costs report.html alone; the run's status in report.json stays what it was
+    html_name = ", report.html"
+    try:
+        from emulator.report_html import write_report_html
+
+        write_report_html(out, _reproduce_commands(scenario, preset_name, choice, mode, timeout),
+                          exit_code)
+    except Exception as exc:
+        html_name = ""
+        print(f"bench: report.html could not be written: {type(exc).__name__}: {exc}", file=err)
+        if exit_code == 0:
+            exit_code = EXIT_CODES["output_lost"]
     # the run loop's time first, as before (scripts read it); the start-up after it
     print(f"bench: {state.status}: {len(truth_rows)} periods ({sim:.2f} s simulated) "
           f"in {wall:.1f} s wall, real-time factor {meta['real_time_factor'] or 0:.1f}x"
           + (_startup_text(loop_start - started, wall) if started is not None else ""), file=err)
-    print(f"bench: wrote {out}/ (bus.log, trace.parquet, report.md, report.html, report.json"
+    print(f"bench: wrote {out}/ (bus.log, trace.parquet, report.md{html_name}, report.json"
           f"{', run.rrd' if sink.startswith('save:') else ''})", file=err)
     if state.error:
         print(f"bench: stopped early: {state.error}", file=err)
@@ -727,19 +743,6 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
               f"commands of the period (rejected {st.rejected or 0}, out of period "
               f"{st.out_of_period}, on the plant's own identifiers {st.foreign_own_id})",
               file=err)
-    if exit_code == 0 and not verdicts_passed:
-        exit_code = EXIT_CODES["requirement_failed"]
-    # last, from the files above: a failure here (any, the page is a view) costs
-    # report.html alone, the run's status in report.json stays what it was
-    try:
-        from emulator.report_html import write_report_html
-
-        write_report_html(out, _reproduce_commands(scenario, preset_name, choice, mode, timeout),
-                          exit_code)
-    except Exception as exc:
-        print(f"bench: report.html could not be written: {type(exc).__name__}: {exc}", file=err)
-        if exit_code == 0:
-            exit_code = EXIT_CODES["output_lost"]
     if late_interrupt.release():
         print("bench: interrupted (Ctrl-C) while the outputs were written; they are complete",
               file=err)
@@ -759,18 +762,17 @@ def _reproduce_commands(scenario: Any, preset_name: str, choice: BusChoice, mode
     # the bench's own virtual channel is random: left out, the bench picks it again
     auto = choice.in_process and choice.spec.startswith("virtual:bench-")
     extra = [] if timeout == 2.0 else ["--timeout", repr(timeout)]
-    cmds = []
     commit = _git_commit()
-    if commit:
-        cmds.append(f"git checkout {commit[0]}" + ("" if commit[1] else
-                    "  # the run's checkout had uncommitted changes"))
-    cmds.append("make .venv/.installed")
-    cmds.append(".venv/bin/" + reproduce_command(scenario.name if shipped else str(source),
-                                                 preset_name, None if auto else choice.spec,
-                                                 mode, extra))
-    return cmds
+    line = reproduce_command(scenario.name if shipped else str(source), preset_name,
+                             None if auto else choice.spec, mode, extra)
+    if commit is None:  # an installed package, not a checkout: the command alone
+        return [line]
+    return [f"git checkout {commit[0]}" + ("" if commit[1] else
+            "  # the run's checkout had uncommitted changes"),
+            "make .venv/.installed", f".venv/bin/{line}"]
 
 
+@functools.lru_cache(maxsize=1)  # a campaign runs many benches from one checkout
 def _git_commit() -> tuple[str, bool] | None:
     """(commit, no local changes) of the checkout this package runs from, or None."""
     here = Path(__file__).resolve().parent

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # install-browser.sh
 #
-# Soft install of the headless Chromium that tests/bench/test_report_html_browser.py
+# Soft install of the headless Chromium that tests/bench/test_report_html.py
 # loads report.html in (Debian/Ubuntu package chromium-headless-shell, about 17
 # packages with its libraries). Called by `make test` before pytest, so that CI
 # runs the browser test rather than skipping it.

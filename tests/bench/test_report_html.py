@@ -241,7 +241,10 @@ def test_a_failing_html_writer_costs_only_report_html(tmp_path, capsys, monkeypa
     code = _run(["--scenario", str(scenario), "--out", str(tmp_path / "o"), "--rerun", "off",
                  "--quiet"])
     assert code == bench.EXIT_CODES["output_lost"]
-    assert "report.html could not be written: RuntimeError: renderer bug" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "report.html could not be written: RuntimeError: renderer bug" in err
+    (wrote,) = [ln for ln in err.splitlines() if ln.startswith("bench: wrote ")]
+    assert "report.html" not in wrote and "report.md" in wrote
     o = tmp_path / "o"
     assert not (o / "report.html").exists()
     for name in ("report.json", "report.md", "verdicts.json", "trace.parquet", "bus.log"):
