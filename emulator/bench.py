@@ -774,7 +774,7 @@ def _reproduce_commands(scenario: Any, preset_name: str, choice: BusChoice, mode
 
 @functools.lru_cache(maxsize=1)  # a campaign runs many benches from one checkout
 def _git_commit() -> tuple[str, bool] | None:
-    """(commit, no local changes) of the checkout this package runs from, or None."""
+    """(commit, no local changes) of the checkout this package runs from, else None."""
     here = Path(__file__).resolve().parent
     try:
         res = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,

@@ -322,3 +322,26 @@ def test_report_html_loads_in_headless_chromium_without_console_errors(run, tmp_
     assert all(img["src"].startswith("data:image/png;base64,") for img in loaded.images)
     assert [r["cells"] for r in loaded.tables["verdicts"]] == \
         [r["cells"] for r in page.tables["verdicts"]]
+
+
+@needs_chromium
+def test_chromium_decodes_every_image_at_its_png_size(run, tmp_path):
+    """The page itself runs no script (its policy forbids any); a copy allowed one inline
+    script records each image's decoded size, which must be the PNG's own (IHDR)."""
+    from emulator.report_html import CSP
+
+    _, out, _, text, _ = run
+    assert text.count(CSP) == 1
+    probe = tmp_path / "probe.html"
+    probe.write_text(text.replace(CSP, CSP + "; script-src 'unsafe-inline'").replace(
+        "</body>", "<script>window.addEventListener('load', () => { for (const i of "
+        "document.images) i.setAttribute('data-decoded', i.naturalWidth + 'x' + "
+        "i.naturalHeight); });</script></body>"), encoding="utf-8")
+    dom, errors = load_in_chromium(probe, tmp_path / "profile")
+    assert errors == []
+    images = parse(dom).images
+    assert len(images) == len(list(out.glob("*.png")))
+    for img in images:
+        data = (out / f"{img['alt']}.png").read_bytes()
+        width, height = struct.unpack(">II", data[16:24])
+        assert img.get("data-decoded") == f"{width}x{height}", img["alt"]
