@@ -12,7 +12,8 @@ node and drives an ECU:
 
 Outputs (``--out``, default ``runs/<scenario>-<time>/``): ``bus.log`` (every
 frame, candump format, written as the run goes), ``trace.parquet`` (one row per
-control period), ``report.json`` / ``report.md`` with PNG plots, ``run.rrd``
+control period), ``report.json`` / ``report.md`` with PNG plots, ``report.html``
+(all of it in one self-contained page; ``--open`` opens it), ``run.rrd``
 when Rerun saves to a file, ``verdicts.json`` with the scenario's
 ``[[expect]]`` requirements checked (``--junit FILE``: also as JUnit XML).
 Whatever happens (the child exits, a node times out, Ctrl-C) the bench
@@ -38,6 +39,7 @@ real-time factor 2.0x; start-up 1.9 s (numba compile 1.2 s), run 9.0 s``.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import signal
 import subprocess
@@ -319,6 +321,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--ecu-rt-priority", type=int, metavar="N",
                    help="the ECU child's loop under SCHED_FIFO at priority N")
     g.add_argument("--ecu-cpu", type=int, metavar="N", help="pin the ECU child's loop to CPU N")
+    parser.add_argument("--open", action="store_true",
+                        help="open report.html in the browser after the run")
     parser.epilog = ("exit status: 0 completed and every requirement passed; 1 incomplete "
                      "(stopped early: the report says why) or a requirement failed; 2 bad input; "
                      "3 invalid (ran to the end, but foreign or out-of-period frames were on the "
@@ -404,7 +408,26 @@ def main(args: argparse.Namespace) -> int:
         # run_bench opens a named bus before it writes anything
         print(f"drive-emulator bench: {exc}", file=err)
         return EXIT_CODES["bad_input"]
+    if getattr(args, "open", False):
+        open_report(outcome.out / "report.html", err)
     return outcome.exit_code
+
+
+def open_report(path: Path, err: Any) -> bool:
+    """Open *path* in the user's browser; one line and False when there is none (never raises)."""
+    import webbrowser
+
+    if not path.is_file():
+        print(f"bench: --open: {path} was not written", file=err)
+        return False
+    try:
+        opened = webbrowser.open(path.resolve().as_uri())
+    except Exception as exc:  # a broken browser setup must not fail a run that is done
+        print(f"bench: --open: could not start a browser: {type(exc).__name__}: {exc}", file=err)
+        return False
+    if not opened:
+        print(f"bench: --open: no browser found; open {path} yourself", file=err)
+    return bool(opened)
 
 
 def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "default",
@@ -740,11 +763,30 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
     # the scenario's [[expect]] requirements: a failed one makes the exit status 1
     verdicts_passed = write_verdicts(out, scenario.expect, _load_json(files.json), cols,
                                      junit, scenario.name, stdout)
+    if exit_code == 0 and not verdicts_passed:
+        exit_code = EXIT_CODES["requirement_failed"]
+    # last, from the files above: a failure here (any, the page is only a view)
+    # costs report.html alone; the run's status in report.json stays what it was
+    html_name = ""
+    # a campaign's runs (plots=False) leave the page out too: it asks git for the
+    # commit, and nobody opens the folders of 10^4 runs
+    if plots:
+        html_name = ", report.html"
+        try:
+            from emulator.report_html import write_report_html
+
+            write_report_html(out, _reproduce_commands(scenario, preset_name, choice, mode, timeout),
+                              exit_code)
+        except Exception as exc:
+            html_name = ""
+            print(f"bench: report.html could not be written: {type(exc).__name__}: {exc}", file=err)
+            if exit_code == 0:
+                exit_code = EXIT_CODES["output_lost"]
     # the run loop's time first, as before (scripts read it); the start-up after it
     print(f"bench: {state.status}: {len(truth_rows)} periods ({sim:.2f} s simulated) "
           f"in {wall:.1f} s wall, real-time factor {meta['real_time_factor'] or 0:.1f}x"
           + (_startup_text(loop_start - started, wall) if started is not None else ""), file=err)
-    print(f"bench: wrote {out}/ (bus.log, trace.parquet, report.md, report.json"
+    print(f"bench: wrote {out}/ (bus.log, trace.parquet, report.md{html_name}, report.json"
           f"{', run.rrd' if sink.startswith('save:') else ''})", file=err)
     if rt_block is not None:
         from emulator.rt_timing import timing_line
@@ -758,8 +800,6 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
               f"commands of the period (rejected {st.rejected or 0}, out of period "
               f"{st.out_of_period}, on the plant's own identifiers {st.foreign_own_id})",
               file=err)
-    if exit_code == 0 and not verdicts_passed:
-        exit_code = EXIT_CODES["requirement_failed"]
     if late_interrupt.release():
         print("bench: interrupted (Ctrl-C) while the outputs were written; they are complete",
               file=err)
@@ -798,6 +838,43 @@ def _realtime_timing(out: Path, timing: Any, truth_rows: list[tuple], period: fl
                          "rt_missing": f["missing"].astype(np.float64)},
                         period=np.array([r[0] for r in rows], dtype=np.int64))
     return block
+
+
+def _reproduce_commands(scenario: Any, preset_name: str, choice: BusChoice, mode: str,
+                        timeout: float) -> list[str]:
+    """The shell commands that run this bench again: the commit, the environment, the run."""
+    from emulator.report_html import reproduce_command
+    from emulator.scenario import SCENARIO_DIR
+
+    source = Path(scenario.source)
+    shipped = source.resolve() == (SCENARIO_DIR / f"{scenario.name}.toml").resolve()
+    # the bench's own virtual channel is random: left out, the bench picks it again
+    auto = choice.in_process and choice.spec.startswith("virtual:bench-")
+    extra = [] if timeout == 2.0 else ["--timeout", repr(timeout)]
+    commit = _git_commit()
+    line = reproduce_command(scenario.name if shipped else str(source), preset_name,
+                             None if auto else choice.spec, mode, extra)
+    if commit is None:  # an installed package, not a checkout: the command alone
+        return [line]
+    return [f"git checkout {commit[0]}" + ("" if commit[1] else
+            "  # the run's checkout had uncommitted changes"),
+            "make .venv/.installed", f".venv/bin/{line}"]
+
+
+@functools.lru_cache(maxsize=1)  # a campaign runs many benches from one checkout
+def _git_commit() -> tuple[str, bool] | None:
+    """(commit, no local changes) of the checkout this package runs from, else None."""
+    here = Path(__file__).resolve().parent
+    try:
+        res = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
+                             text=True, timeout=5)
+        if res.returncode != 0 or not res.stdout.strip():
+            return None
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain",
+                                "--untracked-files=no"], capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return res.stdout.strip(), dirty.returncode == 0 and not dirty.stdout.strip()
 
 
 class _LateInterrupt:
