@@ -2,7 +2,10 @@
 
 Reading
     Any format python-can reads (``.log`` candump, ``.asc``, ``.blf``,
-    ``.trc``, ``.csv``, each optionally ``.gz``), through its readers. For
+    ``.trc``, ``.csv``, ``.db`` SQLite, ``.mf4`` with asammdf; each but
+    ``.db`` optionally ``.gz``), through its readers (:mod:`dbc.logformats`).
+    ``.txt`` (python-can's printout, which it cannot read) and ``.mf4``
+    without asammdf are refused with one line. For
     candump the file is read through ``can.CanutilsLogReader`` one line at a
     time from our own line source, so that a line its parser refuses
     (garbage), or a line outside the strict candump form that python-can
@@ -272,12 +275,6 @@ def _suffixes(path: Path) -> tuple[str, bool]:
     return (suffixes[-1] if suffixes else ""), gz
 
 
-def _known_suffixes() -> list[str]:
-    from can.io.player import MESSAGE_READERS
-
-    return sorted(MESSAGE_READERS)
-
-
 def open_log(path: str | Path) -> tuple[LogRead, Iterator]:
     """Open *path* with python-can's reader for its format; frames are read as iterated.
 
@@ -301,10 +298,11 @@ def open_log(path: str | Path) -> tuple[LogRead, Iterator]:
     if not path.is_file():
         raise ReplayInputError(f"no such log file: {path}")
     suffix, gz = _suffixes(path)
-    if suffix not in _known_suffixes():
-        raise ReplayInputError(
-            f"{path.name}: unknown log format {''.join(path.suffixes) or '(no suffix)'} "
-            f"(python-can reads {', '.join(_known_suffixes())}, optionally .gz)")
+    from dbc.logformats import readable_problem
+
+    problem = readable_problem(path)  # unknown or write-only format, .mf4 without asammdf
+    if problem is not None:
+        raise ReplayInputError(problem)
     stats = LogRead(format=suffix.lstrip(".") if suffix != ".log" else "candump")
     reader_type = MESSAGE_READERS[suffix]
     stream = None
@@ -1003,7 +1001,7 @@ class _Tee:
 def add_arguments(parser) -> None:
     """Register the ``replay`` options."""
     parser.add_argument("log", nargs="+",
-                        help="recorded CAN log (.log candump, .asc, .blf, .trc, .csv; .gz ok); "
+                        help="recorded CAN log (.log candump, .asc, .blf, .trc, .csv, .db, .mf4; .gz ok); "
                              "several logs or a folder replay as a corpus, one Dask task per log "
                              "(controller/replay_corpus.py)")
     where = parser.add_mutually_exclusive_group()

@@ -24,7 +24,7 @@ from typing import Any
 __all__ = ["LOG_SUFFIXES", "expand_logs", "replay_one", "replay_corpus", "corpus_main"]
 
 #: log formats a folder is searched for (python-can's readers; ``.gz`` of each too)
-LOG_SUFFIXES = (".log", ".asc", ".blf", ".trc", ".csv")
+LOG_SUFFIXES = (".log", ".asc", ".blf", ".trc", ".csv", ".db", ".mf4")
 
 
 def expand_logs(items: list[str]) -> list[Path]:

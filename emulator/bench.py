@@ -257,7 +257,14 @@ class FrameLog:
     """
 
     def __init__(self, paths: list[Path], channel: str, lockstep: bool) -> None:
-        self.writers = [can.Logger(str(p)) for p in paths]
+        self.writers = []
+        try:
+            for p in paths:
+                self.writers.append(_recorder(p, lockstep))
+        except BaseException:
+            for w in self.writers:
+                w.stop()
+            raise
         self.channel = channel
         self.lockstep = lockstep
         self.count = 0
@@ -285,6 +292,62 @@ class FrameLog:
     def close(self) -> None:
         for w in self.writers:
             w.stop()
+
+
+class _SqliteRecorder:
+    """``can.SqliteWriter`` made to keep every frame of a run.
+
+    The writer takes frames in a queue that a thread writes in batches of
+    about 500; its ``stop()`` ends the thread after the batch in hand and
+    drops what is still queued (python-can 4.6), so a bench run lost all
+    but the first thousand frames. Here ``stop()`` first waits for the
+    queue to drain. Frames are copied when handed over: the thread reads
+    them later, and the bench's frame objects are its own to reuse.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.writer = can.SqliteWriter(str(path))
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.writer.on_message_received(can.Message(
+            timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+            is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+            is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=bytes(msg.data),
+            is_rx=msg.is_rx, channel=msg.channel))
+
+    def stop(self) -> None:
+        deadline = time.monotonic() + 60.0  # a stuck thread must not hang the bench's end
+        while not self.writer.buffer.empty() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        self.writer.stop()
+
+
+def _recorder(path: Path, lockstep: bool):
+    """The python-can writer for *path*, keeping the lockstep time base where the format can.
+
+    Lockstep frames are stamped with simulated time + ``LOG_EPOCH`` (about
+    1000 s), not wall-clock time. BLF and MF4 store times as offsets from a
+    start time in their header: BLF takes the first frame's time as start
+    and writes a start below 1990 as "none", so a reader gets times from 0
+    at the first frame (the 0.3 s pre-magnetisation lost); MF4 takes the
+    wall-clock now (about 1.8e9 s) as start, so the offsets lose float64
+    precision to about 2e-7 s. In lockstep both get start 0: the offsets are
+    the frames' own times, read back exactly.
+    """
+    from dbc.logformats import log_format
+
+    suffix, gz = log_format(path)
+    if suffix == ".db" and not gz:
+        return _SqliteRecorder(path)
+    writer = can.Logger(str(path))
+    if lockstep and suffix == ".blf" and isinstance(writer, can.BLFWriter):
+        writer.start_timestamp = 0.0
+    elif lockstep and suffix == ".mf4" and type(writer).__name__ == "MF4Writer":
+        import datetime
+
+        writer._mdf.header.start_time = datetime.datetime.fromtimestamp(0, datetime.timezone.utc)
+        writer._start_time = writer.last_timestamp = 0.0
+    return writer
 
 
 def _progress(t: float, duration: float, wall: float, sim_elapsed: float, stream) -> None:
@@ -763,19 +826,11 @@ def _check_outputs(out: Path, record: str | None) -> str | None:
         return f"--out {out}: {blocker} is a file, not a folder"
     if record:
         path = Path(record)
-        from can.io.logger import MESSAGE_WRITERS
+        from dbc.logformats import writable_problem
 
-        suffix = "".join(path.suffixes[-2:]) if path.suffix.lower() == ".gz" else path.suffix
-        suffix = suffix.lower()
-        if suffix.removesuffix(".gz") not in MESSAGE_WRITERS:
-            return (f"--record {record}: python-can writes no {suffix or '(no suffix)'} files "
-                    f"(it writes {', '.join(sorted(MESSAGE_WRITERS))})")
-        if suffix == ".mf4":
-            import importlib.util
-
-            if importlib.util.find_spec("asammdf") is None:
-                return (f"--record {record}: MF4 files need the asammdf package "
-                        "(pip install asammdf), or record to .blf, .asc or .log")
+        problem = writable_problem(path)
+        if problem is not None:
+            return f"--record {record}: {problem}"
         blocker = file_in_the_way(path)
         if blocker is not None or path.is_dir():
             return f"--record {record}: {blocker or path} is {'a file' if blocker else 'a folder'}"

@@ -1,7 +1,7 @@
 """``drive-emulator review``: turn a recorded CAN log into a Rerun recording.
 
 Any log python-can reads (candump ``.log``, ``.asc``, ``.blf``, ``.trc``,
-``.csv``, ``.mf4``, ``.db``) is decoded with the wire contract (``dbc/``):
+``.csv``, ``.db``, ``.mf4`` with asammdf; gzipped too, but ``.db``) is decoded with the wire contract (``dbc/``):
 every signal becomes a time series at ``<Message>/<Signal>`` on its frame
 timestamps, in the DBC's units; the signals the bench also logs live are
 mapped onto the bench's entity paths too (see :data:`WIRE_TO_TRACE`), so the
@@ -62,7 +62,7 @@ class ReviewError(Exception):
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the ``review`` options."""
-    parser.add_argument("log", type=Path, help="CAN log (.log candump, .asc, .blf, .trc, .csv, ...)")
+    parser.add_argument("log", type=Path, help="CAN log (.log candump, .asc, .blf, .trc, .csv, .db, .mf4; .gz ok)")
     parser.add_argument("--dbc", type=Path, default=None, help="DBC file (default: the shipped dbc/drive.dbc)")
     parser.add_argument("--out", type=Path, default=None, help="output .rrd (default: LOG with suffix .rrd)")
     parser.add_argument("--spawn", action="store_true", help="also open a Rerun viewer on the recording")
@@ -130,16 +130,15 @@ class Decoded:
 
 def _reader(path: Path) -> Any:
     import can
-    from can.io.player import MESSAGE_READERS
+
+    from dbc.logformats import readable_problem
 
     if not path.is_file():
         raise ReviewError(f"no such log file: {path}")
-    suffixes = [s.lower() for s in path.suffixes]
-    if suffixes and suffixes[-1] == ".gz":
-        suffixes = suffixes[:-1]
-    if not suffixes or suffixes[-1] not in MESSAGE_READERS:
-        known = ", ".join(sorted(MESSAGE_READERS))
-        raise ReviewError(f"{path.name}: unknown log format {''.join(path.suffixes) or '(no suffix)'} (known: {known})")
+
+    problem = readable_problem(path)  # unknown or write-only format, .mf4 without asammdf
+    if problem is not None:
+        raise ReviewError(problem)
     try:
         return can.LogReader(path)
     except Exception as exc:  # noqa: BLE001 - every reader fails its own way
