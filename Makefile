@@ -9,7 +9,7 @@ LOCK := requirements.lock
 .PHONY: bench test test-vcan fuzz lock clean
 
 $(STAMP): pyproject.toml $(LOCK)
-	@echo "setting up $(VENV): about 60 packages from $(LOCK) (1-3 minutes on first use)"
+	@echo "setting up $(VENV): about 65 packages from $(LOCK) (1-3 minutes on first use)"
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -r $(LOCK)
@@ -39,12 +39,13 @@ fuzz: $(STAMP)
 	bash tools/fuzz.sh $(FUZZ_SECONDS) $(FUZZ_FRAMES)
 
 # Re-resolve every dependency from pyproject.toml's ranges in a scratch
-# environment and write the exact versions to requirements.lock.
+# environment and write the exact versions to requirements.lock. The mf4 extra
+# (asammdf) is locked too, so that make test runs the MF4 round trip.
 lock:
 	rm -rf $(VENV)-lock
 	$(PYTHON) -m venv $(VENV)-lock
 	$(VENV)-lock/bin/python -m pip install --quiet --upgrade pip
-	$(VENV)-lock/bin/python -m pip install --quiet '.[test]'
+	$(VENV)-lock/bin/python -m pip install --quiet '.[test,mf4]'
 	{ sed -n '1,3p' $(LOCK); $(VENV)-lock/bin/python -m pip freeze --exclude-editable | grep -v '^drive-hil-bench'; } > $(LOCK).new
 	mv $(LOCK).new $(LOCK)
 	rm -rf $(VENV)-lock build
