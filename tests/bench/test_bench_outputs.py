@@ -176,14 +176,12 @@ def test_out_that_cannot_be_a_folder_is_refused(tmp_path, capsys, where):
 
 
 def test_record_to_mf4_without_asammdf_says_how_to_get_it(tmp_path, capsys, monkeypatch):
-    import importlib.util
+    import sys
 
-    real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec",
-                        lambda name, *a: None if name == "asammdf" else real(name, *a))
+    monkeypatch.setitem(sys.modules, "asammdf", None)  # an import of it now fails
     assert run(tmp_path / "out", "--record", str(tmp_path / "x.mf4")) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "asammdf" in err[0] and "pip install" in err[0]
+    assert len(err) == 1 and "asammdf" in err[0] and "pip install 'drive-hil-bench[mf4]'" in err[0]
     assert not (tmp_path / "out").exists()
 
 

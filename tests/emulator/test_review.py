@@ -85,6 +85,8 @@ def bad(tmp_path, name: str, text: str | None):
     [
         ("missing.log", None, "no such log file"),
         ("bench.xyz", "(0.0) vcan0 100#00\n", "unknown log format"),
+        ("bench.txt", "Timestamp: 5.000000 ID: 100 S Rx DL: 1 00\n", "cannot read it back"),
+        ("bench.db.gz", "x", "gunzip it first"),
         ("garbage.log", "(0.000000) vcan0 100#0011223344556677\nthis is not candump\n", "after frame 1"),
         ("truncated.log", "(0.000000) vcan0 100#0011223344556677\n(0.001000) vcan0 10", "after frame 1"),
         ("empty.log", "", "no frames"),
@@ -99,8 +101,11 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, name, text, expect):
     assert not (tmp_path / "x.rrd").exists()
 
 
-@pytest.mark.parametrize("suffix", [".asc", ".blf", ".csv", ".trc"])
-def test_other_log_formats(tmp_path, suffix):
+@pytest.mark.parametrize("suffix", [".asc", ".asc.gz", ".blf", ".csv", ".csv.gz", ".db", ".log.gz",
+                                    ".mf4", ".trc", ".trc.gz"])
+def test_other_log_formats(tmp_path, request, suffix):
+    if suffix == ".mf4":
+        request.getfixturevalue("asammdf")  # skipped without it, unless the lock has it
     enc = load_contract().transmitter("EncoderFeedback")
     path = tmp_path / f"bench{suffix}"
     with can.Logger(path) as w:
