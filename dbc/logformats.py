@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["MF4_MISSING", "WRITE_ONLY", "NO_GZIP", "NO_GZIP_READ", "log_format", "asammdf_missing",
+__all__ = ["MF4_MISSING", "WRITE_ONLY", "NO_GZIP", "NO_GZIP_READ", "LOSES", "log_format", "asammdf_missing",
            "readable_problem", "writable_problem"]
 
 #: the one line printed when an ``.mf4`` file is asked for and asammdf is not installed
@@ -32,6 +32,15 @@ WRITE_ONLY = {".txt": "python-can writes .txt (a printout) but cannot read it ba
 
 #: formats python-can cannot write or read through gzip
 NO_GZIP = (".blf", ".db", ".mf4")
+
+#: frame kinds a format loses as python-can 4.6 writes it: frames not written
+#: at all, or written without their CAN FD flag (checked by the tests)
+LOSES = {
+    ".trc": {"remote": "remote frames not written (python-can's TRC writer has none)",
+             "fd": "CAN FD frames not written (python-can's TRC writer has none)"},
+    ".csv": {"fd": "CAN FD frames written without their FD flag (read back as classic frames)"},
+    ".db": {"fd": "CAN FD frames written without their FD flag (read back as classic frames)"},
+}
 
 #: formats python-can cannot read through gzip
 NO_GZIP_READ = (".db",)

@@ -268,6 +268,13 @@ class FrameLog:
         self.channel = channel
         self.lockstep = lockstep
         self.count = 0
+        # frame kinds a --record format loses (dbc.logformats.LOSES), counted
+        # so that the run says so instead of leaving a copy silently short
+        from dbc.logformats import LOSES, log_format
+
+        self.loses = {str(p): LOSES[log_format(p)[0]] for p in paths[1:]
+                      if log_format(p)[0] in LOSES}
+        self.lost = {"remote": 0, "fd": 0}
 
     def __call__(self, msg: can.Message, t: float, is_rx: bool) -> None:
         # Re-stamped in place: every frame handed here is the bench's own object
@@ -280,6 +287,8 @@ class FrameLog:
         for w in self.writers:
             w.on_message_received(msg)
         self.count += 1
+        if self.loses and (msg.is_remote_frame or msg.is_fd):
+            self.lost["remote" if msg.is_remote_frame else "fd"] += 1
         if self.count % 5000 == 0:
             self.flush()
 
@@ -292,6 +301,15 @@ class FrameLog:
     def close(self) -> None:
         for w in self.writers:
             w.stop()
+
+    def losses(self) -> list[str]:
+        """One line per ``--record`` file that lost frames of a kind its format cannot hold."""
+        lines = []
+        for path, kinds in self.loses.items():
+            for kind, how in kinds.items():
+                if self.lost[kind]:
+                    lines.append(f"--record {path}: {self.lost[kind]} {how} (bus.log has them)")
+        return lines
 
 
 class _SqliteRecorder:
@@ -646,6 +664,8 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
         if in_main_thread:
             signal.signal(signal.SIGTERM, previous_sigterm)
         frame_log.close()
+        for line in frame_log.losses():
+            print(f"bench: warning: {line}", file=err)
         if ecu_proc is not None:
             if ecu_proc.poll() is not None and not stopping["flag"]:
                 # it died on its own (the plant may have noticed only as a timeout)

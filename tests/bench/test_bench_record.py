@@ -170,3 +170,43 @@ def test_sqlite_recorder_keeps_frames_queued_at_the_end(tmp_path):
     with can.LogReader(str(path)) as reader:
         got = [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in reader]
     assert got == [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in sent]
+
+
+FLAG_FRAMES = [
+    dict(arbitration_id=0x123, data=b"\x01\x02"),
+    dict(arbitration_id=0x1234567, data=b"\x03", is_extended_id=True),
+    dict(arbitration_id=0x124, is_remote_frame=True, dlc=4),
+    dict(arbitration_id=0x1234568, is_remote_frame=True, dlc=2, is_extended_id=True),
+    dict(arbitration_id=0x125, is_fd=True, bitrate_switch=True, data=bytes(range(12))),
+]
+
+
+@pytest.mark.parametrize("suffix", ROUND_TRIP)
+def test_frame_kinds_each_format_keeps(tmp_path, request, suffix):
+    """Extended, remote and CAN FD frames through --record's writer: kept, or lost as LOSES says."""
+    from dbc.logformats import LOSES, log_format
+
+    if suffix.startswith(".mf4"):
+        request.getfixturevalue("asammdf")
+    path = tmp_path / f"x{suffix}"
+    log = bench.FrameLog([tmp_path / "bus.log", path], "virtual", lockstep=True)
+    for k, kw in enumerate(FLAG_FRAMES):
+        log(can.Message(**{"is_extended_id": False, **kw}), k * 1e-3, False)
+    log.close()
+    loses = LOSES.get(log_format(path)[0], {})
+
+    def kinds(m: can.Message):
+        # python-can's candump writer gives a remote frame no length: its DLC is lost
+        dlc = m.dlc if not (m.is_remote_frame and suffix.startswith(".log")) else None
+        return (m.arbitration_id, m.is_extended_id, m.is_remote_frame, dlc,
+                b"" if m.is_remote_frame else bytes(m.data),
+                m.is_fd and "fd" not in loses, round(m.timestamp - LOG_EPOCH, 9))
+
+    sent = [can.Message(**{"is_extended_id": False, **kw}, timestamp=LOG_EPOCH + k * 1e-3)
+            for k, kw in enumerate(FLAG_FRAMES)]
+    kept = [m for m in sent if not ("remote" in loses and m.is_remote_frame)
+            and not ("fd" in loses and "not written" in loses["fd"] and m.is_fd)]
+    assert [kinds(m) for m in replay.read_log(path).frames] == [kinds(m) for m in kept]
+    warnings = log.losses()
+    assert len(warnings) == len(loses)
+    assert all(w.startswith(f"--record {path}: 2 remote") or f"{path}: 1 CAN FD" in w for w in warnings)
