@@ -79,9 +79,10 @@ Time base (``--epoch auto``)
     [900 s, 1001 s) gets that epoch, so the core sees the very t of the live
     run. Any other log gets its first timestamp as epoch (t = 0 at the first
     frame). ``--epoch SECONDS`` overrides it (e.g. a ``.blf`` copy of a
-    bench log: python-can's BLF reader gives a 1970 start time as 0, so its
-    timestamps start at 0 and ``--epoch 0.3`` restores a 0.3 s
-    pre-magnetisation, t = ts - 0.3). ``.asc`` files are read with their
+    bench log made with plain ``can.Logger``: python-can's BLF writer stores
+    a start time before 1990 as none, so its timestamps start at 0 and
+    ``--epoch 0.3`` restores a 0.3 s pre-magnetisation, t = ts - 0.3; the
+    bench's ``--record`` keeps the base, ``docs/log-formats.md``). ``.asc`` files are read with their
     absolute start time. ``replay.log`` is written on the input's time base
     (``t + epoch``).
 
