@@ -18,9 +18,12 @@ and ``can.io.logger.MESSAGE_WRITERS``. The limits the bench has to know:
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
+import sys
 from pathlib import Path
 
-__all__ = ["MF4_MISSING", "WRITE_ONLY", "NO_GZIP", "NO_GZIP_READ", "LOSES", "log_format", "asammdf_missing",
+__all__ = ["defer_asammdf", "MF4_MISSING", "WRITE_ONLY", "NO_GZIP", "NO_GZIP_READ", "LOSES", "log_format", "asammdf_missing",
            "readable_problem", "writable_problem"]
 
 #: the one line printed when an ``.mf4`` file is asked for and asammdf is not installed
@@ -59,12 +62,56 @@ def log_format(path: str | Path) -> tuple[str, bool]:
     return (suffixes[-1] if suffixes else ""), gz
 
 
+#: whether :func:`defer_asammdf` has kept asammdf out of python-can's import
+_deferred = False
+
+
+def defer_asammdf() -> None:
+    """Keep ``import can`` from importing asammdf until an ``.mf4`` file is met.
+
+    python-can's ``can.io.mf4`` imports asammdf when ``can`` is imported,
+    and asammdf brings pandas: about 1.2 s of every command's start-up
+    (``import can`` 0.2 s without it, 1.4 s with it, on the bench machine),
+    paid even when no MF4 file is involved. The command-line entry points
+    call this first: asammdf is marked as not importable, and
+    :func:`asammdf_missing` (which every ``.mf4`` path passes through)
+    undoes that and re-runs ``can.io.mf4`` with asammdf present. Reloading
+    keeps the module's namespace, so the MF4 classes python-can's format
+    tables already hold see asammdf too.
+    """
+    global _deferred
+    if "can" in sys.modules or "asammdf" in sys.modules:
+        return  # too late to matter, or asammdf already in (or hidden by a test)
+    if importlib.util.find_spec("asammdf") is None:
+        return  # not installed: nothing to defer
+    sys.modules["asammdf"] = None
+    _deferred = True
+
+
+def _undefer() -> None:
+    global _deferred
+    if not _deferred:
+        return
+    _deferred = False
+    if "asammdf" in sys.modules and sys.modules["asammdf"] is None:
+        del sys.modules["asammdf"]
+    try:
+        import asammdf  # noqa: F401
+    except ImportError:
+        return
+    mf4 = sys.modules.get("can.io.mf4")
+    if mf4 is not None:
+        importlib.reload(mf4)
+
+
 def asammdf_missing() -> bool:
     """Whether asammdf cannot be imported (python-can's MF4 reader and writer need it).
 
     An import, not a look-up of the module's spec: a module set to ``None``
-    in ``sys.modules`` (how the tests hide it) must count as missing.
+    in ``sys.modules`` (how the tests hide it) must count as missing. Undoes
+    :func:`defer_asammdf` first.
     """
+    _undefer()
     try:
         import asammdf  # noqa: F401
     except ImportError:

@@ -352,9 +352,11 @@ def _recorder(path: Path, lockstep: bool):
     precision to about 2e-7 s. In lockstep both get start 0: the offsets are
     the frames' own times, read back exactly.
     """
-    from dbc.logformats import log_format
+    from dbc.logformats import asammdf_missing, log_format
 
     suffix, gz = log_format(path)
+    if suffix == ".mf4":
+        asammdf_missing()  # undoes dbc.logformats.defer_asammdf, so that python-can's MF4Writer works
     if suffix == ".db" and not gz:
         return _SqliteRecorder(path)
     writer = can.Logger(str(path))

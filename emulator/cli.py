@@ -69,6 +69,9 @@ def _command_in(argv: list[str] | None, commands) -> str | None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    from dbc.logformats import defer_asammdf
+
+    defer_asammdf()  # before anything imports can: 1.2 s of start-up, for .mf4 files only
     parser = build_parser("drive-emulator", COMMANDS, argv)
     args = parser.parse_args(argv)
     try:

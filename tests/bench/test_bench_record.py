@@ -210,3 +210,27 @@ def test_frame_kinds_each_format_keeps(tmp_path, request, suffix):
     warnings = log.losses()
     assert len(warnings) == len(loses)
     assert all(w.startswith(f"--record {path}: 2 remote") or f"{path}: 1 CAN FD" in w for w in warnings)
+
+
+def test_deferred_asammdf_is_loaded_for_the_first_mf4(tmp_path, asammdf):
+    """The entry points keep asammdf (and pandas) out of ``import can``; an .mf4 brings it back."""
+    import subprocess
+
+    code = f"""
+import sys
+from dbc.logformats import asammdf_missing, defer_asammdf
+defer_asammdf()
+import can
+assert "asammdf" not in sys.modules or sys.modules["asammdf"] is None
+assert "pandas" not in sys.modules
+assert not asammdf_missing()
+path = {str(tmp_path / "x.mf4")!r}
+with can.Logger(path) as w:
+    for k in range(3):
+        w.on_message_received(can.Message(timestamp=5.0 + k, arbitration_id=0x100 + k, data=bytes([k])))
+with can.LogReader(path) as r:
+    print([(m.arbitration_id, bytes(m.data).hex()) for m in r])
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[(256, '00'), (257, '01'), (258, '02')]"
