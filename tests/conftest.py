@@ -44,6 +44,11 @@ def asammdf():
     trip: an environment installed from that lock without a working asammdf
     fails the test instead of skipping it.
     """
+    from dbc.logformats import asammdf_missing
+
+    # undoes the entry points' deferral, should a test have run one (cli.main)
+    # in this process before can was imported
+    asammdf_missing()
     try:
         import asammdf as module
     except ImportError as exc:
