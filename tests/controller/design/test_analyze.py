@@ -27,7 +27,9 @@ def test_paper_json_has_margins_and_both_bounds(capsys, tmp_path):
     for kind in ("RS", "NP", "RP"):
         mu = eq23["mu"][kind]
         assert 0 <= mu["peak_lower"] <= mu["peak_upper"] * (1 + 1e-6)
-        assert mu["omega_peak"] > 0
+        # RS peaks at the k -> 0 vertex, ω = 0 (e_k |T(0)| = 0.2, see the test
+        # below) once the D-G bound no longer overshoots it on the log grid
+        assert mu["omega_peak"] > 0 or (kind == "RS" and mu["peak_upper"] == pytest.approx(0.2, rel=1e-3))
     assert (tmp_path / "analyze-eq22.png").stat().st_size > 1000
 
 
