@@ -246,7 +246,10 @@ def test_ecu_start_up_imports_no_scipy():
     import subprocess
     import sys
 
-    code = ("import sys; import controller.node, controller.core, controller.preset, dbc;"
+    # as controller/cli.py does first: python-can would import asammdf (and
+    # pandas, pyarrow) at `import can` where the [mf4] extra is installed
+    code = ("import sys; from dbc.logformats import defer_asammdf; defer_asammdf();"
+            "import controller.node, controller.core, controller.preset, dbc;"
             "from controller.core import EcuCore; from controller.preset import load_preset;"
             "EcuCore(load_preset('default'), dbc.load_contract(), 1e-3);"
             "heavy = sorted(m for m in sys.modules if m.split('.')[0] in "
