@@ -93,13 +93,15 @@ def check(opts: RtOptions, mode: str = "realtime", prefix: str = "") -> None:
     RtSetupError
         One line naming the option (``--{prefix}cpu``...) and the reason.
     """
+    # a negative or NaN busy wait is refused before anything else: `active`
+    # compares it with 0, which NaN never passes, and the loop would run unpaced
+    if opts.busy_wait_us < 0 or opts.busy_wait_us != opts.busy_wait_us or opts.busy_wait_us == float("inf"):
+        raise RtSetupError(f"--busy-wait-us {opts.busy_wait_us:g}: must be a finite number >= 0")
     if not opts.active:
         return
     if mode != "realtime":
         raise RtSetupError("--rt-priority, --cpu, --busy-wait-us and --gc-freeze are for "
                            "--mode realtime (a lockstep run has no wall-clock schedule)")
-    if opts.busy_wait_us < 0 or opts.busy_wait_us != opts.busy_wait_us:
-        raise RtSetupError(f"--busy-wait-us {opts.busy_wait_us:g}: must be >= 0")
     if opts.cpu is not None:
         _check_cpu(opts.cpu, prefix)
     if opts.rt_priority is not None:

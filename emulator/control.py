@@ -349,8 +349,9 @@ class OperatorTool:
                  t: float = 0.0) -> list[can.Message]:
         """BenchControl frame(s): *speed* rad/s, *flux* Wb, None to leave as they are.
 
-        A reset request is :data:`RESET_CONFIRM_FRAMES` frames with the bit set
-        (the plant takes it only so repeated); otherwise one frame.
+        A reset request is one frame without the bit (with the other changes),
+        then :data:`RESET_CONFIRM_FRAMES` frames with it (the plant takes it
+        only so repeated, counted from a frame without it); otherwise one frame.
         """
         for what, value in (("speed", speed), ("flux", flux)):
             if value is not None and not math.isfinite(value):
@@ -368,10 +369,15 @@ class OperatorTool:
             "SpeedRef": 0.0 if speed is None else speed, "FluxRef": 0.0 if flux is None else flux,
             "SetSpeed": int(speed is not None), "SetFlux": int(flux is not None),
         }
-        frames = [self._pack("BenchControl", values, t)]
-        if reset:
-            plain = dict(values, Enable=0, Release=0, SetSpeed=0, SetFlux=0)
-            frames += [self._pack("BenchControl", plain, t) for _ in range(RESET_CONFIRM_FRAMES - 1)]
+        if not reset:
+            return [self._pack("BenchControl", values, t)]
+        # the changes first in a frame without the bit: the plant counts a reset
+        # run from a frame without it, so that a second reset (after one was
+        # taken, or one refused while its cause was there) is a new run of
+        # RESET_CONFIRM_FRAMES and not the tail of the last one
+        frames = [self._pack("BenchControl", dict(values, ResetSafeState=0), t)]
+        plain = dict(values, Enable=int(EnableRequest.KEEP), Release=0, SetSpeed=0, SetFlux=0)
+        frames += [self._pack("BenchControl", plain, t) for _ in range(RESET_CONFIRM_FRAMES)]
         return frames
 
     def inject(self, kind: str, target: FaultTarget | str, params: Mapping[str, Any] | None = None,
@@ -552,9 +558,11 @@ class PlantControl:
                  else [int(v["Slot"])])
         for slot in slots:
             old = self.slots[slot]
+            # the slot's planned end belongs to the fault in it now; once that
+            # fault has run out the end did happen and its event stays
+            planned = self._planned_stop.pop(slot, None)
             if old is not None and old.in_span(t):
                 # ended early: its planned end (recorded at its start) did not happen
-                planned = self._planned_stop.pop(slot, None)
                 if planned is not None:
                     self.events.remove(planned)
                 self.events.append(Event(t, "fault_stop", f"{old.name} ends"))

@@ -239,12 +239,27 @@ def write_report_html(out_dir: str | Path, commands: Sequence[str],
 
 
 def _plot_order(out: Path) -> list[Path]:
-    """The folder's PNGs, report.md's order first, any others after by name."""
+    """The PNGs this run wrote: those report.md links, in its order, then report.json's timing figure.
+
+    Not every PNG of the folder: ``--out`` may name a folder an earlier run
+    wrote into, and its plots (a realtime run's timing.png under a later
+    lockstep run) are not this run's.
+    """
     import re
 
     md = out / "report.md"
     linked = re.findall(r"!\[[^\]]*\]\(([^)]+\.png)\)", md.read_text(encoding="utf-8")) \
         if md.is_file() else []
-    pngs = sorted(out.glob("*.png"))
-    order = [out / n for n in linked if (out / n).is_file()]
-    return order + [p for p in pngs if p not in order]
+    try:
+        timing = (json.loads((out / "report.json").read_text(encoding="utf-8")).get("timing") or {})
+        figure = (timing.get("realtime") or {}).get("figure")
+    except (OSError, ValueError, AttributeError):
+        figure = None
+    if figure and figure not in linked:
+        linked.append(figure)
+    order = []
+    for name in linked:
+        p = out / name
+        if p.is_file() and p not in order:
+            order.append(p)
+    return order

@@ -202,11 +202,12 @@ def test_reset_through_the_operator_path_follows_the_reset_rule(tmp_path):
     schedule = {
         350: [tool.inject("dropout", "EncoderFeedback", slot=0, duration=0.2)],
         450: tool.setpoint(reset=True),      # while the encoder is lost: the cause is present
-        650: tool.setpoint(reset=True)[:1],  # one frame of a request: never a reset
-        660: tool.setpoint(),                # a frame without the bit ends that run
+        650: tool.setpoint(reset=True)[:2],  # the lead frame and one with the bit: never a reset
+        # no bare frame in between (the CLI cannot send one): each request
+        # starts with a frame without the bit, so this one is a new run of 3
         700: tool.setpoint(reset=True),      # confirmed, the cause gone
     }
-    assert len(schedule[700]) == 3
+    assert len(schedule[700]) == 4
     report, cols = _run(tmp_path, scenario, "reset", _hook(schedule))
     state = np.asarray(cols["state"])
     SAFE, RUN = 3, 2

@@ -143,6 +143,22 @@ def test_one_inline_image_per_png_with_the_files_bytes(run):
         assert width > 100 and height > 100
 
 
+def test_a_png_an_earlier_run_left_in_the_folder_is_not_inlined(run, tmp_path):
+    """--out may name a folder another run wrote into: only this run's plots go in."""
+    import shutil
+
+    from emulator.report_html import write_report_html
+
+    _, out, page, _, _ = run
+    copy = tmp_path / "reused"
+    shutil.copytree(out, copy)
+    shutil.copy(copy / "speed.png", copy / "timing.png")  # as a realtime run before would leave it
+    write_report_html(copy, ["drive-emulator bench ..."], 0)
+    again = parse((copy / "report.html").read_text(encoding="utf-8"))
+    assert sorted(img["alt"] for img in again.images) == sorted(img["alt"] for img in page.images)
+    assert "timing" not in [img["alt"] for img in again.images]
+
+
 def _resolve(doc, key: str):
     """report.json's value at a dotted key with [i] indices ('phases[1].start_s')."""
     for part in re.findall(r"[^.\[\]]+|\[\d+\]", key):

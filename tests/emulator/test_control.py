@@ -120,3 +120,28 @@ def test_plant_control_applies_at_the_next_period_and_clears():
     ctl.apply(201, sc.time_of(201))
     assert inj.faults == sc.faults and ctl.active_slots(sc.time_of(201)) == 0
     assert [e.kind for e in ctl.events] == ["fault_start", "fault_stop"]
+
+
+def test_a_fault_that_ran_out_keeps_its_end_when_its_slot_is_cleared_later():
+    """Slot 0: 0.1 s of gain (it ends by itself), later a fault until cleared, then a clear.
+
+    The first fault's planned end happened; clearing the second must not take
+    it out of the events (it was kept for the slot and removed with the clear).
+    """
+    sc = load_scenario("short-noise", WC)
+    inj = FaultInjector.from_scenario(sc, WC)
+    ctl = PlantControl(sc, WC, inj)
+    tool = OperatorTool(WC)
+    ctl.take(tool.inject("gain", "EncoderFeedback.Speed", {"factor": 0.5}, slot=0, duration=0.1), 100)
+    t1 = sc.time_of(101)
+    ctl.apply(101, t1)
+    ctl.take(tool.inject("bias", "EncoderFeedback.Speed", {"offset": 1.0}, slot=0), 300)
+    t2 = sc.time_of(301)
+    ctl.apply(301, t2)
+    ctl.take(tool.clear(slot=0), 400)
+    t3 = sc.time_of(401)
+    ctl.apply(401, t3)
+    stops = sorted(e.t for e in ctl.events if e.kind == "fault_stop")
+    assert stops == pytest.approx([t1 + 0.1, t3])
+    assert [e.kind for e in sorted(ctl.events, key=lambda e: e.t)] == [
+        "fault_start", "fault_stop", "fault_start", "fault_stop"]

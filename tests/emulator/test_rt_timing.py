@@ -190,6 +190,15 @@ def test_loop_overruns_in_the_stamps_equal_the_nodes_count(monkeypatch):
 
 # --- the OS options ---------------------------------------------------------
 
+@pytest.mark.parametrize("mode", ["realtime", "lockstep"])
+@pytest.mark.parametrize("value", [-5.0, float("nan"), float("inf")])
+def test_a_negative_or_nan_busy_wait_is_refused_in_both_modes(value, mode):
+    # NaN never compares > 0, so a check behind "any option given?" let it through
+    # and the realtime loop ran unpaced
+    with pytest.raises(rt_options.RtSetupError, match="--busy-wait-us"):
+        rt_options.check(rt_options.RtOptions(busy_wait_us=value), mode)
+
+
 def test_no_such_cpu_is_refused_in_one_line():
     with pytest.raises(rt_options.RtSetupError, match=r"--cpu 4096: no such CPU") as exc:
         rt_options.check(rt_options.RtOptions(cpu=4096))
