@@ -139,8 +139,11 @@ def test_ctrl_c_while_the_report_is_written_finishes_it_and_exits_130(tmp_path, 
         return original(*args, **kwargs)
 
     monkeypatch.setattr(report_module, "write_report", interrupted)
+    # what the process had: Python's default_int_handler, or SIG_IGN when it was
+    # started in the background by a non-interactive shell (as a CI job may be)
+    before = signal.getsignal(signal.SIGINT)
     assert run(tmp_path) == 130
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["run"]["periods"] > 0 and (tmp_path / "report.md").exists()
     assert (tmp_path / "verdicts.json").exists()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before  # the held handler is put back
