@@ -198,8 +198,9 @@ def _reading(wg: dict, sm: dict, rows: list[dict]) -> list[str]:
                f"fv {100 * (worst['fv'] / nom['fv'] - 1):+.0f} %, at {wg['omega_critical']:.3g} rad/s.")
     for name, r, lin in (("worst", worst, bare["dip_linear"]), ("nominal", nom, nom["dip_linear"])):
         out.append(f"- Load dip, {name} plant: bench {r['dip_bench']:.1f} rpm against {lin:.1f} rpm from the "
-                   f"continuous model without Δp ({100 * (r['dip_bench'] / lin - 1):+.1f} %): what the model "
-                   "leaves out (one period of computation, the sampled current loops) beyond the bound Wp.")
+                   f"continuous model without Δp ({100 * (r['dip_bench'] / lin - 1):+.1f} %): the delay the "
+                   "continuous model without Δp leaves out (one period of computation, the sampled current "
+                   "loops), which the design covers only through the bound Wp.")
     ok = all(r["gain_bench"] is None or r["gain_bench"] <= wg["upper"] for r in rows)
     gains = ", ".join(f"{r['gain_bench']:.3f}" for r in rows if r["gain_bench"] is not None)
     out.append(f"- Measured window gains {gains}: {'all below' if ok else 'NOT all below'} the worst-case "
