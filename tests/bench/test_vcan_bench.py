@@ -76,7 +76,10 @@ def test_log_has_every_message_with_valid_e2e(vcan_run):
             seen[res.name] = seen.get(res.name, 0) + 1
             if res.status.name != "OK":
                 bad.append((msg.timestamp, res.name, res.status.name))
-    expected = set(wc.message_names)
+    # every cyclic message; the operator's BenchControl/BenchFault are sent
+    # only when someone steers the bench (drive-emulator setpoint/inject)
+    expected = {n for n in wc.message_names if "OPERATOR" not in wc.message(n).senders}
+    assert {"BenchControl", "BenchFault"} <= set(wc.message_names) - expected
     assert expected <= set(seen), f"missing: {expected - set(seen)}"
     # the first frame of each message initialises the check state (OK); after
     # that every counter must follow: no repeat, no jump, no CRC error
