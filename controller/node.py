@@ -338,6 +338,12 @@ def main(args) -> int:
     core = EcuCore(preset, contract, args.period,
                    freshness_window=(preset.safety.freshness_window_periods
                                      if args.mode == "realtime" else 0))
+    from dbc import rt_options
+
+    rt, refused = rt_options.checked_or_message(args, "drive-ecu")
+    if refused:
+        print(refused, file=sys.stderr)
+        return 2
     try:
         bus = open_bus(args.bus)
     except BusSpecError as exc:
@@ -352,15 +358,6 @@ def main(args) -> int:
         except ValueError as exc:
             print(f"drive-ecu: {exc}", file=sys.stderr)
             return 2
-    from dbc import rt_options
-
-    rt = rt_options.from_args(args)
-    try:
-        rt_options.check(rt, args.mode)
-    except rt_options.RtSetupError as exc:
-        bus.shutdown()
-        print(f"drive-ecu: {exc}", file=sys.stderr)
-        return 2
     stop = _Stop()
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     rows = _Rows(rerun.log_rows if rerun is not None else None)

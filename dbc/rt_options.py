@@ -193,3 +193,17 @@ def applied(opts: RtOptions) -> Iterator[None]:
 
             stack.callback(_thaw)
         yield
+
+
+def checked_or_message(args, prog: str) -> tuple[RtOptions | None, str | None]:
+    """The node's options of *args* checked for ``args.mode``: ``(options, None)`` or ``(None, line)``.
+
+    Both nodes call this before they open their bus or any sink, so that a
+    refused option costs nothing to undo.
+    """
+    rt = from_args(args)
+    try:
+        check(rt, args.mode)
+    except RtSetupError as exc:
+        return None, f"{prog}: {exc}"
+    return rt, None

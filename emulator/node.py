@@ -658,18 +658,15 @@ def main(args) -> int:
     except ScenarioError as exc:
         print(f"drive-emulator: {exc}", file=sys.stderr)
         return 2
+    from dbc import rt_options
+
+    rt, refused = rt_options.checked_or_message(args, "drive-emulator")
+    if refused:
+        print(refused, file=sys.stderr)
+        return 2
     try:
         bus = open_bus(args.bus)
     except BusSpecError as exc:
-        print(f"drive-emulator: {exc}", file=sys.stderr)
-        return 2
-    from dbc import rt_options
-
-    rt = rt_options.from_args(args)
-    try:
-        rt_options.check(rt, args.mode)
-    except rt_options.RtSetupError as exc:
-        bus.shutdown()
         print(f"drive-emulator: {exc}", file=sys.stderr)
         return 2
     from emulator.rt_timing import TimingRecorder
