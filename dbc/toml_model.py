@@ -1,0 +1,243 @@
+"""Typed models of the bench's TOML files (scenario, preset, replay map, campaign).
+
+Each file kind is a pydantic model built on :class:`TomlModel`; pydantic does
+the checking and publishes the JSON Schema that TOML editors (Taplo, Even
+Better TOML) use to complete and check a file. What this module adds is the
+bench's one-line error style, which pydantic's own report does not have::
+
+    paper-test2.toml: faults[1].start: 7.5 s is outside the run [-0.5, 6] s
+    paper-test2.toml: faults[0].kindd: unknown key (did you mean 'kind'?; allowed: kind, ...)
+
+that is the file, the key path as written in TOML, and what was expected.
+The two nodes share only ``dbc/``, so the model base and the message
+formatting live here and each node's loader raises its own error type.
+"""
+
+from __future__ import annotations
+
+import datetime
+import difflib
+import types
+import typing
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+__all__ = ["TomlModel", "validate_file", "problems", "json_schema", "toml_type_name"]
+
+
+class TomlModel(BaseModel):
+    """Base of every file model: unknown keys refused, no type coercion, immutable.
+
+    ``strict`` keeps TOML's types: a string ``"3"`` is not a number and
+    ``true`` is not 1 (an integer is still accepted where a float is
+    expected, as TOML users write ``duration = 6``).
+    """
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True,
+                              allow_inf_nan=False, validate_default=False)
+
+
+M = typing.TypeVar("M", bound=BaseModel)
+
+
+def validate_file(model: type[M], data: Any, source: Path | str,
+                  error: type[Exception] = ValueError, context: dict[str, Any] | None = None) -> M:
+    """*data* (a parsed TOML document) as *model*, or *error* with one line.
+
+    Parameters
+    ----------
+    model : the file's model class.
+    data : the document, as :func:`tomllib.loads` returns it.
+    source : the file (its name starts the message).
+    error : the exception type the calling loader raises (a ValueError subclass).
+    context : passed to the model's validators (``info.context``), for bounds
+        that come from the wire contract or from other keys of the file.
+
+    Raises
+    ------
+    error
+        ``"<file>: <key path>: <what was expected>"`` for the first problem,
+        with the count of further problems when there are more.
+    """
+    name = Path(source).name
+    try:
+        return model.model_validate(data, context=context)
+    except ValidationError as exc:
+        lines = problems(exc, model)
+        more = f" (and {len(lines) - 1} more problem{'s' if len(lines) > 2 else ''})" if len(lines) > 1 else ""
+        raise error(f"{name}: {lines[0]}{more}") from None
+
+
+def problems(exc: ValidationError, model: type[BaseModel]) -> list[str]:
+    """Every problem of *exc* as ``"<key path>: <text>"`` (no key path for the whole file)."""
+    out = []
+    errors = exc.errors(include_url=False)
+    # a misspelt key shows as an unknown key and a missing one: the unknown one
+    # says more (which key was meant), so it comes first
+    errors.sort(key=lambda err: err["type"] != "extra_forbidden")
+    for err in errors:
+        path, container = _toml_path(model, err["loc"])
+        text = _text(err, container)
+        out.append(f"{path}: {text}" if path else text)
+    # one problem per key: a union reports each member it tried under one key
+    return list(dict.fromkeys(out))
+
+
+def json_schema(model: type[BaseModel], title: str, description: str) -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of *model*, as ``docs/schema/`` publishes it."""
+    schema = model.model_json_schema(mode="validation")
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
+            "description": description, **{k: v for k, v in schema.items() if k != "title"}}
+
+
+def toml_type_name(value: Any) -> str:
+    """A TOML user's name for the type of *value*: table, array, string, ..."""
+    if isinstance(value, bool):
+        return "true/false"
+    if isinstance(value, int):
+        return "an integer"
+    if isinstance(value, float):
+        return "a float"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, list):
+        return "an array"
+    if isinstance(value, (datetime.date, datetime.time)):
+        return "a date/time"
+    return type(value).__name__
+
+
+# -- key paths -----------------------------------------------------------------
+
+def _toml_path(model: type[BaseModel], loc: tuple[Any, ...]) -> tuple[str, Any]:
+    """*loc* as a TOML key path (``faults[1].start``), and the type holding its last key.
+
+    pydantic's location also names the member a union tried (a tag value or a
+    class name); those steps are not keys of the file and are left out. The
+    holding type is what an unknown key is compared against.
+    """
+    parts: list[str] = []
+    tp: Any = model
+    holder: Any = None
+    for step in loc:
+        tp = _unwrap(tp)
+        member = _union_member(tp, step)
+        if member is not None:
+            tp = member
+            continue
+        holder = tp
+        if isinstance(step, int):
+            parts.append(f"[{step}]")
+            tp = _item_type(tp)
+        else:
+            parts.append(f".{step}" if parts else str(step))
+            tp = _field_type(tp, step)
+    return "".join(parts), holder
+
+
+def _unwrap(tp: Any) -> Any:
+    while typing.get_origin(tp) is typing.Annotated:
+        tp = typing.get_args(tp)[0]
+    return tp
+
+
+def _union_args(tp: Any) -> tuple[Any, ...]:
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        return tuple(_unwrap(a) for a in typing.get_args(tp))
+    return ()
+
+
+def _union_member(tp: Any, step: Any) -> Any:
+    """The member of union *tp* that *step* names (a tag value or a type name), or None."""
+    args = _union_args(tp)
+    if not args or not isinstance(step, str):
+        return None
+    for arg in args:
+        name = getattr(arg, "__name__", None) or str(arg)
+        if step == name:
+            return arg
+        if isinstance(arg, type) and issubclass(arg, BaseModel):
+            for field in arg.model_fields.values():
+                ann = _unwrap(field.annotation)
+                if typing.get_origin(ann) is Literal and step in typing.get_args(ann):
+                    return arg
+    if step in ("function-after", "function-before", "function-wrap", "function-plain"):
+        return tp
+    return None
+
+
+def _item_type(tp: Any) -> Any:
+    args = typing.get_args(tp)
+    origin = typing.get_origin(tp)
+    if origin in (list, tuple, typing.Sequence) and args:
+        return args[0]
+    return Any
+
+
+def _field_type(tp: Any, key: str) -> Any:
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        for name, field in tp.model_fields.items():
+            if key in (name, field.alias):
+                return field.annotation
+        return Any
+    if typing.get_origin(tp) in (dict, typing.Mapping) and typing.get_args(tp):
+        return typing.get_args(tp)[1]
+    return Any
+
+
+def _known_keys(holder: Any) -> list[str]:
+    holder = _unwrap(holder)
+    if isinstance(holder, type) and issubclass(holder, BaseModel):
+        return [field.alias or name for name, field in holder.model_fields.items()]
+    return []
+
+
+# -- texts ---------------------------------------------------------------------
+
+_TYPE_WORDS = {
+    "float_type": "a number", "float_parsing": "a number", "int_type": "an integer",
+    "int_from_float": "an integer", "bool_type": "true or false", "string_type": "a string",
+    "list_type": "an array", "tuple_type": "an array", "dict_type": "a table",
+    "model_type": "a table", "model_attributes_type": "a table",
+}
+
+
+def _text(err: dict[str, Any], holder: Any) -> str:
+    kind, ctx, value = err["type"], err.get("ctx") or {}, err.get("input")
+    if kind == "missing":
+        return "missing"
+    if kind == "extra_forbidden":
+        key = str(err["loc"][-1]) if err["loc"] else ""
+        known = _known_keys(holder)
+        close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
+        hint = f"did you mean {close[0]!r}?; " if close else ""
+        return f"unknown key ({hint}allowed: {', '.join(sorted(known))})" if known else "unknown key"
+    if kind in _TYPE_WORDS:
+        return f"must be {_TYPE_WORDS[kind]}, not {toml_type_name(value)}"
+    if kind == "finite_number":
+        return f"must be finite, not {value}"
+    if kind == "literal_error":
+        return f"{value!r} is not one of {ctx.get('expected', '')}"
+    if kind == "union_tag_invalid":
+        return (f"unknown {ctx.get('discriminator', 'kind').strip(chr(39))} {ctx.get('tag')!r} "
+                f"(allowed: {ctx.get('expected_tags')})")
+    if kind == "union_tag_not_found":
+        return f"missing {ctx.get('discriminator', 'kind').strip(chr(39))}"
+    bounds = {"greater_than_equal": ">=", "greater_than": ">", "less_than_equal": "<=", "less_than": "<"}
+    if kind in bounds:
+        limit = next(iter(ctx.values()))
+        return f"{value:g} must be {bounds[kind]} {limit:g}" if isinstance(value, (int, float)) \
+            else f"must be {bounds[kind]} {limit}"
+    if kind == "too_short":
+        return f"needs at least {ctx.get('min_length')} item(s), has {ctx.get('actual_length')}"
+    if kind == "too_long":
+        return f"allows at most {ctx.get('max_length')} item(s), has {ctx.get('actual_length')}"
+    if kind in ("value_error", "assertion_error"):
+        # a validator's own sentence, without pydantic's "Value error, " prefix
+        error = ctx.get("error")
+        return str(error) if error is not None else err["msg"]
+    return err["msg"][:1].lower() + err["msg"][1:]

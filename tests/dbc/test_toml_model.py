@@ -1,0 +1,89 @@
+"""The one-line messages of dbc/toml_model.py, on a small model with every shape the file models use."""
+
+from __future__ import annotations
+
+import tomllib
+from typing import Annotated, Literal, Union
+
+import pytest
+from pydantic import Field, field_validator
+
+from dbc.toml_model import TomlModel, json_schema, validate_file
+
+
+class Freeze(TomlModel):
+    kind: Literal["freeze"]
+    start: float
+
+
+class Offset(TomlModel):
+    kind: Literal["offset"]
+    start: float
+    offset: float = Field(ge=-10.0, le=10.0)
+
+
+class Run(TomlModel):
+    duration: float = Field(gt=0)
+    cycles: int = 1
+    faults: list[Annotated[Union[Freeze, Offset], Field(discriminator="kind")]] = []
+
+    @field_validator("cycles")
+    @classmethod
+    def _cycles(cls, v: int) -> int:
+        if v % 2 == 0:
+            raise ValueError(f"{v} cycles: must be odd")
+        return v
+
+
+def message(text: str) -> str:
+    with pytest.raises(KeyError) as info:
+        validate_file(Run, tomllib.loads(text), "run.toml", error=KeyError)
+    return info.value.args[0]
+
+
+def test_valid_file_reads_as_the_model():
+    run = validate_file(Run, tomllib.loads(
+        'duration = 6\n[[faults]]\nkind = "offset"\nstart = 1\noffset = -2.5\n'), "run.toml")
+    assert run.duration == 6.0 and isinstance(run.faults[0], Offset) and run.faults[0].offset == -2.5
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("cycles = 1", "run.toml: duration: missing"),
+    ('duration = "6"', "run.toml: duration: must be a number, not a string"),
+    ("duration = true", "run.toml: duration: must be a number, not true/false"),
+    ("duration = 0", "run.toml: duration: 0 must be > 0"),
+    ("duration = inf", "run.toml: duration: must be finite, not inf"),
+    ("duration = 1\ncycles = 2", "run.toml: cycles: 2 cycles: must be odd"),
+    ("duration = 1\ncycles = 1.0", "run.toml: cycles: must be an integer, not a float"),
+    ('duration = 1\n[[faults]]\nkind = "offset"\nstart = 1\noffset = 11',
+     "run.toml: faults[0].offset: 11 must be <= 10"),
+    ('duration = 1\n[[faults]]\nkind = "freeze"\nstrat = 1',
+     "run.toml: faults[0].strat: unknown key (did you mean 'start'?; allowed: kind, start) (and 1 more problem)"),
+    ('duration = 1\n[[faults]]\nkind = "drift"\nstart = 1',
+     "run.toml: faults[0]: unknown kind 'drift' (allowed: 'freeze', 'offset')"),
+    ('duration = 1\n[[faults]]\nstart = 1', "run.toml: faults[0]: missing kind"),
+    ("duration = 1\nfaults = 3", "run.toml: faults: must be an array, not an integer"),
+])
+def test_each_problem_names_file_key_path_and_expectation(text, expected):
+    assert message(text) == expected
+
+
+def test_misspelt_key_names_the_closest_known_key_of_its_own_table():
+    text = message('duration = 1\n[[faults]]\nkind = "offset"\nstart = 1\noffset = 1\nofset = 2')
+    assert text == "run.toml: faults[0].ofset: unknown key (did you mean 'offset'?; allowed: kind, offset, start)"
+    text = message("duraton = 1")
+    assert "duraton: unknown key (did you mean 'duration'?" in text
+
+
+def test_unknown_key_without_a_close_match_lists_the_allowed_keys():
+    text = message("duration = 1\nzzz = 1")
+    assert text == "run.toml: zzz: unknown key (allowed: cycles, duration, faults)"
+
+
+def test_schema_carries_bounds_and_refuses_unknown_keys():
+    schema = json_schema(Run, "run", "a test file")
+    assert schema["$schema"].endswith("2020-12/schema") and schema["title"] == "run"
+    assert schema["properties"]["duration"]["exclusiveMinimum"] == 0
+    assert schema["additionalProperties"] is False
+    offset = schema["$defs"]["Offset"]["properties"]["offset"]
+    assert (offset["minimum"], offset["maximum"]) == (-10.0, 10.0)
