@@ -55,10 +55,10 @@ import can
 import numpy as np
 from can.interfaces.virtual import VirtualBus
 
-from emulator.trace import ECU_COLUMNS, LOG_EPOCH, join_columns, write_parquet
+from emulator.trace import ECU_COLUMNS, ECU_SIGNAL_NAMES, LOG_EPOCH, join_columns, write_parquet
 
 #: columns each node sends to Rerun (the report's plots): the plant's truth ...
-RERUN_TRUTH_COLUMNS = ("speed_true", "torque_true", "load_torque", "isd", "isq", "flux_true")
+RERUN_TRUTH_COLUMNS = ("speed_true", "torque_true", "load_torque", "isd_true", "isq_true", "flux_true")
 #: ... and the ECU's view and decisions
 RERUN_ECU_COLUMNS = (
     "speed_ref", "speed_meas", "torque_ref", "isd_ref", "isq_ref", "flux_est", "residual",
@@ -1086,7 +1086,7 @@ def _read_ecu_trace(path: Path, err) -> dict[int, dict]:
     periods = table.get("period")
     if periods is None:
         return {}
-    names = [n for n in table if n in ECU_COLUMNS]
+    names = [n for n in table if ECU_SIGNAL_NAMES.get(n, n) in ECU_COLUMNS]
     return {int(k): {n: table[n][i] for n in names} for i, k in enumerate(periods)}
 
 

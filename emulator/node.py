@@ -722,7 +722,8 @@ _ROW_HEAD = ("period", "t", "speed_wire", "j", "f_v")
 #: trace names of the TruthSample fields where they differ (the truth's own t
 #: is the period end; the power stage's references are after its current limit)
 _TRUTH_NAMES = {"t": "t_end", "speed": "speed_true", "torque": "torque_true",
-                "flux": "flux_true", "isd_ref": "isd_ref_ps", "isq_ref": "isq_ref_ps"}
+                "flux": "flux_true", "isd": "isd_true", "isq": "isq_true",
+                "isd_ref": "isd_ref_ps", "isq_ref": "isq_ref_ps", "enabled": "enable_applied"}
 #: truth columns the plant node contributes to the trace, in row order
 TRUTH_COLUMNS = (_ROW_HEAD + tuple(_TRUTH_NAMES.get(f, f) for f in TruthSample._fields)
                  + ("runtime_faults",))

@@ -763,7 +763,7 @@ PLOTS = (
      [("torque_true", "true", 1.0, "tab:blue", LINE), ("load_torque", "load", 1.0, "tab:green", LINE),
       ("torque_ref", "ref", 1.0, "black", REF)]),
     ("currents", "Stator currents (d, q)", "current (A)",
-     [("isd", "isd", 1.0, "tab:blue", LINE), ("isq", "isq", 1.0, "tab:orange", LINE),
+     [("isd_true", "isd", 1.0, "tab:blue", LINE), ("isq_true", "isq", 1.0, "tab:orange", LINE),
       ("isd_ref", "isd ref", 1.0, "black", REF), ("isq_ref", "isq ref", 1.0, "dimgrey", REF)]),
     ("flux", "Rotor flux", "flux (Wb)",
      [("flux_true", "true", 1.0, "tab:blue", LINE), ("flux_est", "estimated", 1.0, "tab:orange", LINE)]),

@@ -24,10 +24,15 @@ LOG_EPOCH = 1000.0
 #: trace columns taken from the ECU's signals (the ECU's own t is the period's t)
 ECU_COLUMNS = (
     "speed_ref", "speed_meas", "torque_ref", "torque_k1", "torque_k2", "isd_ref", "isq_ref",
-    "i_sd", "i_sq", "flux_ref", "flux_est", "theta", "omega_frame", "residual",
+    "isd_meas", "isq_meas", "flux_ref", "flux_est", "theta", "omega_frame", "residual",
     "residual_level", "threshold", "alarm", "active_controller", "state", "fault_code",
     "switch_reason", "bump", "e2e_errors", "enable",
 )
+
+#: trace names of the ECU's signals where they differ: one naming scheme for the
+#: whole table, <quantity>_ref (sent), <quantity>_meas (what the ECU measured),
+#: <quantity>_true (the plant's truth)
+ECU_SIGNAL_NAMES = {"i_sd": "isd_meas", "i_sq": "isq_meas"}
 
 #: columns stored as int32 in the parquet file (-1 where unknown)
 INTEGER_COLUMNS = frozenset({"period", "alarm", "active_controller", "state", "fault_code",
@@ -69,8 +74,8 @@ COLUMNS: tuple[TraceColumn, ...] = (
     TraceColumn("load_torque", "N·m", _P, "load torque held over the period"),
     TraceColumn("flux_true", "Wb", _P, "true rotor flux magnitude |psi_r|"),
     TraceColumn("flux_angle", "rad", _P, "true rotor flux angle, in (-pi, pi]"),
-    TraceColumn("isd", "A", _P, "true stator d current in the commanded frame (power-invariant)"),
-    TraceColumn("isq", "A", _P, "true stator q current in the commanded frame (power-invariant)"),
+    TraceColumn("isd_true", "A", _P, "true stator d current in the commanded frame (power-invariant)"),
+    TraceColumn("isq_true", "A", _P, "true stator q current in the commanded frame (power-invariant)"),
     TraceColumn("isd_ref_ps", "A", _P, "d current reference the power stage regulates, after "
                 "its current limit"),
     TraceColumn("isq_ref_ps", "A", _P, "q current reference the power stage regulates, after "
@@ -92,7 +97,7 @@ COLUMNS: tuple[TraceColumn, ...] = (
                 "since the start"),
     TraceColumn("i_limit_count", "periods", _P, "periods with the current limit active since "
                 "the start"),
-    TraceColumn("enabled", "-", _P, "1 when the inverter was enabled in the period (the "
+    TraceColumn("enable_applied", "-", _P, "1 when the inverter was enabled in the period (the "
                 "plant's view of the ECU's enable)"),
     TraceColumn("runtime_faults", "-", _P, "bit mask of the operator's runtime fault slots "
                 "acting in the period, bit N for slot N (BenchFault, docs/live-bench.md; int32)"),
@@ -104,8 +109,8 @@ COLUMNS: tuple[TraceColumn, ...] = (
     TraceColumn("torque_k2", "N·m", _E, "limited output of K2 this period"),
     TraceColumn("isd_ref", "A", _E, "d current reference sent (DriveCommand.IsdRef)"),
     TraceColumn("isq_ref", "A", _E, "q current reference sent (DriveCommand.IsqRef)"),
-    TraceColumn("i_sd", "A", _E, "measured d current in the ECU's estimated frame"),
-    TraceColumn("i_sq", "A", _E, "measured q current in the ECU's estimated frame"),
+    TraceColumn("isd_meas", "A", _E, "measured d current in the ECU's estimated frame"),
+    TraceColumn("isq_meas", "A", _E, "measured q current in the ECU's estimated frame"),
     TraceColumn("flux_ref", "Wb", _E, "rotor flux reference"),
     TraceColumn("flux_est", "Wb", _E, "rotor flux of the ECU's current model"),
     TraceColumn("theta", "rad", _E, "electrical frame angle sent, at the period start "
@@ -156,6 +161,7 @@ def join_columns(truth_rows: list[tuple], ecu_rows: dict[int, dict] | list[tuple
             fields = ecu[0]._fields
             signals = np.array(ecu, dtype=float)
             for j, name in enumerate(fields):
+                name = ECU_SIGNAL_NAMES.get(name, name)
                 if name in ECU_COLUMNS:
                     cols[name][: len(ecu)] = signals[:, j]
     else:
@@ -163,9 +169,10 @@ def join_columns(truth_rows: list[tuple], ecu_rows: dict[int, dict] | list[tuple
             row = ecu_rows.get(int(k))
             if row is None:
                 continue
-            for name in ECU_COLUMNS:
-                if name in row:
-                    cols[name][i] = row[name]
+            for signal, value in row.items():
+                name = ECU_SIGNAL_NAMES.get(signal, signal)
+                if name in cols and name in ECU_COLUMNS:
+                    cols[name][i] = value
     return cols
 
 
@@ -214,7 +221,10 @@ def columns_markdown() -> str:
         "are int32 (-1 where the ECU sent nothing that period), everything else float64. "
         "Units are SI, `-` for dimensionless values, flags and enumerations (their codes: "
         "the value tables of `dbc/drive.dbc`). `plant` columns are the emulator's truth "
-        "and never go on the bus; `ECU` columns are the drive's own signals.",
+        "and never go on the bus; `ECU` columns are the drive's own signals. One naming "
+        "scheme: `<quantity>_ref` is what the ECU sent, `<quantity>_meas` what it measured, "
+        "`<quantity>_true` the plant's truth (`speed_ref`, `speed_meas`, `speed_true`; "
+        "`isd_ref`, `isd_meas`, `isd_true`; `enable`, `enable_applied`).",
         "",
         "| column | unit | source | meaning |",
         "|---|---|---|---|",

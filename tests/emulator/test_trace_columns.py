@@ -72,3 +72,25 @@ def test_units_of_columns_on_the_wire_are_the_dbcs(column, message, signal):
     # the DBC spells N·m in ASCII (N.m): the same unit
     spec = next(s for s in load_contract().message(message).signals if s.name == signal)
     assert COLUMN_INFO[column].unit == spec.unit.replace("N.m", "N·m")
+
+
+def test_ecu_child_trace_lands_under_the_trace_names(tmp_path):
+    """A two-process bench reads the ECU child's trace (its signal names, i_sd/i_sq)
+    and joins it under the table's one naming scheme (isd_meas/isq_meas)."""
+    import io
+
+    import pyarrow as pa
+
+    from emulator.node import TRUTH_COLUMNS
+    from emulator.trace import ECU_SIGNAL_NAMES, join_columns
+
+    child = tmp_path / "ecu.parquet"
+    pq.write_table(pa.table({"period": [0, 1], "i_sd": [1.5, 2.5], "i_sq": [-3.0, 4.0],
+                             "speed_meas": [10.0, 11.0]}), child)
+    rows = bench._read_ecu_trace(child, io.StringIO())
+    assert rows[1]["i_sd"] == 2.5 and ECU_SIGNAL_NAMES["i_sd"] == "isd_meas"
+    truth = [tuple(float(k) if name == "period" else 0.0 for name in TRUTH_COLUMNS) for k in (0, 1)]
+    cols = join_columns(truth, rows)
+    assert list(cols["isd_meas"]) == [1.5, 2.5] and list(cols["isq_meas"]) == [-3.0, 4.0]
+    assert list(cols["speed_meas"]) == [10.0, 11.0]
+    assert "i_sd" not in cols and "isd" not in cols and "enabled" not in cols
