@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import datetime
 import difflib
+import json
+import re
 import types
 import typing
 from pathlib import Path
@@ -124,6 +126,9 @@ def _toml_path(model: type[BaseModel], loc: tuple[Any, ...]) -> tuple[str, Any]:
     tp: Any = model
     holder: Any = None
     for step in loc:
+        if step == "[key]":
+            # the problem is the table's key itself (already the path's last step)
+            continue
         tp = _unwrap(tp)
         member = _union_member(tp, step)
         if member is not None:
@@ -134,9 +139,22 @@ def _toml_path(model: type[BaseModel], loc: tuple[Any, ...]) -> tuple[str, Any]:
             parts.append(f"[{step}]")
             tp = _item_type(tp)
         else:
-            parts.append(f".{step}" if parts else str(step))
+            key = _toml_key(str(step))
+            parts.append(f".{key}" if parts else key)
             tp = _field_type(tp, step)
     return "".join(parts), holder
+
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def _toml_key(key: str) -> str:
+    """*key* as TOML writes it in a dotted key: bare, or quoted when it is not a bare key.
+
+    A table keyed by paths (a campaign's ``"motor.j"``) would otherwise read
+    as nested keys (``sample.motor.j`` instead of ``sample."motor.j"``).
+    """
+    return key if _BARE_KEY.fullmatch(key) else json.dumps(key, ensure_ascii=False)
 
 
 def _unwrap(tp: Any) -> Any:

@@ -6,7 +6,7 @@ import tomllib
 from typing import Annotated, Literal, Union
 
 import pytest
-from pydantic import Field, field_validator
+from pydantic import AfterValidator, Field, field_validator
 
 from dbc.toml_model import TomlModel, json_schema, validate_file
 
@@ -87,3 +87,32 @@ def test_schema_carries_bounds_and_refuses_unknown_keys():
     assert schema["additionalProperties"] is False
     offset = schema["$defs"]["Offset"]["properties"]["offset"]
     assert (offset["minimum"], offset["maximum"]) == (-10.0, 10.0)
+
+
+def _bare(key: str) -> str:
+    if not key.isidentifier():
+        raise ValueError(f"{key!r} is not a name")
+    return key
+
+
+class Table(TomlModel):
+    by_path: dict[str, Offset] = {}
+    by_name: dict[Annotated[str, AfterValidator(_bare)], float] = {}
+
+
+def table_message(text: str) -> str:
+    with pytest.raises(KeyError) as info:
+        validate_file(Table, tomllib.loads(text), "t.toml", error=KeyError)
+    return info.value.args[0]
+
+
+def test_a_table_key_that_is_not_bare_is_quoted_in_the_key_path():
+    # without the quotes the path would read as the nested keys by_path.a, .b
+    text = table_message('[by_path]\n"a.b" = {kind = "offset", start = 1, offset = 11}')
+    assert text == 't.toml: by_path."a.b".offset: 11 must be <= 10'
+    text = table_message('[by_path]\nplain-key = {kind = "offset", start = 1, offset = 11}')
+    assert text == "t.toml: by_path.plain-key.offset: 11 must be <= 10"
+
+
+def test_a_refused_table_key_is_named_once_with_the_validators_sentence():
+    assert table_message('[by_name]\n"x y" = 1.0') == "t.toml: by_name.\"x y\": 'x y' is not a name"
