@@ -7,7 +7,7 @@ a scenario or preset file (:func:`emulator.scenario.parse_scenario`,
 :func:`controller.preset.parse_preset`), all of them before the first run
 starts, so a bad axis is refused with one line and nothing runs.
 
-Schema::
+Schema (its keys, types and bounds: :class:`emulator.campaign_model.CampaignFile`)::
 
     description = "..."            # optional
     scenario = "short-noise"       # shipped name, or a file relative to this file
@@ -59,6 +59,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from dbc.toml_model import validate_file
+from emulator.campaign_model import CampaignFile, LogUniform, Normal, Uniform
+
 __all__ = [
     "CampaignError", "Campaign", "RunSpec", "Distribution", "load_campaign", "list_campaigns",
     "CAMPAIGN_DIR", "parse_path", "apply_value", "NONE",
@@ -73,9 +76,8 @@ NONE = "none"
 #: keys of a fault table that every kind has (emulator.scenario)
 FAULT_COMMON_KEYS = ("name", "kind", "message", "signal", "start", "stop", "intermittent")
 
-_TOP_KEYS = ("description", "scenario", "presets", "samples", "sampler", "seed", "grid", "sample")
-_DISTS = {"uniform": ("low", "high"), "log-uniform": ("low", "high"), "normal": ("mean", "sd")}
-_TOKEN = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)")
+# the grammar of emulator.campaign_model.AXIS_PATH_PATTERN, one key at a time
+_TOKEN = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[[0-9]+\])*)")
 
 
 class CampaignError(ValueError):
@@ -84,7 +86,11 @@ class CampaignError(ValueError):
 
 @dataclass(frozen=True)
 class Distribution:
-    """A sampled axis: ``dist`` in ``uniform | log-uniform | normal`` and its two parameters."""
+    """A sampled axis: ``dist`` in ``uniform | log-uniform | normal`` and its two parameters.
+
+    ``a, b`` are ``low, high`` (uniform, log-uniform) or ``mean, sd`` (normal),
+    in the unit of the key the axis addresses.
+    """
 
     dist: str
     a: float
@@ -99,6 +105,13 @@ class Distribution:
         from scipy.stats import norm
 
         return float(norm.ppf(u, loc=self.a, scale=self.b))
+
+    @classmethod
+    def of(cls, spec: Uniform | LogUniform | Normal) -> Distribution:
+        """The runtime axis of a validated ``[sample]`` entry."""
+        if isinstance(spec, Normal):
+            return cls(spec.dist, float(spec.mean), float(spec.sd))
+        return cls(spec.dist, float(spec.low), float(spec.high))
 
 
 @dataclass(frozen=True)
@@ -184,7 +197,7 @@ def parse_path(path: str) -> list[str | int]:
         if not m:
             raise ValueError(f"{path!r} is not a key path (keys joined by '.', indices as [i])")
         parts.append(m.group(1))
-        parts.extend(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))
+        parts.extend(int(i) for i in re.findall(r"\[([0-9]+)\]", m.group(2)))
     return parts
 
 
@@ -306,12 +319,10 @@ def parse_campaign(data: dict, source: Path, contract: Any = None) -> Campaign:
     def fail(key: str, why: str) -> CampaignError:
         return CampaignError(f"{src}: {key}: {why}")
 
-    unknown = sorted(set(data) - set(_TOP_KEYS))
-    if unknown:
-        raise fail(unknown[0], f"unknown key (allowed: {', '.join(_TOP_KEYS)})")
-    scenario_ref = data.get("scenario")
-    if not isinstance(scenario_ref, str):
-        raise fail("scenario", "expected a scenario name or file (string)")
+    # keys, types and bounds of the file itself; what lies in other files
+    # (the scenario, the presets, the axes' targets) is checked below
+    spec = validate_file(CampaignFile, data, source, error=CampaignError)
+    scenario_ref = spec.scenario
     if scenario_ref.endswith(".toml") or "/" in scenario_ref:
         scenario_path = (source.parent / scenario_ref).resolve()
     else:
@@ -323,9 +334,7 @@ def parse_campaign(data: dict, source: Path, contract: Any = None) -> Campaign:
     except tomllib.TOMLDecodeError as exc:
         raise fail("scenario", f"{scenario_path.name}: TOML syntax: {exc}") from exc
 
-    presets = data.get("presets", ["default"])
-    if not (isinstance(presets, list) and presets and all(isinstance(p, str) for p in presets)):
-        raise fail("presets", "expected a non-empty list of preset names or files")
+    presets = spec.presets
     preset_texts: dict[str, str] = {}
     for name in presets:
         ref = str(source.parent / name) if name.endswith(".toml") else name
@@ -335,35 +344,9 @@ def parse_campaign(data: dict, source: Path, contract: Any = None) -> Campaign:
             raise fail("presets", str(exc)) from exc
         preset_texts[name] = ppath.read_text(encoding="utf-8")
 
-    samples = data.get("samples", 1)
-    if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
-        raise fail("samples", f"expected an integer >= 1, not {samples!r}")
-    sampler = data.get("sampler", "sobol")
-    if sampler not in ("sobol", "lhs"):
-        raise fail("sampler", f"expected 'sobol' or 'lhs', not {sampler!r}")
-    seed = data.get("seed", 0)
-    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-        raise fail("seed", f"expected an integer >= 0, not {seed!r}")
-
-    grid_tbl = data.get("grid", {})
-    sample_tbl = data.get("sample", {})
-    if not isinstance(grid_tbl, dict):
-        raise fail("grid", "expected a table of path = [values]")
-    if not isinstance(sample_tbl, dict):
-        raise fail("sample", "expected a table of path = {dist = ..., ...}")
-    grid: list[tuple[str, tuple[Any, ...]]] = []
-    for p, values in grid_tbl.items():
-        _check_path(p, fail, f"grid.{p!r}")
-        if not isinstance(values, list) or not values:
-            raise fail(f"grid.{p!r}", "expected a non-empty list of values")
-        grid.append((p, tuple(values)))
-    sample: list[tuple[str, Distribution]] = []
-    for p, spec in sample_tbl.items():
-        _check_path(p, fail, f"sample.{p!r}")
-        sample.append((p, _distribution(spec, fail, f"sample.{p!r}")))
-    dup = set(grid_tbl) & set(sample_tbl)
-    if dup:
-        raise fail(f"sample.{sorted(dup)[0]!r}", "already a grid axis")
+    samples, sampler, seed = spec.samples, spec.sampler, spec.seed
+    grid = [(p, tuple(values)) for p, values in spec.grid.items()]
+    sample = [(p, Distribution.of(d)) for p, d in spec.sample.items()]
 
     points = _sample_points(sample, samples if sample else 1, sampler, seed)
     version = project_version()
@@ -411,7 +394,7 @@ def parse_campaign(data: dict, source: Path, contract: Any = None) -> Campaign:
         raise CampaignError(f"{src}: two runs have the same inputs (an axis value repeats, or "
                             "an axis does not change the run); each run must differ")
     return Campaign(
-        name=source.stem, source=source, description=str(data.get("description", "")),
+        name=source.stem, source=source, description=spec.description,
         scenario=str(scenario_path), presets=tuple(presets), grid=tuple(grid),
         sample=tuple(sample), samples=samples if sample else 1, sampler=sampler, seed=seed,
         runs=tuple(runs),
@@ -423,36 +406,6 @@ def run_key(scenario: dict, preset_toml: str, version: str) -> str:
     blob = json.dumps({"scenario": scenario, "preset": preset_toml, "version": version},
                       sort_keys=True, default=str)
     return hashlib.sha256(blob.encode("utf-8")).hexdigest()[:16]
-
-
-def _check_path(p: str, fail, key: str) -> None:
-    try:
-        parse_path(p[len("preset."):] if p.startswith("preset.") else p)
-    except ValueError as exc:
-        raise fail(key, str(exc)) from None
-
-
-def _distribution(spec: Any, fail, key: str) -> Distribution:
-    if not isinstance(spec, dict) or spec.get("dist") not in _DISTS:
-        raise fail(key, f"expected {{dist = {' | '.join(repr(d) for d in _DISTS)}, ...}}")
-    a_name, b_name = _DISTS[spec["dist"]]
-    extra = sorted(set(spec) - {"dist", a_name, b_name})
-    if extra:
-        raise fail(f"{key}.{extra[0]}", f"unknown key (a {spec['dist']} axis has {a_name}, {b_name})")
-    vals = []
-    for n in (a_name, b_name):
-        v = spec.get(n)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise fail(f"{key}.{n}", f"expected a finite number, not {v!r}")
-        vals.append(float(v))
-    a, b = vals
-    if spec["dist"] == "normal" and b <= 0:
-        raise fail(f"{key}.sd", f"must be > 0, not {b:g}")
-    if spec["dist"] != "normal" and not b > a:
-        raise fail(f"{key}.high", f"must be above low ({a:g}), not {b:g}")
-    if spec["dist"] == "log-uniform" and a <= 0:
-        raise fail(f"{key}.low", f"must be > 0 for log-uniform, not {a:g}")
-    return Distribution(spec["dist"], a, b)
 
 
 def _sample_points(sample: list[tuple[str, Distribution]], n: int, sampler: str,
