@@ -35,6 +35,7 @@ import math
 import sys
 import time
 from dataclasses import dataclass, replace
+from typing import Callable
 
 import numpy as np
 
@@ -87,7 +88,8 @@ class ControllerAnalysis:
 
 def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: bool = False,
                        omega=None, lower: bool = True, progress=None,
-                       worst_case: bool = False, tighten_upper: bool = True) -> ControllerAnalysis:
+                       worst_case: bool = False, tighten_upper: bool = True,
+                       counts: Callable[[str, int, int], None] | None = None) -> ControllerAnalysis:
     """Margins and mu bounds of one speed controller.
 
     Parameters
@@ -106,6 +108,12 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
     progress : callable, optional
         Called with one line of text before each μ sweep and after it (with
         its wall time), so that a long analysis is not silent.
+    counts : callable, optional
+        ``counts(label, done, total)`` as each loop goes: the grid
+        frequencies of each μ sweep whose bounds are final (label
+        ``"K1 μ RS"``, total ``len(omega)``), then with ``worst_case`` the
+        frequencies of the worst-case gain's upper bound (``"K1 worst-case
+        gain"``). The command draws it (:class:`dbc.progress.Stages`).
     tighten_upper : bool
         Where AB13MD's upper bound leaves a gap above 2 % to the lower bound,
         solve the optimal D-G bound (:mod:`controller.design.mu_dg`; AB13MD
@@ -136,9 +144,12 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
         i, o = gp.channels(kind)
         t0 = time.perf_counter()
         say(f"{name}: μ {kind}, {len(omega)} frequencies{' with lower bounds' if lower else ''} ...")
+        label = f"{name} μ {kind}"
         sw = mu_sweep(H[:, o][:, :, i], gp.structure(kind), omega, lower=lower,
                       response=response_function(N, rows=o, cols=i),
-                      tighten_upper=lower and tighten_upper)
+                      tighten_upper=lower and tighten_upper,
+                      progress=None if counts is None else
+                      (lambda done, total, label=label: counts(label, done, total)))
         # ω = 0 as well: there the real-parameter entries are exactly real and
         # the lower bound finds the k -> 0 vertex that the log grid only approaches
         sw0 = mu_sweep(H0[:, o][:, :, i], gp.structure(kind), [0.0], lower=lower)
@@ -172,7 +183,9 @@ def analyze_controller(K, name: str = "K", unc=None, weights=None, with_fault: b
         t0 = time.perf_counter()
         say(f"{name}: worst case (robust stability margin, worst-case gain) ...")
         margin = stability_margin(K, unc, weights, with_fault=with_fault, sweep=sweeps["RS"])
-        gain = worst_case_gain(K, unc, weights, with_fault=with_fault, omega=omega)
+        gain = worst_case_gain(K, unc, weights, with_fault=with_fault, omega=omega,
+                               progress=None if counts is None else
+                               (lambda done, total: counts(f"{name} worst-case gain", done, total)))
         say(f"{name}: worst case done in {time.perf_counter() - t0:.1f} s")
     return ControllerAnalysis(name=name, margins=loop_margins(K, nominal_plant(unc)),
                               rs=sweeps["RS"], np_=sweeps["NP"], rp=rp,
@@ -260,6 +273,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--scenario-out", default=None, metavar="FILE.toml",
                         help="write a bench scenario whose plant is the worst case of "
                              "--scenario-controller (implies --worst-case; needs --preset)")
+    parser.add_argument("--quiet", action="store_true",
+                        help="no progress on stderr (bars on a terminal, lines otherwise)")
     parser.add_argument("--scenario-controller", choices=("K1", "K2"), default="K1",
                         help="whose worst case --scenario-out writes (default K1)")
 
@@ -291,6 +306,12 @@ def _strict_json_values(value, path: str, not_finite: dict[str, str]):
     if isinstance(value, np.ndarray):
         return _strict_json_values(value.tolist(), path, not_finite)
     return value
+
+
+def _say(stages, line: str) -> None:
+    """One text line on stderr, after the current bar is closed (no bar drawn over it)."""
+    stages.close()
+    print(line, file=sys.stderr, flush=True)
 
 
 def _fmt(x, spec=".3g"):
@@ -344,13 +365,21 @@ def main(args) -> int:
         from .models import PerformanceWeights
 
         wts = [PerformanceWeights(), PerformanceWeights()]
+    from dbc.progress import Stages
+
     results = []
+    # a bar per sweep on a terminal; elsewhere a plain line every few seconds;
+    # none for a sweep done within a second (its text line says enough)
+    quiet = getattr(args, "quiet", False)
+    stages = Stages("drive-ecu analyze", "frequencies", enabled=not quiet, delay=1.0)
     for (name, K), with_fault, W in zip(items, roles, wts):
-        res = analyze_controller(K, name=name, unc=unc, weights=W, with_fault=with_fault, omega=omega,
-                                 lower=not args.no_lower, worst_case=args.worst_case,
-                                 tighten_upper=not args.no_tighten,
-                                 progress=lambda line: print(f"drive-ecu analyze: {line}", file=sys.stderr,
-                                                             flush=True))
+        with stages:
+            res = analyze_controller(
+                K, name=name, unc=unc, weights=W, with_fault=with_fault, omega=omega,
+                lower=not args.no_lower, worst_case=args.worst_case,
+                tighten_upper=not args.no_tighten, counts=stages,
+                progress=None if quiet else
+                (lambda line: _say(stages, f"drive-ecu analyze: {line}")))
         results.append(res)
         if args.plots:
             from pathlib import Path

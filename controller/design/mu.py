@@ -34,6 +34,7 @@ Conventions: N maps w (inputs) to z (outputs); a block Δ_i maps its
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -362,7 +363,8 @@ def _refine_peaks(response, structure, omega, up, n_peaks: int = 3, xtol: float 
 
 
 def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=None,
-             tighten_upper: bool = False, gap_aim: float = 0.02) -> MuSweep:
+             tighten_upper: bool = False, gap_aim: float = 0.02,
+             progress: Callable[[int, int], None] | None = None) -> MuSweep:
     """Upper and lower bounds of mu of N(jω) on a frequency grid, the peak refined between grid points.
 
     Parameters
@@ -385,6 +387,13 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
         per such frequency (benchmarks/bench_design.py), so off by default.
     gap_aim : float
         Relative gap above which ``tighten_upper`` works on a frequency.
+    progress : callable, optional
+        ``progress(done, len(omega))``: the number of grid frequencies whose
+        bounds are final, after each one is (without ``lower``: each upper
+        bound; with it: all but those left to tighten once the batched lower
+        bounds are in, then each one whose D-G bound is solved). The last call is
+        ``(len(omega), len(omega))``; the refinement of the peak between grid
+        points comes after it.
 
     Returns
     -------
@@ -403,9 +412,13 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
     dd = np.ones((len(omega), nb))
     deltas = []
     clipped = raised = 0
-    for k in range(len(omega)):
+    n = len(omega)
+    tell = progress if progress is not None else (lambda done, total: None)
+    for k in range(n):
         # no warm start: AB13MD is fast on these sizes and a stale x can stall it
         up[k], dd[k], _ = mu_upper(H[k], structure)
+        if not lower:
+            tell(k + 1, n)
     if lower:
         from .mu_lower_bound import sweep_lower_bounds
 
@@ -424,7 +437,9 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
             deltas.append(delta)
     tightened = 0
     if lower and tighten_upper:
-        tightened = _tighten(H, structure, up, lo, gap_aim, deltas)
+        tightened = _tighten(H, structure, up, lo, gap_aim, deltas, tell)
+    elif lower:
+        tell(n, n)
     kp = int(np.argmax(up))
     kl = int(np.argmax(lo)) if lower else kp
     delta_peak = deltas[kp] if lower else np.zeros((structure.n_w, structure.n_z))
@@ -461,7 +476,7 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
                    n_upper_tightened=tightened)
 
 
-def _tighten(H, structure, up, lo, gap_aim, deltas):
+def _tighten(H, structure, up, lo, gap_aim, deltas, tell=lambda done, total: None):
     """Replace AB13MD's bound by the optimal D-G one where the gap exceeds ``gap_aim`` (in place).
 
     Returns the number of frequencies whose upper bound changed.  The new
@@ -476,10 +491,18 @@ def _tighten(H, structure, up, lo, gap_aim, deltas):
     from .mu_lower_bound import mixed_lower_bound
 
     sel = np.nonzero(up - lo > gap_aim * up)[0]
+    total = len(up)
+    # the frequencies without a gap are final now, each of the others once its
+    # D-G bound is (the D-G problems are the slow part, 0.05-0.25 s each); the
+    # full lower-bound searches after them are few and counted at the end
+    done0 = total - len(sel)
+    tell(done0, total)
     if not len(sel):
         return 0
     n = 0
-    for k, r in zip(sel, dg_upper_bounds(H[sel], structure, targets=lo[sel] * 1.005)):
+    dg = dg_upper_bounds(H[sel], structure, targets=lo[sel] * 1.005,
+                         progress=lambda j, _m: tell(min(done0 + j, total - 1), total))
+    for k, r in zip(sel, dg):
         if r.bound < up[k]:
             up[k] = max(r.bound, lo[k])
             n += 1
@@ -491,4 +514,5 @@ def _tighten(H, structure, up, lo, gap_aim, deltas):
                     up[k] = lb.bound  # both verified: cannot happen beyond round-off, but never report upper < lower
                 lo[k] = min(lb.bound, up[k])
                 deltas[k] = lb.delta
+    tell(total, total)
     return n

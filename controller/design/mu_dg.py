@@ -228,7 +228,7 @@ def _optimise_one(Z, structure, target=None, p_levels=(100.0, 1e4), maxiter=60, 
     return beta, d, g, b_ab, d_ab, g_ab, (v_best[:nf], b_ab * v_best[nf:])
 
 
-def dg_upper_bounds(H, structure, targets=None, warm_start=True):
+def dg_upper_bounds(H, structure, targets=None, warm_start=True, progress=None):
     """Optimal D-G upper bounds of μ for a stack of matrices, AB13MD first.
 
     Parameters
@@ -241,6 +241,8 @@ def dg_upper_bounds(H, structure, targets=None, warm_start=True):
         times 1.005): once the bound is there, further work cannot pay.
     warm_start : bool
         Also start from the previous matrix's optimum.
+    progress : callable, optional
+        ``progress(done, n_batch)`` after each matrix.
 
     Returns
     -------
@@ -273,6 +275,8 @@ def dg_upper_bounds(H, structure, targets=None, warm_start=True):
         if chosen is None:  # neither verifies: AB13MD's bound as SLICOT returned it
             chosen = DGBound(float(b_ab), d_ab, g_ab, float(lmi_residual(M, structure, b_ab, d_ab, g_ab)))
         out.append(chosen)
+        if progress is not None:
+            progress(k + 1, len(H))
     return out
 
 

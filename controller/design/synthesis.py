@@ -36,6 +36,7 @@ from __future__ import annotations
 import sys
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -125,7 +126,8 @@ def _mu_peaks(K, spec, unc, omega):
             "stable": a.closed_loop_stable}
 
 
-def design_speed_controller(spec: SpeedDesignSpec, unc=None, progress=None) -> SpeedDesign:
+def design_speed_controller(spec: SpeedDesignSpec, unc=None, progress=None,
+                            counts: Callable[[str, int, int], None] | None = None) -> SpeedDesign:
     """D-K iteration, Hankel-norm reduction and re-analysis of one controller.
 
     Parameters
@@ -134,6 +136,11 @@ def design_speed_controller(spec: SpeedDesignSpec, unc=None, progress=None) -> S
     unc : SpeedPlantUncertainty, optional
     progress : callable, optional
         Receives text lines.
+    counts : callable, optional
+        ``counts(label, done, total)`` per step: the D-K iterations (total
+        ``spec.max_iter``; it may stop early, then the total becomes the
+        iterations done), the DG-K steps (its start and ``spec.dgk_iter``
+        iterations), then the reduction's three μ re-analyses.
 
     Returns
     -------
@@ -148,10 +155,21 @@ def design_speed_controller(spec: SpeedDesignSpec, unc=None, progress=None) -> S
     unc = SpeedPlantUncertainty() if unc is None else unc
     gp = generalized_plant(unc, spec.weights, with_fault=spec.with_fault)
     say = progress or (lambda _line: None)
+    count = counts or (lambda _label, _done, _total: None)
+    dk_label, dgk_label = f"{spec.name} D-K", f"{spec.name} DG-K"
+    count(dk_label, 0, spec.max_iter)
+
+    def dk_line(s):
+        say(f"{spec.name} D-K {s.iteration}: gamma {s.gamma:.4f}  "
+            f"mu(complex) {s.mu_peak:.4f}  mu(mixed) {s.mu_peak_mixed:.4f}  "
+            f"order {s.controller_order}")
+        count(dk_label, s.iteration, spec.max_iter)
+
     dk = dk_iteration(gp, omega=np.geomspace(1e-3, 1e5, 60), max_iter=spec.max_iter,
-                      progress=lambda s: say(f"{spec.name} D-K {s.iteration}: gamma {s.gamma:.4f}  "
-                                             f"mu(complex) {s.mu_peak:.4f}  mu(mixed) {s.mu_peak_mixed:.4f}  "
-                                             f"order {s.controller_order}"))
+                      progress=dk_line)
+    count(dk_label, len(dk.log), len(dk.log))  # stopped early: that many were all
+    n_dgk = spec.dgk_iter + 1  # its start (the D-K controller judged) and the iterations
+    count(dgk_label, 0, n_dgk)
 
     def dgk_line(s):
         if not isinstance(s, DGKStep):  # a message (a failed K step)
@@ -160,10 +178,12 @@ def design_speed_controller(spec: SpeedDesignSpec, unc=None, progress=None) -> S
         head = "start" if s.iteration == 0 else f"gamma {s.gamma:.4f}"
         say(f"{spec.name} DG-K {s.iteration}: {head}  mu(mixed) {s.mu_peak_mixed:.4f}  "
             f"mu(complex) {s.mu_peak_complex:.4f}  order {s.controller_order}")
+        count(dgk_label, s.iteration + 1, n_dgk)
 
     # DG-K from the D-K result, δk and δa real; kept only if its mixed peak is lower
     dg = dgk_iteration(gp, dk.K, omega=np.geomspace(1e-3, 1e5, 60), max_iter=spec.dgk_iter,
                        progress=dgk_line)
+    count(dgk_label, len(dg.log), len(dg.log))
     K_full = dg.K
     hk = hankel_norm_approximation(K_full, spec.order, keep_slow=spec.keep_slow)
     try:
@@ -172,9 +192,15 @@ def design_speed_controller(spec: SpeedDesignSpec, unc=None, progress=None) -> S
         say(f"{spec.name} balred failed: {exc}")
         br = None
     omega = np.geomspace(1e-3, 1e5, 120)
+    re_label = f"{spec.name} μ re-analysis"
+    n_re = 3 if br is not None else 2
+    count(re_label, 0, n_re)
     mu_full = _mu_peaks(K_full, spec, unc, omega)
+    count(re_label, 1, n_re)
     mu_red = _mu_peaks(hk.sys, spec, unc, omega)
+    count(re_label, 2, n_re)
     mu_br = _mu_peaks(br.sys, spec, unc, omega) if br is not None else {}
+    count(re_label, n_re, n_re)
     say(f"{spec.name} reduced to {spec.order}: Hankel L-inf error {hk.linf_error:.3g}, "
         f"RP mu {mu_full['RP']:.4f} -> {mu_red['RP']:.4f}")
     return SpeedDesign(spec=spec, dk=dk, dgk=dg, hankel=hk, balred=br, K=hk.sys, mu_full=mu_full,
@@ -337,7 +363,12 @@ def main(args) -> int:
 
     do_speed = args.speed or not (args.speed or args.fdi)
     do_fdi = args.fdi or not (args.speed or args.fdi)
-    say = (lambda _l: None) if args.quiet else (lambda line: print(line, flush=True))
+    from dbc.progress import Stages
+
+    # the steps as bars on a terminal (plain lines on stderr otherwise); the
+    # design's own log lines stay on stdout, printed under the bar
+    stages = Stages("drive-ecu design", "steps", enabled=not args.quiet)
+    say = (lambda _l: None) if args.quiet else stages.write
     t0 = time.perf_counter()
     # everything that can be refused is refused before minutes of synthesis
     out = Path(args.out)
@@ -353,8 +384,9 @@ def main(args) -> int:
         print(f"drive-ecu design: --base: {exc}", file=sys.stderr)
         return 2
     if do_speed:
-        k1 = design_speed_controller(K1_SPEC, progress=say)
-        k2 = design_speed_controller(K2_SPEC, progress=say)
+        with stages:
+            k1 = design_speed_controller(K1_SPEC, progress=say, counts=stages)
+            k2 = design_speed_controller(K2_SPEC, progress=say, counts=stages)
         k1_lti = k1.K
     else:
         from .analyze import _lti_from_spec

@@ -382,7 +382,8 @@ def _skewed_gamma(M, st, nd: int, lo: float, rtol: float = 1e-4) -> float:
     return hi
 
 
-def worst_case_gain(K, unc, weights, with_fault: bool = False, omega=None) -> WorstCaseGain:
+def worst_case_gain(K, unc, weights, with_fault: bool = False, omega=None,
+                    progress=None) -> WorstCaseGain:
     """Worst-case gain of the weighted performance channel over the uncertainty set.
 
     Parameters
@@ -394,6 +395,9 @@ def worst_case_gain(K, unc, weights, with_fault: bool = False, omega=None) -> Wo
         K2's plant (the sensor-fault input is part of the channel).
     omega : array_like, optional
         Grid (rad/s); default ``analyze.default_grid()``.
+    progress : callable, optional
+        ``progress(done, total)`` over the upper bound's frequencies (the
+        grid and ω = 0; the skewed-μ bisections are the slow part).
 
     Returns
     -------
@@ -457,10 +461,12 @@ def worst_case_gain(K, unc, weights, with_fault: bool = False, omega=None) -> Wo
     grid_gain = {k: g0 for g0, k, *_ in best}
     order = sorted(range(len(omega)), key=lambda k: -grid_gain[k])
     upper, w_up = lower, float(w_wc)
-    for k in order:
+    for j, k in enumerate(order):
         if _skewed_level(H[k], st, nd, upper) > 1.0:
             upper = _skewed_gamma(H[k], st, nd, upper)
             w_up = float(omega[k])
+        if progress is not None:
+            progress(j + 1, len(order))
     k_up = int(np.argmin(np.abs(omega - w_up)))
     if 0 < k_up < len(omega) - 1:
         lw = np.log10(omega[k_up - 1:k_up + 2])
