@@ -1248,11 +1248,14 @@ def run_replay(args) -> dict[str, Any]:
 
     writer = _out_file(args, lambda path: can.Logger(str(path)))
     channel = head[0].channel if head[0].channel is not None else "replay"
+    shown = _shown(Path(args.log), getattr(args, "progress", True))
     try:
-        run = step_log(core, contract, itertools.chain(head, stream), epoch, Ts,
+        run = step_log(core, contract, _counting(itertools.chain(head, stream), shown), epoch, Ts,
                        translator.translate if translator is not None else None,
                        has_sync=has_sync, sink=_Tee(comparator, writer, channel))
+        shown(shown.done, shown.done)
     finally:
+        shown.close()
         if writer is not None:
             writer.stop()
     if translator is not None and translator.translated == 0:
@@ -1270,6 +1273,64 @@ def run_replay(args) -> dict[str, Any]:
                         "clamped": translator.clamped}
     return _result(args, preset, log, run, core, comparison, mapping_info, epoch, epoch_source,
                    Ts, ts_source, startup, replay0)
+
+
+#: seconds of replay before its progress shows (a short log's replay stays silent)
+PROGRESS_DELAY = 2.0
+
+
+class _shown:
+    """The frames of one log replayed, on stderr once the replay is long (:mod:`dbc.progress`).
+
+    A plain candump ``.log``'s lines (its frames) are counted only once the
+    delay has passed, for the bar's total: a short replay pays nothing.
+    """
+
+    def __init__(self, path: Path, enabled: bool = True) -> None:
+        from dbc.progress import Progress
+
+        self.path = path
+        self.bar = Progress(f"replay: {path.name}", None, "frames", enabled=enabled,
+                            delay=PROGRESS_DELAY)
+        self.counted = False
+        self.t0 = time.monotonic()
+
+    @property
+    def done(self) -> int:
+        return self.bar.done
+
+    def __call__(self, done: int, total: int | None = None) -> None:
+        if (total is None and not self.counted and self.path.suffix == ".log"
+                and time.monotonic() - self.t0 >= PROGRESS_DELAY):
+            self.counted = True
+            total = _line_count(self.path)
+        self.bar.update(done, total)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _line_count(path: Path) -> int | None:
+    """Newlines of a plain text log (a candump ``.log`` has one frame a line), or None."""
+    n = 0
+    try:
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                n += block.count(b"\n")
+    except OSError:
+        return None
+    return n or None
+
+
+def _counting(frames, shown: _shown, every: int = 2000):
+    """*frames* as they are, telling *shown* every *every* frames."""
+    n = 0
+    for msg in frames:
+        n += 1
+        if n % every == 0:
+            shown(n)
+        yield msg
+    shown(n)
 
 
 def _nothing_for_the_ecu(name: str, count: int, contract) -> ReplayInputError:
@@ -1389,9 +1450,15 @@ def _replay_columnar(args, preset, contract, tol: Tolerances):
             return None
         stepper, core, comparator, epoch, epoch_source, Ts, ts_source = started
         out_file = stepper.out
-        for table, index in itertools.chain(head, parts):
-            stepper.feed(table, index, final=False)
-        stepper.feed(frame_table.FrameTable.empty(), np.zeros(0, np.int64), final=True)
+        shown = _shown(path, getattr(args, "progress", True))
+        try:
+            for table, index in itertools.chain(head, parts):
+                stepper.feed(table, index, final=False)
+                shown(int(index[-1]) + 1 if len(index) else log.count)
+            stepper.feed(frame_table.FrameTable.empty(), np.zeros(0, np.int64), final=True)
+            shown(log.count, log.count)
+        finally:
+            shown.close()
     except frame_table.NotTabular:
         return None
     finally:

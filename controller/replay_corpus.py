@@ -62,7 +62,10 @@ def replay_one(args: argparse.Namespace, log: str, out: str | None) -> dict[str,
     """Replay one log as ``drive-ecu replay`` would alone; a summary dict (never raises)."""
     from controller.replay import ReplayInputError, _check, _requirements, run_replay
 
-    one = argparse.Namespace(**{**vars(args), "log": log, "out": out, "json": None})
+    # progress=False: a worker's own bar would be drawn over the other workers'
+    # on the same terminal; the corpus shows the logs done instead
+    one = argparse.Namespace(**{**vars(args), "log": log, "out": out, "json": None,
+                                "progress": False})
     try:
         requirements = _requirements(one)
         result = run_replay(one)
@@ -97,14 +100,18 @@ def replay_corpus(args: argparse.Namespace, logs: list[Path], client: Any) -> li
     futures = {client.submit(replay_one, args, str(log),
                              str(out / name) if out else None, pure=False, retries=2): i
                for i, (log, name) in enumerate(zip(logs, names))}
+    from dbc.progress import Progress
+
     rows: list[dict | None] = [None] * len(logs)
-    for fut in as_completed(futures):
-        i = futures[fut]
-        try:
-            rows[i] = fut.result()
-        except Exception as exc:  # the task could not run at all (worker lost for good)
-            rows[i] = {"log": str(logs[i]), "status": "bad-input", "exit_status": 2,
-                       "error": f"{type(exc).__name__}: {exc}"}
+    with Progress("replay corpus", len(logs), "logs") as shown:
+        for done, fut in enumerate(as_completed(futures), 1):
+            i = futures[fut]
+            try:
+                rows[i] = fut.result()
+            except Exception as exc:  # the task could not run at all (worker lost for good)
+                rows[i] = {"log": str(logs[i]), "status": "bad-input", "exit_status": 2,
+                           "error": f"{type(exc).__name__}: {exc}"}
+            shown(done)
     return [r for r in rows if r is not None]
 
 

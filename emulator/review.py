@@ -43,8 +43,11 @@ WIRE_TO_TRACE = {
     ("EcuStatus", "State"): "state",
 }
 
-#: frames between two progress lines
-PROGRESS_EVERY = 20000
+#: frames between two progress updates (dbc.progress shows a line at most every few seconds)
+PROGRESS_EVERY = 2000
+
+#: seconds of reading before progress is shown (a short log's review stays silent)
+PROGRESS_DELAY = 2.0
 
 #: most text events written (a log full of bad frames stays reviewable)
 MAX_EVENTS = 20000
@@ -157,7 +160,10 @@ def decode_log(path: Path, contract: Any, max_delta_counter: int = 1, progress: 
     max_delta_counter : int
         Largest alive-counter jump accepted.
     progress : bool
-        Print a progress line every :data:`PROGRESS_EVERY` frames (stderr).
+        Show the frames read on stderr (:mod:`dbc.progress`: a bar on a
+        terminal, a line every few seconds otherwise) once reading takes
+        longer than :data:`PROGRESS_DELAY`; a candump ``.log``'s lines are
+        counted first, so that the bar has a total.
 
     Returns
     -------
@@ -183,13 +189,17 @@ def decode_log(path: Path, contract: Any, max_delta_counter: int = 1, progress: 
         if contract.is_protected(n) and contract.cycle_time(n)
     }
     last_t: dict[str, float] = {}
-    t_start = time.perf_counter()
+    from dbc.progress import Progress
+
+    shown = Progress(f"review: {path.name}", _line_count(path), "frames", enabled=progress,
+                     delay=PROGRESS_DELAY)
     it = iter(reader)
     try:
         while True:
             try:
                 msg = next(it)
             except StopIteration:
+                shown.update(out.frames, out.frames)  # all read: the count is the total
                 break
             except Exception as exc:  # noqa: BLE001 - a reader's parse error is the user's input
                 raise ReviewError(
@@ -216,9 +226,8 @@ def decode_log(path: Path, contract: Any, max_delta_counter: int = 1, progress: 
             status = res.status.value
             out.counts[status] = out.counts.get(status, 0) + 1
             t = float(msg.timestamp) - out.t0
-            if progress and out.frames % PROGRESS_EVERY == 0:
-                print(f"review: {out.frames} frames, {t:.1f} s of log, "
-                      f"{time.perf_counter() - t_start:.1f} s", file=sys.stderr, flush=True)
+            if out.frames % PROGRESS_EVERY == 0:
+                shown.update(out.frames)
             if res.values:
                 # OUT_OF_RANGE frames carry values too: they are what was on the wire
                 out.series.setdefault(res.name, _Series()).add(t, res.values)
@@ -241,7 +250,26 @@ def decode_log(path: Path, contract: Any, max_delta_counter: int = 1, progress: 
         stop = getattr(reader, "stop", None)
         if stop is not None:
             stop()
+        shown.close()
     return out
+
+
+def _line_count(path: Path) -> int | None:
+    """Lines of a plain candump ``.log`` (one frame a line: the frames to read), else None.
+
+    Counting newlines is a small fraction of decoding them; other formats
+    (binary, compressed) have no cheap count and show the frames read only.
+    """
+    if path.suffix.lower() != ".log" or not path.is_file():
+        return None
+    n = 0
+    try:
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                n += block.count(b"\n")
+    except OSError:
+        return None
+    return n or None
 
 
 def write_recording(decoded: Decoded, out: Path, recording_id: str, spawn: bool = False) -> int:
