@@ -5,6 +5,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := requirements.lock
+# pip's own progress bars on a terminal (the first install takes minutes);
+# --quiet in CI logs and pipes, where the bars would be noise. Tested in the
+# recipe's own shell (make's $(shell) and $$(...) have a pipe as stdout)
+PIP_QUIET := if [ -t 1 ]; then q=; else q=--quiet; fi;
 
 .PHONY: bench test test-vcan fuzz lock clean
 
@@ -12,7 +16,7 @@ $(STAMP): pyproject.toml $(LOCK)
 	@echo "setting up $(VENV): about 65 packages from $(LOCK) (1-3 minutes on first use)"
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -r $(LOCK)
+	$(PIP_QUIET) $(BIN)/python -m pip install $$q -r $(LOCK)
 	$(BIN)/python -m pip install --quiet --no-deps -e .
 	$(BIN)/python -m pip check
 	touch $(STAMP)
