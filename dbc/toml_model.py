@@ -24,7 +24,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-__all__ = ["TomlModel", "validate_file", "problems", "json_schema", "toml_type_name"]
+__all__ = ["TomlModel", "ProblemAt", "validate_file", "problems", "json_schema", "toml_type_name"]
 
 
 class TomlModel(BaseModel):
@@ -37,6 +37,25 @@ class TomlModel(BaseModel):
 
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True,
                               allow_inf_nan=False, validate_default=False)
+
+
+class ProblemAt(ValueError):
+    """A validator's problem at a key below the value it validates.
+
+    A rule across keys (``stop`` after ``start``) is checked where both are
+    known, on the table that holds them; raising ``ProblemAt(("stop",), text)``
+    there names ``faults[0].stop`` in the message, not the whole table.
+
+    Parameters
+    ----------
+    loc : key path below the validated value, as pydantic writes locations
+        (``("t", 1)`` for ``t[1]``).
+    text : what was expected.
+    """
+
+    def __init__(self, loc: typing.Iterable[str | int], text: str) -> None:
+        super().__init__(text)
+        self.loc = tuple(loc)
 
 
 M = typing.TypeVar("M", bound=BaseModel)
@@ -78,7 +97,8 @@ def problems(exc: ValidationError, model: type[BaseModel]) -> list[str]:
     # says more (which key was meant), so it comes first
     errors.sort(key=lambda err: err["type"] != "extra_forbidden")
     for err in errors:
-        path, container = _toml_path(model, err["loc"])
+        below = getattr((err.get("ctx") or {}).get("error"), "loc", ())
+        path, container = _toml_path(model, tuple(err["loc"]) + tuple(below))
         text = _text(err, container)
         out.append(f"{path}: {text}" if path else text)
     # one problem per key: a union reports each member it tried under one key

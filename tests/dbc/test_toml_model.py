@@ -6,9 +6,9 @@ import tomllib
 from typing import Annotated, Literal, Union
 
 import pytest
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
-from dbc.toml_model import TomlModel, json_schema, validate_file
+from dbc.toml_model import ProblemAt, TomlModel, json_schema, validate_file
 
 
 class Freeze(TomlModel):
@@ -22,10 +22,22 @@ class Offset(TomlModel):
     offset: float = Field(ge=-10.0, le=10.0)
 
 
+class Window(TomlModel):
+    start: float
+    stop: float
+
+    @model_validator(mode="after")
+    def _order(self) -> "Window":
+        if self.stop <= self.start:
+            raise ProblemAt(("stop",), f"{self.stop:g} s is not after start ({self.start:g} s)")
+        return self
+
+
 class Run(TomlModel):
     duration: float = Field(gt=0)
     cycles: int = 1
     faults: list[Annotated[Union[Freeze, Offset], Field(discriminator="kind")]] = []
+    windows: list[Window] = []
 
     @field_validator("cycles")
     @classmethod
@@ -77,7 +89,14 @@ def test_misspelt_key_names_the_closest_known_key_of_its_own_table():
 
 def test_unknown_key_without_a_close_match_lists_the_allowed_keys():
     text = message("duration = 1\nzzz = 1")
-    assert text == "run.toml: zzz: unknown key (allowed: cycles, duration, faults)"
+    assert text == "run.toml: zzz: unknown key (allowed: cycles, duration, faults, windows)"
+
+
+def test_a_rule_across_keys_names_the_key_below_its_table():
+    text = message("duration = 1\n[[windows]]\nstart = 1\nstop = 2\n[[windows]]\nstart = 3\nstop = 2")
+    assert text == "run.toml: windows[1].stop: 2 s is not after start (3 s)"
+    # a validator's plain ValueError still names its own table
+    assert message("duration = 1\ncycles = 2") == "run.toml: cycles: 2 cycles: must be odd"
 
 
 def test_schema_carries_bounds_and_refuses_unknown_keys():
