@@ -74,18 +74,16 @@ same whatever came before.
 
 from __future__ import annotations
 
-import dataclasses
-import enum
 import importlib
 import math
-import re
 import tomllib
 import types
-import typing
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
+
+from dbc.toml_model import validate_file
 
 __all__ = [
     "ScenarioError",
@@ -687,580 +685,64 @@ def parse_scenario(data: Mapping[str, Any], source: Path, contract: Any = None) 
         from dbc import load_contract
 
         contract = load_contract()
-    return _Parser(Path(source), contract).scenario(data)
+    from emulator.scenario_model import ScenarioFile, scenario_context
 
-
-# ------------------------------------------------------------------ parsing
-
-_MISSING = object()
-
-
-class _Parser:
-    """Reads one file's tables, key by key, so that each error can name its key."""
-
-    def __init__(self, source: Path, contract: Any) -> None:
-        self.source = source
-        self.file = source.name
-        self.wc = contract
-        self.ranges = scenario_ranges(contract)
-
-    def ranged(self, key: str, value: float, table_key: str | None = None) -> float:
-        """*value* of *key* if inside its :func:`scenario_ranges` bound (*table_key*, or *key*)."""
-        bound = self.ranges.get(table_key or key)
-        if bound is None:
-            # a new number must declare its range in scenario_ranges(), not skip it
-            raise KeyError(f"emulator/scenario.py: no range declared for scenario key {key!r}")
-        problem = bound.problem(value)
-        if problem:
-            raise self.error(key, problem)
-        return value
-
-    # -- error and primitive readers
-
-    def error(self, key: str, text: str) -> ScenarioError:
-        return ScenarioError(f"{self.file}: {key}: {text}" if key else f"{self.file}: {text}")
-
-    def table(self, value: Any, key: str) -> dict[str, Any]:
-        if not isinstance(value, dict):
-            raise self.error(key, f"must be a table, not {_tname(value)}")
-        return dict(value)
-
-    def array_of_tables(self, value: Any, key: str) -> list[dict[str, Any]]:
-        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
-            raise self.error(key, f"must be an array of tables ([[{key}]]), not {_tname(value)}")
-        return [dict(v) for v in value]
-
-    def no_leftovers(self, tbl: dict[str, Any], prefix: str, allowed: typing.Iterable[str]) -> None:
-        for key in tbl:
-            raise self.error(
-                _join(prefix, key),
-                f"unknown key (allowed: {', '.join(sorted(allowed))})",
-            )
-
-    def number(self, tbl: dict[str, Any], key: str, prefix: str, default: Any = _MISSING) -> float:
-        value = tbl.pop(key, _MISSING)
-        if value is _MISSING:
-            if default is _MISSING:
-                raise self.error(_join(prefix, key), "missing")
-            return default
-        return self.as_number(value, _join(prefix, key))
-
-    def as_number(self, value: Any, key: str) -> float:
-        # bool is an int in Python; a TOML true is never meant as 1.0
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.error(key, f"must be a number, not {_tname(value)}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise self.error(key, f"must be finite, not {value}")
-        return value
-
-    def integer(self, tbl: dict[str, Any], key: str, prefix: str, default: Any = _MISSING) -> int:
-        value = tbl.pop(key, _MISSING)
-        if value is _MISSING:
-            if default is _MISSING:
-                raise self.error(_join(prefix, key), "missing")
-            return default
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(_join(prefix, key), f"must be an integer, not {_tname(value)}")
-        return value
-
-    def string(self, tbl: dict[str, Any], key: str, prefix: str, default: Any = _MISSING) -> str:
-        value = tbl.pop(key, _MISSING)
-        if value is _MISSING:
-            if default is _MISSING:
-                raise self.error(_join(prefix, key), "missing")
-            return default
-        if not isinstance(value, str):
-            raise self.error(_join(prefix, key), f"must be a string, not {_tname(value)}")
-        return value
-
-    def boolean(self, tbl: dict[str, Any], key: str, prefix: str, default: Any = _MISSING) -> bool:
-        value = tbl.pop(key, _MISSING)
-        if value is _MISSING:
-            if default is _MISSING:
-                raise self.error(_join(prefix, key), "missing")
-            return default
-        if not isinstance(value, bool):
-            raise self.error(_join(prefix, key), f"must be true or false, not {_tname(value)}")
-        return value
-
-    def time(self, tbl: dict[str, Any], key: str, prefix: str, default: Any = _MISSING) -> float:
-        value = self.number(tbl, key, prefix, default)
-        if value is default and default is not _MISSING:
-            return value
-        lo, hi = -self.premagnetisation, self.duration
-        if not lo <= value <= hi:
-            raise self.error(
-                _join(prefix, key),
-                f"{value:g} s is outside the run [{lo:g}, {hi:g}] s",
-            )
-        return value
-
-    def speed(self, tbl: dict[str, Any], prefix: str) -> float:
-        """``speed_ref`` (rad/s) or ``speed_ref_rpm``, exactly one, in the DBC range."""
-        has_si, has_rpm = "speed_ref" in tbl, "speed_ref_rpm" in tbl
-        if has_si and has_rpm:
-            raise self.error(_join(prefix, "speed_ref_rpm"), "give speed_ref or speed_ref_rpm, not both")
-        if not has_si and not has_rpm:
-            raise self.error(_join(prefix, "speed_ref"), "missing (speed_ref in rad/s or speed_ref_rpm)")
-        if has_rpm:
-            key = "speed_ref_rpm"
-            value = self.number(tbl, key, prefix) * RPM_TO_RAD_S
-        else:
-            key = "speed_ref"
-            value = self.number(tbl, key, prefix)
-        if abs(value) > self.speed_limit:
-            raise self.error(
-                _join(prefix, key),
-                f"{value:.5g} rad/s is outside the BenchSetpoint.SpeedRef range "
-                f"+-{self.speed_limit:g} rad/s",
-            )
-        return value
-
-    # -- the document
-
-    def scenario(self, data: Mapping[str, Any]) -> Scenario:
-        doc = self.table(data, "")
-        sr = _signal(self.wc, "BenchSetpoint", "SpeedRef")
-        self.speed_limit = min(abs(sr.minimum), abs(sr.maximum))
-
-        name = self.string(doc, "name", "", self.source.stem)
-        description = self.string(doc, "description", "", "")
-        self.duration = self.ranged("duration", self.number(doc, "duration", ""))
-        control_period = self.ranged("control_period",
-                                     self.number(doc, "control_period", "", 1e-3))
-        self.premagnetisation = self.ranged("premagnetisation",
-                                            self.number(doc, "premagnetisation", "", 0.3))
-        seed = self.ranged("seed", self.integer(doc, "seed", ""))
-
-        motor = self.params(doc.pop("motor", {}), "motor", "emulator.motor", "MotorParams")
-        power_stage = self.params(
-            doc.pop("power_stage", {}), "power_stage", "emulator.power_stage", "PowerStageParams"
-        )
-        encoder = self.params(doc.pop("encoder", {}), "encoder", "emulator.encoder", "EncoderParams")
-        current_sensor = self.params(
-            doc.pop("current_sensor", {}), "current_sensor",
-            "emulator.current_sensor", "CurrentSensorParams",
-        )
-        # the inner current loops run a whole number of steps per control period
-        inner = power_stage.f_inner * control_period
-        if abs(inner - round(inner)) > 1e-9 * inner or round(inner) < 1:
-            raise self.error(
-                "control_period",
-                f"{control_period:g} s is not a whole number of inner steps at "
-                f"power_stage.f_inner = {power_stage.f_inner:g} Hz",
-            )
-        if "setpoints" not in doc:
-            raise self.error("setpoints", "missing table [setpoints]")
-        setpoints = self.setpoints(self.table(doc.pop("setpoints"), "setpoints"))
-        load = tuple(
-            self.load_part(part, f"load[{i}]")
-            for i, part in enumerate(self.array_of_tables(doc.pop("load", []), "load"))
-        )
-        changes = tuple(
-            self.parameter_change(ch, f"parameter_changes[{i}]", motor)
-            for i, ch in enumerate(
-                self.array_of_tables(doc.pop("parameter_changes", []), "parameter_changes")
-            )
-        )
-        for i, (a, b) in enumerate(zip(changes, changes[1:])):
-            if b.t < a.t:
-                raise self.error(f"parameter_changes[{i + 1}].t", "changes must be in time order")
-        faults = tuple(
-            self.fault(f, i)
-            for i, f in enumerate(self.array_of_tables(doc.pop("faults", []), "faults"))
-        )
-        names = [f.name for f in faults]
-        for i, n in enumerate(names):
-            if n in names[:i]:
-                raise self.error(f"faults[{i}].name", f"{n!r} is used by another fault")
-        expect = self.expect(doc.pop("expect", []))
-        self.no_leftovers(doc, "", _TOP_KEYS)
-        return Scenario(
-            name=name,
-            source=self.source,
-            description=description,
-            duration=self.duration,
-            control_period=control_period,
-            premagnetisation=self.premagnetisation,
-            seed=seed,
-            motor=motor,
-            power_stage=power_stage,
-            encoder=encoder,
-            current_sensor=current_sensor,
-            setpoints=setpoints,
-            load=load,
-            parameter_changes=changes,
-            faults=faults,
-            expect=expect,
-        )
-
-    def expect(self, tables: Any) -> tuple[Any, ...]:
-        """The ``[[expect]]`` tables, checked against the bench's KPIs before any run."""
-        from emulator.verdicts import RequirementError, parse_expect
-
-        try:
-            return parse_expect(tables, self.file, (-self.premagnetisation, self.duration))
-        except RequirementError as exc:
-            raise ScenarioError(str(exc)) from None
-
-    def params(self, value: Any, prefix: str, module: str, cls_name: str) -> Any:
-        """Build the physics dataclass *cls_name* from its table, by field name."""
-        tbl = self.table(value, prefix)
-        cls = getattr(importlib.import_module(module), cls_name)
-        hints = typing.get_type_hints(cls)
-        fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-        kwargs = {}
-        for key, raw in tbl.items():
-            if key not in fields:
-                raise self.error(
-                    _join(prefix, key),
-                    f"unknown key: not a field of {cls_name} ({', '.join(fields)})",
-                )
-            value = self.typed(raw, hints.get(key, Any), _join(prefix, key))
-            if isinstance(value, tuple):
-                for i, v in enumerate(value):
-                    if isinstance(v, (int, float)) and not isinstance(v, bool):
-                        self.ranged(f"{prefix}.{key}[{i}]", v, _join(prefix, key))
-            elif isinstance(value, (int, float)) and not isinstance(value, bool):
-                self.ranged(_join(prefix, key), value)
-            kwargs[key] = value
-        try:
-            return cls(**kwargs)
-        except (ValueError, TypeError) as exc:
-            # the dataclass checks its own invariants; pass its words on, on one line
-            text = " ".join(str(exc).split())
-            bad = [k for k in kwargs if re.search(rf"(?<![\w.]){re.escape(cls_name)}\.{k}\b", text)]
-            if not bad:
-                bad = [k for k in kwargs if re.search(rf"\b{re.escape(k)}\b", text)]
-            key = _join(prefix, bad[0]) if len(bad) == 1 else prefix
-            raise self.error(key, text) from exc
-
-    def plain_value(self, value: Any, key: str) -> Any:
-        if isinstance(value, dict):
-            raise self.error(key, f"must be a value, not {_tname(value)}")
-        if isinstance(value, list):
-            return tuple(self.plain_value(v, key) for v in value)
-        if isinstance(value, float) and not math.isfinite(value):
-            raise self.error(key, f"must be finite, not {value}")
-        return value
-
-    def typed(self, value: Any, hint: Any, key: str) -> Any:
-        """Check *value* against a field's type hint; ints are accepted for floats."""
-        origin = typing.get_origin(hint)
-        args = typing.get_args(hint)
-        if hint is float:
-            return self.as_number(value, key)
-        if hint is bool:
-            if not isinstance(value, bool):
-                raise self.error(key, f"must be true or false, not {_tname(value)}")
-            return value
-        if hint is int:
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise self.error(key, f"must be an integer, not {_tname(value)}")
-            return value
-        if hint is str:
-            if not isinstance(value, str):
-                raise self.error(key, f"must be a string, not {_tname(value)}")
-            return value
-        if origin is tuple:
-            if not isinstance(value, list):
-                raise self.error(key, f"must be an array, not {_tname(value)}")
-            if args and args[-1] is not Ellipsis:
-                if len(value) != len(args):
-                    raise self.error(key, f"must have {len(args)} values, not {len(value)}")
-                return tuple(self.typed(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
-            inner = args[0] if args else Any
-            return tuple(self.typed(v, inner, f"{key}[{i}]") for i, v in enumerate(value))
-        if origin in (typing.Union, types.UnionType):
-            errors = []
-            for alt in args:
-                if alt is type(None):
-                    continue
-                try:
-                    return self.typed(value, alt, key)
-                except ScenarioError as exc:
-                    # an array is meant for the tuple alternative: its error says more
-                    arrayish = typing.get_origin(alt) is tuple
-                    errors.append((arrayish == isinstance(value, list), exc))
-            if not errors:
-                raise self.error(key, "no value allowed")
-            raise max(errors, key=lambda e: e[0])[1]
-        if typing.get_origin(hint) is typing.Literal:
-            if value not in args:
-                raise self.error(key, f"{value!r} is not one of {', '.join(map(repr, args))}")
-            return value
-        if isinstance(hint, type) and issubclass(hint, enum.Enum):
-            try:
-                return hint[value] if isinstance(value, str) else hint(value)
-            except (KeyError, ValueError) as exc:
-                raise self.error(
-                    key, f"{value!r} is not one of {', '.join(m.name for m in hint)}"
-                ) from exc
-        return self.plain_value(value, key)
-
-    def setpoints(self, tbl: dict[str, Any]) -> Setpoints:
-        p = "setpoints"
-        speed_ref = self.speed(tbl, p)
-        flux_ref = self.number(tbl, "flux_ref", p)
-        fr = _signal(self.wc, "BenchSetpoint", "FluxRef")
-        if not 0.0 < flux_ref <= fr.maximum:
-            raise self.error(_join(p, "flux_ref"), f"must be in (0, {fr.maximum:g}] Wb, not {flux_ref:g}")
-        mode = self.string(tbl, "controller_mode", p, "FTC")
-        if mode not in CONTROLLER_MODES:
-            raise self.error(
-                _join(p, "controller_mode"),
-                f"{mode!r} is not one of {', '.join(CONTROLLER_MODES)}",
-            )
-        fdi_enable = self.boolean(tbl, "fdi_enable", p, True)
-        changes = []
-        for i, ch in enumerate(self.array_of_tables(tbl.pop("speed_changes", []), f"{p}.speed_changes")):
-            q = f"{p}.speed_changes[{i}]"
-            t = self.time(ch, "t", q)
-            if t < 0.0:
-                raise self.error(_join(q, "t"), f"{t:g} s is before t = 0 (the set-points start at 0)")
-            value = self.speed(ch, q)
-            ramp = self.number(ch, "ramp", q, 0.0)
-            if ramp < 0.0:
-                raise self.error(_join(q, "ramp"), f"must be >= 0 s, not {ramp:g}")
-            if t + ramp > self.duration:
-                raise self.error(_join(q, "ramp"), f"ramp ends at {t + ramp:g} s, after the run")
-            if changes and t < changes[-1].t + changes[-1].ramp:
-                raise self.error(_join(q, "t"), "changes must be in time order and not overlap")
-            self.no_leftovers(ch, q, ("t", "speed_ref", "speed_ref_rpm", "ramp"))
-            changes.append(SpeedChange(t=t, speed_ref=value, ramp=ramp))
-        self.no_leftovers(
-            tbl, p,
-            ("speed_ref", "speed_ref_rpm", "flux_ref", "controller_mode", "fdi_enable", "speed_changes"),
-        )
-        return Setpoints(
-            speed_ref=speed_ref,
-            flux_ref=flux_ref,
-            controller_mode=mode,
-            fdi_enable=fdi_enable,
-            speed_changes=tuple(changes),
-        )
-
-    def load_part(self, tbl: dict[str, Any], p: str) -> LoadPart:
-        """One ``[[load]]`` entry as the load model's block (emulator/load.py)."""
-        load = importlib.import_module("emulator.load")
-        kind = self.string(tbl, "kind", p)
-        if kind == "step":
-            part: LoadPart = load.Step(time=self.time(tbl, "t", p),
-                                       final=self.load_torque(tbl, p), initial=0.0)
-            allowed: tuple[str, ...] = ("kind", "t", "torque")
-        elif kind == "ramp":
-            t0 = self.time(tbl, "t_start", p)
-            t1 = self.time(tbl, "t_end", p)
-            if t1 <= t0:
-                raise self.error(_join(p, "t_end"), f"must be after t_start ({t0:g} s), not {t1:g}")
-            part = load.Ramp(t_start=t0, t_end=t1, torque_start=0.0,
-                             torque_end=self.load_torque(tbl, p))
-            allowed = ("kind", "t_start", "t_end", "torque")
-        elif kind == "speed_proportional":
-            part = load.SpeedProportional(
-                k=self.ranged(_join(p, "coefficient"), self.number(tbl, "coefficient", p),
-                              "load.coefficient"),
-                t_start=self.time(tbl, "t", p, -self.premagnetisation),
-            )
-            allowed = ("kind", "coefficient", "t")
-        elif kind == "table":
-            ts = self.number_list(tbl, "t", p)
-            torques = self.number_list(tbl, "torque", p)
-            for i, torque in enumerate(torques):
-                self.ranged(f"{p}.torque[{i}]", torque, "load.torque")
-            if len(ts) != len(torques) or len(ts) < 2:
-                raise self.error(
-                    _join(p, "torque"),
-                    f"needs as many values as t, at least 2 ({len(ts)} times, {len(torques)} torques)",
-                )
-            for i, t in enumerate(ts):
-                if not -self.premagnetisation <= t <= self.duration:
-                    raise self.error(
-                        f"{p}.t[{i}]",
-                        f"{t:g} s is outside the run [{-self.premagnetisation:g}, {self.duration:g}] s",
-                    )
-                if i and t <= ts[i - 1]:
-                    raise self.error(f"{p}.t[{i}]", "times must be strictly increasing")
-            part = load.Table(times=tuple(ts), torques=tuple(torques))
-            allowed = ("kind", "t", "torque")
-        else:
-            raise self.error(
-                _join(p, "kind"),
-                f"{kind!r} is not a load kind (step, ramp, speed_proportional, table)",
-            )
-        self.no_leftovers(tbl, p, allowed)
-        return part
-
-    def load_torque(self, tbl: dict[str, Any], p: str) -> float:
-        """A load part's ``torque`` (N·m), inside ``load.torque``'s bound."""
-        return self.ranged(_join(p, "torque"), self.number(tbl, "torque", p), "load.torque")
-
-    def number_list(self, tbl: dict[str, Any], key: str, p: str) -> list[float]:
-        value = tbl.pop(key, _MISSING)
-        if value is _MISSING:
-            raise self.error(_join(p, key), "missing")
-        if not isinstance(value, list):
-            raise self.error(_join(p, key), f"must be an array of numbers, not {_tname(value)}")
-        return [self.as_number(v, f"{p}.{key}[{i}]") for i, v in enumerate(value)]
-
-    def parameter_change(self, tbl: dict[str, Any], p: str, motor: Any) -> ParameterChange:
-        t = self.time(tbl, "t", p)
-        j0, f_v0 = _nominal_mechanics(motor)
-        words = []
-        values = {}
-        for sym, nominal, unit in (("j", j0, "kg·m²"), ("f_v", f_v0, "N·m·s/rad")):
-            label = "J" if sym == "j" else "f_v"
-            if sym in tbl and f"{sym}_factor" in tbl:
-                raise self.error(_join(p, f"{sym}_factor"), f"give {sym} or {sym}_factor, not both")
-            if sym in tbl:
-                v = self.number(tbl, sym, p)
-                key = sym
-                words.append(f"{label} = {v:g} {unit}")
-            elif f"{sym}_factor" in tbl:
-                factor = self.number(tbl, f"{sym}_factor", p)
-                key = f"{sym}_factor"
-                v = factor * nominal
-                words.append(f"{label} x{factor:g}")
-            else:
-                values[sym] = math.nan  # not changed here: filled from the previous state below
-                continue
-            problem = self.ranges[f"motor.{sym}"].problem(v)
-            if problem:
-                raise self.error(_join(p, key), f"gives {label}: {problem}")
-            values[sym] = v
-        if not words:
-            raise self.error(p, "changes nothing (give j, j_factor, f_v or f_v_factor)")
-        self.no_leftovers(tbl, p, ("t", "j", "j_factor", "f_v", "f_v_factor"))
-        prev = getattr(self, "_mechanics", (j0, f_v0))
-        j = values["j"] if not math.isnan(values["j"]) else prev[0]
-        f_v = values["f_v"] if not math.isnan(values["f_v"]) else prev[1]
-        self._mechanics = (j, f_v)
-        return ParameterChange(t=t, j=j, f_v=f_v, text=", ".join(words))
-
-    def fault(self, tbl: dict[str, Any], index: int) -> Fault:
-        # imported here: fault_injection imports this module for Fault
-        from emulator.fault_injection import FAULT_KINDS, FAULTABLE_MESSAGES, SIGNAL_FAULTS
-
-        p = f"faults[{index}]"
-        kind = self.string(tbl, "kind", p)
-        if kind not in FAULT_KINDS:
-            raise self.error(
-                _join(p, "kind"), f"{kind!r} is not a fault kind ({', '.join(FAULT_KINDS)})"
-            )
-        spec = FAULT_KINDS[kind]
-        message = self.string(tbl, "message", p)
-        faultable = ", ".join(FAULTABLE_MESSAGES)
-        if message not in self.wc.message_names:
-            raise self.error(
-                _join(p, "message"),
-                f"{message!r} is not a message of the DBC (faults apply to {faultable})",
-            )
-        spec_msg = self.wc.message(message)
-        if EMULATOR_NODE not in spec_msg.senders:
-            raise self.error(
-                _join(p, "message"),
-                f"{message!r} is sent by {', '.join(spec_msg.senders) or 'nobody'}, not by the "
-                f"{EMULATOR_NODE} (faults apply to {faultable})",
-            )
-        if message not in FAULTABLE_MESSAGES:
-            raise self.error(
-                _join(p, "message"),
-                f"{message!r} is not a drive message the fault injector sends "
-                f"(faults apply to {faultable})",
-            )
-        signal = ""
-        if kind in SIGNAL_FAULTS:
-            signal = self.string(tbl, "signal", p)
-            valid = [s for s in self.wc.signal_names(message) if s not in E2E_SIGNALS]
-            if signal not in valid:
-                extra = (
-                    " (E2E fields are faulted with counter_frozen, counter_skip or bit_flip)"
-                    if signal in E2E_SIGNALS else ""
-                )
-                raise self.error(
-                    _join(p, "signal"),
-                    f"{signal!r} is not a signal of {message} ({', '.join(valid)}){extra}",
-                )
-        elif "signal" in tbl:
-            raise self.error(_join(p, "signal"), f"a {kind} fault acts on the whole frame, not on a signal")
-        start = self.time(tbl, "start", p)
-        stop = self.time(tbl, "stop", p, math.inf)
-        if stop <= start:
-            raise self.error(_join(p, "stop"), f"{stop:g} s is not after start ({start:g} s)")
-        intermittent = Intermittent()
-        if "intermittent" in tbl:
-            q = f"{p}.intermittent"
-            it = self.table(tbl.pop("intermittent"), q)
-            period = self.number(it, "period", q)
-            duty = self.number(it, "duty", q)
-            if period <= 0.0:
-                raise self.error(_join(q, "period"), f"must be > 0 s, not {period:g}")
-            if not 0.0 < duty <= 1.0:
-                raise self.error(_join(q, "duty"), f"must be in (0, 1], not {duty:g}")
-            self.no_leftovers(it, q, ("period", "duty"))
-            intermittent = Intermittent(period=period, duty=duty)
-        name = self.string(tbl, "name", p, "")
-        params = {}
-        for pname, (ptype, default, check) in spec.params.items():
-            key = _join(p, pname)
-            if pname not in tbl:
-                if default is REQUIRED:
-                    raise self.error(key, f"missing (a {kind} fault needs {', '.join(spec.params)})")
-                params[pname] = default
-                continue
-            raw = tbl.pop(pname)
-            value = self.typed(raw, ptype, key)
-            problem = check(value, spec_msg) if check else ""
-            bound = (fault_param_range(kind, pname, _signal(self.wc, message, signal))
-                     if signal and isinstance(value, float) else None)
-            if not problem and bound is not None:
-                problem = bound.problem(value)
-            if problem:
-                raise self.error(key, problem)
-            params[pname] = value
-        common = ("name", "kind", "message", "start", "stop", "intermittent")
-        allowed = common + (("signal",) if kind in SIGNAL_FAULTS else ()) + tuple(spec.params)
-        self.no_leftovers(tbl, p, allowed)
-        if not name:
-            name = f"{kind}:{message}" + (f".{signal}" if signal else "") + f"#{index}"
-        return Fault(
-            name=name,
-            kind=kind,
-            message=message,
-            signal=signal,
-            start=start,
-            stop=stop,
-            params=types.MappingProxyType(params),
-            intermittent=intermittent,
-            index=index,
-        )
+    source = Path(source)
+    model = validate_file(ScenarioFile, data, source, error=ScenarioError,
+                          context=scenario_context(contract))
+    return _scenario_of(model, source)
 
 
 #: marks a fault parameter without default (fault_injection.FAULT_KINDS uses it)
-REQUIRED = _MISSING
-
-_TOP_KEYS = (
-    "name", "description", "duration", "control_period", "premagnetisation", "seed",
-    "motor", "power_stage", "encoder", "current_sensor", "setpoints", "load",
-    "parameter_changes", "faults", "expect",
-)
+REQUIRED = object()
 
 
-def _join(prefix: str, key: str) -> str:
-    return f"{prefix}.{key}" if prefix else key
+def _scenario_of(model: Any, source: Path) -> Scenario:
+    """The runtime :class:`Scenario` of a validated ``ScenarioFile``."""
+    from emulator.verdicts import RequirementError, parse_expect
 
-
-def _tname(value: Any) -> str:
-    if isinstance(value, bool):
-        return f"boolean {str(value).lower()}"
-    if isinstance(value, dict):
-        return "a table"
-    if isinstance(value, list):
-        return "an array"
-    if isinstance(value, str):
-        return f"string {value!r}"
-    return f"{type(value).__name__} {value!r}"
+    load = importlib.import_module("emulator.load")
+    sp = model.setpoints
+    setpoints = Setpoints(
+        speed_ref=sp.speed, flux_ref=sp.flux_ref, controller_mode=sp.controller_mode,
+        fdi_enable=sp.fdi_enable,
+        speed_changes=tuple(SpeedChange(t=c.t, speed_ref=c.speed, ramp=c.ramp)
+                            for c in sp.speed_changes))
+    parts = []
+    for part in model.load:
+        if part.kind == "step":
+            parts.append(load.Step(time=part.t, final=part.torque, initial=0.0))
+        elif part.kind == "ramp":
+            parts.append(load.Ramp(t_start=part.t_start, t_end=part.t_end, torque_start=0.0,
+                                   torque_end=part.torque))
+        elif part.kind == "speed_proportional":
+            t = -model.premagnetisation if part.t is None else part.t
+            parts.append(load.SpeedProportional(k=part.coefficient, t_start=t))
+        else:
+            parts.append(load.Table(times=tuple(part.t), torques=tuple(part.torque)))
+    changes = tuple(ParameterChange(t=ch.t, j=j, f_v=f_v, text=text) for ch, (j, f_v, text)
+                    in zip(model.parameter_changes, model.mechanics()))
+    faults = tuple(
+        Fault(name=name, kind=f.kind, message=f.message, signal=getattr(f, "signal", ""),
+              start=f.start, stop=f.stop_time,
+              params=types.MappingProxyType(f.param_values()),
+              intermittent=(Intermittent(period=f.intermittent.period, duty=f.intermittent.duty)
+                            if f.intermittent is not None else Intermittent()),
+              index=i)
+        for i, (f, name) in enumerate(zip(model.faults, model.fault_names())))
+    try:
+        expect = parse_expect([e.model_dump() for e in model.expect], source.name,
+                              (-model.premagnetisation, model.duration))
+    except RequirementError as exc:
+        raise ScenarioError(str(exc)) from None
+    return Scenario(
+        name=model.name or source.stem, source=source, description=model.description,
+        duration=model.duration, control_period=model.control_period,
+        premagnetisation=model.premagnetisation, seed=model.seed,
+        motor=model.motor.build(), power_stage=model.power_stage.build(),
+        encoder=model.encoder.build(), current_sensor=model.current_sensor.build(),
+        setpoints=setpoints, load=tuple(parts), parameter_changes=changes, faults=faults,
+        expect=expect)
 
 
 def _nominal_mechanics(motor: Any) -> tuple[float, float]:

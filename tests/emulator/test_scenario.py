@@ -110,7 +110,7 @@ def test_missing_file_is_named_without_its_folder(contract, tmp_path):
 BAD_FILES = [
     ("bad-syntax.toml", "TOML syntax", "line 3"),
     ("unknown-key.toml", "durration", "unknown key"),
-    ("unknown-motor-key.toml", "motor.Rs", "not a field of MotorParams"),
+    ("unknown-motor-key.toml", "motor.Rs", "unknown key (allowed: f_v, i_rated, j, l_m, l_r, l_s, p,"),
     ("wrong-type.toml", "setpoints.controller_mode", "must be a string"),
     ("missing-seed.toml", "seed", "missing"),
     ("time-outside.toml", "load[0].t", "outside the run [-0.3, 2] s"),
