@@ -313,8 +313,12 @@ _LOAD_KINDS = {"step": StepLoad, "ramp": RampLoad, "speed_proportional": SpeedPr
                "table": TableLoad}
 
 
-def _known_kind(kinds: typing.Collection[str], what: str) -> Any:
-    """A tagged table's ``kind`` checked first, so that the message names ``[i].kind``."""
+def _known_kind(kinds: typing.Collection[str], what: str,
+                frame_kinds: typing.Collection[str] = ()) -> Any:
+    """A tagged table's ``kind`` checked first, so that the message names ``[i].kind``.
+
+    A *frame_kinds* table with a ``signal`` is told why, not only that the key is unknown.
+    """
 
     def check(value: Any) -> Any:
         if isinstance(value, dict):
@@ -323,7 +327,7 @@ def _known_kind(kinds: typing.Collection[str], what: str) -> Any:
                 raise ProblemAt(("kind",), "missing")
             if kind not in kinds:
                 raise ProblemAt(("kind",), f"{kind!r} is not a {what} ({', '.join(kinds)})")
-            if kind in FRAME_FAULTS and "signal" in value and what == "fault kind":
+            if kind in frame_kinds and "signal" in value:
                 raise ProblemAt(("signal",), f"a {kind} fault acts on the whole frame, not on a "
                                              "signal")
         return value
@@ -474,7 +478,7 @@ def _fault_model(kind: str) -> type[_FaultTable]:
 FAULT_MODELS = {kind: _fault_model(kind) for kind in FAULT_KINDS}
 
 FaultTable = Annotated[Union[tuple(FAULT_MODELS.values())],  # type: ignore[valid-type]
-                       Field(discriminator="kind"), _known_kind(FAULT_KINDS, "fault kind")]
+                       Field(discriminator="kind"), _known_kind(FAULT_KINDS, "fault kind", FRAME_FAULTS)]
 
 
 class ExpectTable(TomlModel):
