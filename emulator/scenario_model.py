@@ -325,6 +325,8 @@ def _known_kind(kinds: typing.Collection[str], what: str,
             kind = value.get("kind")
             if kind is None:
                 raise ProblemAt(("kind",), "missing")
+            if not isinstance(kind, str):
+                raise ProblemAt(("kind",), f"must be a string, not {toml_type_name(kind)}")
             if kind not in kinds:
                 raise ProblemAt(("kind",), f"{kind!r} is not a {what} ({', '.join(kinds)})")
             if kind in frame_kinds and "signal" in value:
