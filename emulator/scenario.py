@@ -62,6 +62,10 @@ Schema (every key; anything else is refused)::
     check = "detection_latency <= 0.050"   # grammar: dbc.verdicts; KPIs: emulator.verdicts
     comment = "..."               # optional
 
+The file is checked by the typed model :class:`emulator.scenario_model.ScenarioFile`
+(which also publishes the file's JSON Schema); this module builds the runtime
+:class:`Scenario` from it.
+
 Every number has a range (:func:`scenario_ranges`, :func:`fault_param_range`;
 the wire's from ``dbc/drive.dbc``; docs/safety.md, "Configuration limits"),
 refused outside with the range and why, so that a run cannot be unbounded or
