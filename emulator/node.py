@@ -630,6 +630,38 @@ def _realtime_loop(node: PlantNode, bus: can.BusABC, on_period, on_frame, should
 
 # --- command line ----------------------------------------------------------
 
+#: ``drive-emulator run --check-ecu`` exit status when the ECU violated the contract
+EXIT_ECU_CHECK = 3
+#: default ``--check-seconds``: a short run, 1 s of the scenario from its first period
+CHECK_SECONDS = 1.0
+
+
+def _check_options(args) -> str | None:
+    """Why the ``--check-*`` options are refused (one line), or None."""
+    check = getattr(args, "check_ecu", False)
+    for opt, value in (("--check-seconds", args.check_seconds),
+                       ("--check-deadline", args.check_deadline)):
+        if value is None:
+            continue
+        if not check:
+            return f"drive-emulator: {opt} needs --check-ecu"
+        if not 0.0 < value < math.inf:
+            return f"drive-emulator: {opt} must be a finite number of seconds > 0, got {value}"
+    return None
+
+
+def _checked_frames(node: PlantNode, checker, trigger_id: int, clock=time.monotonic):
+    """The run loop's ``on_frame`` that feeds *checker*: received frames, and each trigger sent."""
+
+    def on_frame(msg: can.Message, _t: float, is_rx: bool) -> None:
+        now = clock()
+        if is_rx:
+            checker.frame(msg, now)
+        elif msg.arbitration_id == trigger_id and not msg.is_extended_id:
+            checker.trigger(node.k, node.t, now)
+
+    return on_frame
+
 def add_arguments(parser) -> None:
     parser.add_argument("--bus", required=True, help="bus spec INTERFACE:CHANNEL[,key=value...]")
     parser.add_argument("--scenario", required=True, help="scenario name or TOML file")
@@ -639,6 +671,17 @@ def add_arguments(parser) -> None:
     parser.add_argument("--startup-timeout", type=float, default=60.0,
                         help="seconds to wait for the ECU's first frame before the run starts")
     parser.add_argument("--trace", help="write the truth trace to this parquet file")
+    parser.add_argument("--check-ecu", action="store_true",
+                        help="classify every frame the ECU sends (E2E, length, range, "
+                             "identifier, counter, response time, missing commands), print "
+                             f"the table at the end and exit {EXIT_ECU_CHECK} on any violation "
+                             "(docs/connect-an-ecu.md)")
+    parser.add_argument("--check-seconds", type=float, default=None, metavar="S",
+                        help=f"with --check-ecu: run only the first S seconds of the scenario "
+                             f"(from its first period; default {CHECK_SECONDS:g})")
+    parser.add_argument("--check-deadline", type=float, default=None, metavar="S",
+                        help="with --check-ecu: response deadline in s (default: the contract's, "
+                             "the command's GenMsgCycleTime, 1 ms)")
     from dbc.rt_options import add_arguments as add_rt_arguments
 
     add_rt_arguments(parser)
@@ -661,6 +704,7 @@ def main(args) -> int:
     from dbc import rt_options
 
     rt, refused = rt_options.checked_or_message(args, "drive-emulator")
+    refused = refused or _check_options(args)
     if refused:
         print(refused, file=sys.stderr)
         return 2
@@ -673,6 +717,17 @@ def main(args) -> int:
 
     timing = TimingRecorder()
     node = PlantNode(scenario, contract)
+    checker = on_frame = None
+    if getattr(args, "check_ecu", False):
+        from emulator.ecu_check import EcuChecker
+
+        seconds = CHECK_SECONDS if args.check_seconds is None else args.check_seconds
+        node.n_periods = min(node.n_periods,
+                             max(1, round(seconds / scenario.control_period)))
+        checker = EcuChecker(contract, args.check_deadline, t0=scenario.time_of(0))
+        # the frame the ECU steps on: SimSync in lockstep, PhaseCurrents in realtime
+        trigger = "SimSync" if args.mode == "lockstep" else "PhaseCurrents"
+        on_frame = _checked_frames(node, checker, contract.frame_id(trigger))
     rows: list[dict] = []
 
     def record(rec: PeriodRecord) -> None:
@@ -685,11 +740,12 @@ def main(args) -> int:
     status = 0
     try:
         if args.mode == "lockstep":
-            run_lockstep(node, bus, on_period=record, timeout=args.timeout,
+            run_lockstep(node, bus, on_period=record, timeout=args.timeout, on_frame=on_frame,
                          startup_timeout=args.startup_timeout, should_stop=lambda: stop["flag"])
         else:
             run_realtime(node, bus, on_period=record, should_stop=lambda: stop["flag"],
-                         startup_timeout=args.startup_timeout, timing=timing, rt=rt)
+                         startup_timeout=args.startup_timeout, timing=timing, rt=rt,
+                         on_frame=on_frame)
         if stop["flag"]:
             print(f"drive-emulator: stopped by SIGTERM at t = {node.t:.3f} s", file=sys.stderr)
             status = 143
@@ -714,6 +770,11 @@ def main(args) -> int:
         from emulator.rt_timing import summarise, timing_line
 
         print(f"drive-emulator: {timing_line(summarise(timing.arrays(), scenario.control_period))}")
+    if checker is not None:
+        checker.finish()
+        print(checker.table(), flush=True)
+        if status == 0 and (checker.violations or not checker.started):
+            status = EXIT_ECU_CHECK
     return status
 
 
