@@ -738,6 +738,10 @@ def main(args) -> int:
     stop = {"flag": False}
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
     status = 0
+    # the bus is open: from here on a start-up frame is heard (a user or a test
+    # driving the plant by hand waits for this line before sending it)
+    print(f"drive-emulator: {args.mode} on {args.bus}, waiting up to {args.startup_timeout:g} s "
+          "for the ECU's start-up frame (EcuStatus)", file=sys.stderr, flush=True)
     try:
         if args.mode == "lockstep":
             run_lockstep(node, bus, on_period=record, timeout=args.timeout, on_frame=on_frame,

@@ -175,3 +175,32 @@ def test_a_stand_in_ecus_injected_faults_are_each_counted_once(capsys):
             if line.strip()}
     assert rows["wrong_crc"][2] == "5" and rows["counter_repeated"][2] == "9"
     assert rows["late_response"][2] == "14" and rows["unknown_id"][2] == "20"
+
+
+def test_no_ecu_exits_1_with_the_table_and_the_pages_waiting_line(capsys):
+    """Nobody answers: the run stops (exit 1, as for any run without an ECU) and the check
+    still prints, saying why; the line the plant prints once it listens is the page's."""
+    status = cli.main(["run", "--bus", "virtual:check-nobody", "--scenario", "short-noise",
+                       "--check-ecu", "--startup-timeout", "0.05"])
+    captured = capsys.readouterr()
+    assert status == 1
+    assert "ECU check: FAILED, no start-up frame" in captured.out
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[2] / "docs" / "connect-an-ecu.md").read_text()
+    shown = next(line for line in page.splitlines() if "waiting up to" in line)
+    first = captured.err.splitlines()[0]
+    assert first == shown.replace("socketcan:vcan0", "virtual:check-nobody").replace(
+        "up to 60 s", "up to 0.05 s")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--check-seconds", "1"], "--check-seconds needs --check-ecu"),
+    (["--check-deadline", "1"], "--check-deadline needs --check-ecu"),
+    (["--check-ecu", "--check-seconds", "0"], "--check-seconds must be a finite number"),
+    (["--check-ecu", "--check-deadline", "nan"], "--check-deadline must be a finite number"),
+])
+def test_check_options_are_refused_with_one_line_before_the_bus_opens(capsys, argv, message):
+    status = cli.main(["run", "--bus", "nosuchbus:x", "--scenario", "short-noise", *argv])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and len(err) == 1 and message in err[0], err
