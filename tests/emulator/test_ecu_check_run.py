@@ -170,6 +170,8 @@ def test_a_stand_in_ecus_injected_faults_are_each_counted_once(capsys):
     # 30 periods x 2 command frames, all valid, plus nothing else the stand-in sends
     assert counts["valid"] == 60 and counts["startup"] == 1, out
     assert "ECU check: FAILED, 4 violation(s)" in out
+    # the plant's own count of the commands it refused agrees (emulator.node.CommandStats)
+    assert "commands held 0, rejected {'WRONG_CRC': 1, 'REPEATED': 1}" in out
     # first occurrence: the period it was injected in
     rows = {line.lstrip("!").split()[0]: line.lstrip("!").split() for line in out.splitlines()
             if line.strip()}
