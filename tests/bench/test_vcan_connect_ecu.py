@@ -1,7 +1,9 @@
 """docs/connect-an-ecu.md's can-utils session, run on a real SocketCAN vcan0.
 
-``make test-vcan`` runs it (in the QEMU guest where the host kernel has no
-vcan; ``tools/run-with-vcan.sh`` installs can-utils there). The commands are
+Not in ``make test-vcan`` yet; run it with ``bash tools/run-with-vcan.sh
+.venv/bin/python -m pytest -q -m vcan tests/bench/test_vcan_connect_ecu.py``
+(in the QEMU guest where the host kernel has no vcan; it skips without
+can-utils' cansend and candump). The commands are
 taken from the page itself, not copied here: ``drive-emulator run`` as the
 plant (``python -m emulator``, the environment's interpreter), ``candump
 vcan0`` as terminal 2, and the page's ``cansend`` frames, each sent once the
@@ -30,6 +32,8 @@ pytestmark = pytest.mark.vcan
 
 CHANNEL = "vcan0"  # the page's channel: the session is the page's, word for word
 REPO_ROOT = Path(__file__).resolve().parents[2]
+#: an identifier neither the plant nor the DBC uses (the vcan smoke test's range)
+PROBE_ID = "5A0"
 #: hang guard for one step of the session (a Python start-up in the guest takes ~30 s)
 STEP_TIMEOUT_S = float(os.environ.get("VCAN_NODE_TIMEOUT", "600"))
 
@@ -120,7 +124,20 @@ def _session(doc, run_words: list[str]) -> tuple[int, str]:
     plant = None
     try:
         dump = _Lines(candump)
-        time.sleep(0.5)  # candump has bound its socket (it prints nothing before a frame)
+        # candump listens once it shows a frame: one on an identifier of no one's, sent
+        # before the plant starts (so the plant never sees it)
+        probe = f"{PROBE_ID}#00"
+        end = time.monotonic() + STEP_TIMEOUT_S
+        while not any(line.split()[:2] == [CHANNEL, PROBE_ID] for line in dump.seen):
+            assert time.monotonic() < end, "candump never showed the probe frame"
+            subprocess.run(["cansend", CHANNEL, probe], check=True, timeout=STEP_TIMEOUT_S)
+            try:
+                dump.seen.append(dump.q.get(timeout=2.0))
+            except queue.Empty:
+                pass
+        time.sleep(0.5)
+        while not dump.q.empty():  # a second probe's line, if the first was only slow
+            dump.seen.append(dump.q.get())
         plant = _plant(run_words)
         _wait_for_stderr_line(plant, "drive-emulator: lockstep on socketcan:vcan0, waiting")
         for j, words in enumerate(sends):
