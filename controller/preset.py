@@ -502,177 +502,40 @@ def preset_ranges() -> dict[str, Bound]:
                                    "in DriveFrame.FluxRef"),
     }
 
+#: every LTI coefficient as written (num, den, A, B, C, D): no key of its own, one range
+LTI_COEFFICIENT = Bound(-MAX_LTI_COEFFICIENT, MAX_LTI_COEFFICIENT, "",
+                        "an LTI coefficient beyond it is no controller or filter at any "
+                        "control period")
+
 # --------------------------------------------------------------------------- parsing
+#
+# The file's keys, types, defaults and ranges are the model
+# (controller/preset_model.py); what follows runs after it validates: the
+# numerical checks of the LTI systems (stability, discretisation, tracking),
+# then the runtime objects.
 
 
-class _Ctx:
-    """Carries the file name for error messages and the numbers parsed so far."""
+class _Fail:
+    """Makes the one-line :class:`PresetError` of *source*: ``"<file>: <key path>: <why>"``."""
 
     def __init__(self, source: str) -> None:
-        self.source = source
-        #: key path -> value, for the bounds that depend on another key
-        self.values: dict[str, float] = {}
+        self.source = Path(source).name
 
-    def ranged(self, key: str, value: float) -> None:
-        """Refuse *value* of *key* outside its :func:`preset_ranges` bound."""
-        bound = preset_ranges().get(key)
-        if bound is None:
-            # a new key must declare its range in preset_ranges(), not skip it
-            raise KeyError(f"controller/preset.py: no range declared for preset key {key!r}")
-        problem = bound.check(value, self.values)
-        if problem:
-            raise self.fail(key, problem)
-        self.values[key] = value
-
-    def fail(self, key: str, why: str) -> PresetError:
-        return PresetError(f"preset {self.source}: key '{key}': {why}")
+    def __call__(self, key: str, why: str) -> PresetError:
+        return PresetError(f"{self.source}: {key}: {why}")
 
 
-def _table(ctx: _Ctx, data: dict, key: str, allowed: set[str], required: bool = True) -> dict:
-    path = key.split(".")
-    cur: Any = data
-    for part in path:
-        if not isinstance(cur, dict) or part not in cur:
-            if required:
-                raise ctx.fail(key, "missing table")
-            return {}
-        cur = cur[part]
-    if not isinstance(cur, dict):
-        raise ctx.fail(key, f"must be a table, got {type(cur).__name__}")
-    unknown = sorted(set(cur) - allowed)
-    if unknown:
-        raise ctx.fail(f"{key}.{unknown[0]}", f"unknown key (allowed: {', '.join(sorted(allowed))})")
-    return cur
-
-
-def _float(ctx: _Ctx, tbl: dict, prefix: str, key: str, default: float | None = None) -> float:
-    """A number inside its :func:`preset_ranges` bound (a default is checked too)."""
-    full = f"{prefix}.{key}" if prefix else key
-    if key not in tbl:
-        if default is None:
-            raise ctx.fail(full, "missing")
-        ctx.ranged(full, default)
-        return default
-    v = tbl[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ctx.fail(full, f"must be a number, got {type(v).__name__} {v!r}")
-    v = float(v)
-    if not math.isfinite(v):
-        raise ctx.fail(full, f"must be finite, got {v}")
-    ctx.ranged(full, v)
-    return v
-
-
-def _int(ctx: _Ctx, tbl: dict, prefix: str, key: str, default: int | None) -> int:
-    """An integer inside its :func:`preset_ranges` bound."""
-    full = f"{prefix}.{key}"
-    if key not in tbl:
-        if default is None:
-            raise ctx.fail(full, "missing")
-        ctx.ranged(full, default)
-        return default
-    v = tbl[key]
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise ctx.fail(full, f"must be an integer, got {type(v).__name__} {v!r}")
-    ctx.ranged(full, v)
-    return v
-
-
-def _bool(ctx: _Ctx, tbl: dict, prefix: str, key: str, default: bool) -> bool:
-    v = tbl.get(key, default)
-    if not isinstance(v, bool):
-        raise ctx.fail(f"{prefix}.{key}", f"must be true or false, got {type(v).__name__} {v!r}")
-    return v
-
-
-def _str(ctx: _Ctx, tbl: dict, prefix: str, key: str, default: str | None,
-         choices: tuple[str, ...] | None = None) -> str:
-    full = f"{prefix}.{key}" if prefix else key
-    if key not in tbl:
-        if default is None:
-            raise ctx.fail(full, "missing")
-        return default
-    v = tbl[key]
-    if not isinstance(v, str):
-        raise ctx.fail(full, f"must be a string, got {type(v).__name__} {v!r}")
-    if choices is not None and v not in choices:
-        raise ctx.fail(full, f"must be one of {', '.join(choices)}, got {v!r}")
-    return v
-
-
-def _vector(ctx: _Ctx, v: Any, key: str) -> list[float]:
-    if not isinstance(v, list) or not v:
-        raise ctx.fail(key, "must be a non-empty list of numbers")
-    for x in v:
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
-            raise ctx.fail(key, f"must contain only finite numbers, got {x!r}")
-        if abs(x) > MAX_LTI_COEFFICIENT:
-            raise ctx.fail(key, f"{float(x):g} is outside [{-MAX_LTI_COEFFICIENT:g}, "
-                                f"{MAX_LTI_COEFFICIENT:g}]: an LTI coefficient beyond it is no "
-                                f"controller or filter at any control period")
-    return [float(x) for x in v]
-
-
-def _matrix(ctx: _Ctx, v: Any, key: str) -> list[list[float]]:
-    if not isinstance(v, list) or not v or not all(isinstance(r, list) for r in v):
-        raise ctx.fail(key, "must be a list of rows (list of lists of numbers)")
-    rows = [_vector(ctx, r, key) for r in v]
-    if len({len(r) for r in rows}) != 1:
-        raise ctx.fail(key, "rows must have equal length")
-    return rows
-
-
-def _tf(ctx: _Ctx, tbl: Any, key: str) -> ContinuousLti:
-    if not isinstance(tbl, dict):
-        raise ctx.fail(key, "must be a table with num and den")
-    unknown = sorted(set(tbl) - {"num", "den"})
-    if unknown:
-        raise ctx.fail(f"{key}.{unknown[0]}", "unknown key (allowed: num, den)")
-    for k in ("num", "den"):
-        if k not in tbl:
-            raise ctx.fail(f"{key}.{k}", "missing")
-    num = _vector(ctx, tbl["num"], f"{key}.num")
-    den = _vector(ctx, tbl["den"], f"{key}.den")
-    if not np.any(np.asarray(den) != 0):
-        raise ctx.fail(f"{key}.den", "all coefficients are zero")
-    if not tf_is_proper(num, den):
-        raise ctx.fail(key, f"transfer function is not proper (numerator degree "
-                            f"{len(np.trim_zeros(num, 'f')) - 1} > denominator degree "
-                            f"{len(np.trim_zeros(den, 'f')) - 1})")
-    return ContinuousLti.from_tf(num, den)
-
-
-def _ss(ctx: _Ctx, tbl: dict, key: str, ninputs: int) -> ContinuousLti:
-    for k in ("A", "B", "C", "D"):
-        if k not in tbl:
-            raise ctx.fail(f"{key}.{k}", "missing (state space needs A, B, C, D)")
-    A = _matrix(ctx, tbl["A"], f"{key}.A")
-    B = _matrix(ctx, tbl["B"], f"{key}.B")
-    C = _matrix(ctx, tbl["C"], f"{key}.C")
-    D = _matrix(ctx, tbl["D"], f"{key}.D")
-    n = len(A)
-    if len(A[0]) != n:
-        raise ctx.fail(f"{key}.A", f"must be square, got {n}x{len(A[0])}")
-    if len(B) != n or len(B[0]) != ninputs:
-        raise ctx.fail(f"{key}.B", f"must be {n}x{ninputs}, got {len(B)}x{len(B[0])}")
-    if len(C) != 1 or len(C[0]) != n:
-        raise ctx.fail(f"{key}.C", f"must be 1x{n}, got {len(C)}x{len(C[0])}")
-    if len(D) != 1 or len(D[0]) != ninputs:
-        raise ctx.fail(f"{key}.D", f"must be 1x{ninputs}, got {len(D)}x{len(D[0])}")
-    return ContinuousLti.from_ss(A, B, C, D)
-
-
-def _check_stable(ctx: _Ctx, sys: ContinuousLti, key: str, allow_integrator: bool) -> None:
+def _check_stable(fail: _Fail, sys: ContinuousLti, key: str, allow_integrator: bool) -> None:
     worst = max_real_pole(sys)
     if allow_integrator:
         if worst > 1e-9:
-            raise ctx.fail(key, f"unstable: pole with real part {worst:.4g} rad/s > 0")
+            raise fail(key, f"unstable: pole with real part {worst:.4g} rad/s > 0")
     elif worst >= 0.0:
-        raise ctx.fail(key, f"not stable: pole with real part {worst:.4g} rad/s >= 0 "
-                            f"(set allow_integrator = true to accept an integrator)")
+        raise fail(key, f"not stable: pole with real part {worst:.4g} rad/s >= 0 "
+                        f"(set allow_integrator = true to accept an integrator)")
 
 
-def _check_buildable(ctx: _Ctx, sys: ContinuousLti, key: str, method: Discretisation) -> None:
+def _check_buildable(fail: _Fail, sys: ContinuousLti, key: str, method: Discretisation) -> None:
     """Refuse a system whose realisation or discretisation the ECU cannot run.
 
     The realised coefficients (a transfer function normalised to den[0] = 1)
@@ -683,9 +546,9 @@ def _check_buildable(ctx: _Ctx, sys: ContinuousLti, key: str, method: Discretisa
 
     worst = max((float(np.max(np.abs(a))) for a in sys.arrays() if a.size), default=0.0)
     if not worst <= MAX_LTI_COEFFICIENT:
-        raise ctx.fail(key, f"realised coefficient {worst:g} (num/den normalised to den[0] = 1) "
-                            f"is outside [{-MAX_LTI_COEFFICIENT:g}, {MAX_LTI_COEFFICIENT:g}]: "
-                            f"no controller or filter at any control period")
+        raise fail(key, f"realised coefficient {worst:g} (num/den normalised to den[0] = 1) "
+                        f"is outside [{-MAX_LTI_COEFFICIENT:g}, {MAX_LTI_COEFFICIENT:g}]: "
+                        f"no controller or filter at any control period")
     for Ts in CONTROL_PERIODS:
         with np.errstate(all="ignore"):
             try:
@@ -695,11 +558,11 @@ def _check_buildable(ctx: _Ctx, sys: ContinuousLti, key: str, method: Discretisa
             except (np.linalg.LinAlgError, ValueError, OverflowError):
                 finite = False
         if not finite:
-            raise ctx.fail(key, f"does not discretise to finite numbers at Ts = {Ts:g} s "
-                                f"({method.value})")
+            raise fail(key, f"does not discretise to finite numbers at Ts = {Ts:g} s "
+                            f"({method.value})")
 
 
-def _check_tracking(ctx: _Ctx, sys: ContinuousLti, key: str, method: Discretisation,
+def _check_tracking(fail: _Fail, sys: ContinuousLti, key: str, method: Discretisation,
                     bandwidth: float) -> None:
     """Refuse a controller whose bumpless-transfer tracking loop is not stable.
 
@@ -723,29 +586,22 @@ def _check_tracking(ctx: _Ctx, sys: ContinuousLti, key: str, method: Discretisat
             except (np.linalg.LinAlgError, ValueError):
                 radius = math.inf
         if not radius < 1.0:
-            raise ctx.fail("speed_controller.tracking_bandwidth",
-                           f"{bandwidth:g} rad/s: the tracking loop of {key.split('.')[-1]} "
-                           f"is not stable at Ts = {Ts:g} s (spectral radius {radius:.6g} >= 1); "
-                           f"the idle controller would diverge")
+            raise fail("speed_controller.tracking_bandwidth",
+                       f"{bandwidth:g} rad/s: the tracking loop of {key.split('.')[-1]} "
+                       f"is not stable at Ts = {Ts:g} s (spectral radius {radius:.6g} >= 1); "
+                       f"the idle controller would diverge")
 
 
-def _controller(ctx: _Ctx, data: dict, name: str) -> ControllerSpec:
-    key = f"speed_controller.{name}"
-    tbl = _table(ctx, data, key, {"num", "den", "A", "B", "C", "D", "label", "allow_integrator"})
-    label = _str(ctx, tbl, key, "label", "")
-    allow_int = _bool(ctx, tbl, key, "allow_integrator", False)
-    has_tf = "num" in tbl or "den" in tbl
-    has_ss = any(k in tbl for k in "ABCD")
-    if has_tf and has_ss:
-        raise ctx.fail(key, "give either num/den or A/B/C/D, not both")
-    if has_tf:
-        sys = _tf(ctx, {k: tbl[k] for k in ("num", "den") if k in tbl}, key)
-    elif has_ss:
-        sys = _ss(ctx, tbl, key, 1)
-    else:
-        raise ctx.fail(key, "missing num/den or A/B/C/D")
-    _check_stable(ctx, sys, key, allow_int)
-    return ControllerSpec(sys, label)
+def _lti(model: Any) -> ContinuousLti:
+    """The realisation of a validated transfer-function or state-space table."""
+    from controller import preset_model as pm
+
+    if isinstance(model, pm.ResidualTf):
+        return ContinuousLti.hstack_tf([(model.hy.num, model.hy.den),
+                                        (model.hu.num, model.hu.den)])
+    if isinstance(model, pm.TransferFunction):
+        return ContinuousLti.from_tf(model.num, model.den)
+    return ContinuousLti.from_ss(model.A, model.B, model.C, model.D)
 
 
 def parse_preset(data: dict, source: str = "<string>") -> Preset:
@@ -763,130 +619,60 @@ def parse_preset(data: dict, source: str = "<string>") -> Preset:
     PresetError
         On any schema violation; the message names ``source`` and the key.
     """
-    ctx = _Ctx(source)
-    top = {"name", "description", "motor", "speed_controller", "flux_controller", "limits",
-           "fdi", "ftc", "safety", "defaults", "foc", "design"}
-    unknown = sorted(set(data) - top)
-    if unknown:
-        raise ctx.fail(unknown[0], f"unknown key (allowed: {', '.join(sorted(top))})")
-    name = _str(ctx, data, "", "name", Path(source).stem)
-    description = _str(ctx, data, "", "description", "")
+    from controller.preset_model import PresetFile
+    from dbc.toml_model import validate_file
 
-    m = _table(ctx, data, "motor", {"Rs", "Rr", "Ls", "Lr", "Lm", "p", "J", "fv"})
-    motor = MotorModel(
-        Rs=_float(ctx, m, "motor", "Rs"), Rr=_float(ctx, m, "motor", "Rr"),
-        Ls=_float(ctx, m, "motor", "Ls"), Lr=_float(ctx, m, "motor", "Lr"),
-        Lm=_float(ctx, m, "motor", "Lm"), p=_int(ctx, m, "motor", "p", None),
-        J=_float(ctx, m, "motor", "J"), fv=_float(ctx, m, "motor", "fv"))
-    if not motor.Lm * motor.Lm < motor.Ls * motor.Lr:
-        raise ctx.fail("motor.Lm", f"Lm^2 = {motor.Lm * motor.Lm:g} H^2 must be < Ls Lr = "
-                                   f"{motor.Ls * motor.Lr:g} H^2 (a machine has leakage: sigma > 0, "
-                                   f"as the plant's model requires)")
+    f = validate_file(PresetFile, data, source, error=PresetError)
+    fail = _Fail(source)
 
-    sc = _table(ctx, data, "speed_controller",
-                {"method", "anti_windup", "tracking_bandwidth", "K1", "K2"})
-    method = Discretisation(_str(ctx, sc, "speed_controller", "method", "tustin", ("tustin", "zoh")))
-    anti_windup = _str(ctx, sc, "speed_controller", "anti_windup", "clamp", ("clamp", "none"))
-    tracking = _float(ctx, sc, "speed_controller", "tracking_bandwidth", 0.0)
-    k1 = _controller(ctx, data, "K1")
-    k2 = _controller(ctx, data, "K2")
-    _check_buildable(ctx, k1.sys, "speed_controller.K1", method)
-    _check_buildable(ctx, k2.sys, "speed_controller.K2", method)
-    if tracking > 0.0:
-        for label, spec in (("K1", k1), ("K2", k2)):
-            _check_tracking(ctx, spec.sys, f"speed_controller.{label}", method, tracking)
+    sc = f.speed_controller
+    method = Discretisation(sc.method)
+    specs = {}
+    for name in ("K1", "K2"):
+        key = f"speed_controller.{name}"
+        spec = ControllerSpec(_lti(getattr(sc, name)), getattr(sc, name).label)
+        _check_stable(fail, spec.sys, key, getattr(sc, name).allow_integrator)
+        specs[name] = spec
+    for name, spec in specs.items():
+        _check_buildable(fail, spec.sys, f"speed_controller.{name}", method)
+    if sc.tracking_bandwidth > 0.0:
+        for name, spec in specs.items():
+            _check_tracking(fail, spec.sys, f"speed_controller.{name}", method,
+                            sc.tracking_bandwidth)
 
-    f = _table(ctx, data, "flux_controller", {"Kp", "Ki", "feedforward"})
-    flux = FluxControllerSpec(_float(ctx, f, "flux_controller", "Kp"),
-                              _float(ctx, f, "flux_controller", "Ki"),
-                              _bool(ctx, f, "flux_controller", "feedforward", True))
-
-    fo = _table(ctx, data, "foc", {"orientation_speed", "observer_bandwidth", "angle_source",
-                                   "encoder_counts_per_rev", "encoder_counter_bits"},
-                required=False)
-    foc = FocSpec(_str(ctx, fo, "foc", "orientation_speed", "measured",
-                       ("measured", "observer_when_k2")),
-                  _float(ctx, fo, "foc", "observer_bandwidth", 30.0),
-                  _str(ctx, fo, "foc", "angle_source", "integrated_speed",
-                       ("integrated_speed", "encoder_position")),
-                  _int(ctx, fo, "foc", "encoder_counts_per_rev", 8192),
-                  _int(ctx, fo, "foc", "encoder_counter_bits", 16))
-    if foc.angle_source == "encoder_position" and foc.orientation_speed != "measured":
-        raise ctx.fail("foc.orientation_speed", "applies to angle_source = "
-                       "\"integrated_speed\" only (the encoder angle integrates no speed)")
-
-    lt = _table(ctx, data, "limits", {"torque_max", "current_max", "psi_min"})
-    limits = Limits(_float(ctx, lt, "limits", "torque_max"),
-                    _float(ctx, lt, "limits", "current_max"),
-                    _float(ctx, lt, "limits", "psi_min", 0.05))
-
-    fd = _table(ctx, data, "fdi", {"threshold", "torque_input", "label", "residual", "evaluation",
-                                   "method"})
-    fdi_method = Discretisation(_str(ctx, fd, "fdi", "method", method.value, ("tustin", "zoh")))
-    threshold = _float(ctx, fd, "fdi", "threshold")
-    torque_input = _str(ctx, fd, "fdi", "torque_input", "reference", ("reference", "estimated"))
-    fdi_label = _str(ctx, fd, "fdi", "label", "")
-    rs = _table(ctx, data, "fdi.residual", {"A", "B", "C", "D", "hy", "hu"})
-    if "hy" in rs or "hu" in rs:
-        if any(k in rs for k in "ABCD"):
-            raise ctx.fail("fdi.residual", "give either hy/hu or A/B/C/D, not both")
-        for k in ("hy", "hu"):
-            if k not in rs:
-                raise ctx.fail(f"fdi.residual.{k}", "missing")
-        # each part validated on its own; the stacked realisation is what runs
-        _tf(ctx, rs["hy"], "fdi.residual.hy")
-        _tf(ctx, rs["hu"], "fdi.residual.hu")
-        residual = ContinuousLti.hstack_tf([(rs["hy"]["num"], rs["hy"]["den"]),
-                                            (rs["hu"]["num"], rs["hu"]["den"])])
-    else:
-        residual = _ss(ctx, rs, "fdi.residual", 2)
-    _check_stable(ctx, residual, "fdi.residual", allow_integrator=False)
-    _check_buildable(ctx, residual, "fdi.residual", fdi_method)
-
-    ev = _table(ctx, data, "fdi.evaluation", {"norm", "window", "filter"})
-    norm = _str(ctx, ev, "fdi.evaluation", "norm", None, ("abs", "rms"))
-    window = _float(ctx, ev, "fdi.evaluation", "window", 0.02)
+    fd = f.fdi
+    fdi_method = Discretisation(fd.method or sc.method)
+    residual = _lti(fd.residual)
+    _check_stable(fail, residual, "fdi.residual", allow_integrator=False)
+    _check_buildable(fail, residual, "fdi.residual", fdi_method)
     flt = None
-    if "filter" in ev:
-        flt = _tf(ctx, ev["filter"], "fdi.evaluation.filter")
-        _check_stable(ctx, flt, "fdi.evaluation.filter", allow_integrator=False)
-        _check_buildable(ctx, flt, "fdi.evaluation.filter", fdi_method)
-    fdi = FdiSpec(residual, EvaluationSpec(norm, window, flt), threshold, torque_input, fdi_label,
-                  fdi_method)
+    if fd.evaluation.filter is not None:
+        flt = _lti(fd.evaluation.filter)
+        _check_stable(fail, flt, "fdi.evaluation.filter", allow_integrator=False)
+        _check_buildable(fail, flt, "fdi.evaluation.filter", fdi_method)
+    ev = fd.evaluation
 
-    ft = _table(ctx, data, "ftc", {"hold_time", "clear_time"}, required=False)
-    ftc = FtcSpec(_float(ctx, ft, "ftc", "hold_time", 2.0),
-                  _float(ctx, ft, "ftc", "clear_time") if "clear_time" in ft else None)
-
-    sf = _table(ctx, data, "safety", {"feedback_timeout_periods", "speed_max", "current_trip",
-                                      "torque_ramp_rate", "max_delta_counter",
-                                      "current_sum_tolerance", "freshness_window_periods"},
-                required=False)
-    safety = SafetySpec(
-        _int(ctx, sf, "safety", "feedback_timeout_periods", 5),
-        _float(ctx, sf, "safety", "speed_max", 250.0),
-        _float(ctx, sf, "safety", "current_trip", 30.0),
-        _float(ctx, sf, "safety", "torque_ramp_rate", 500.0),
-        _int(ctx, sf, "safety", "max_delta_counter", 1),
-        _float(ctx, sf, "safety", "current_sum_tolerance", 0.5),
-        _int(ctx, sf, "safety", "freshness_window_periods", 2))
-
-    df = _table(ctx, data, "defaults", {"enable", "speed_ref", "flux_ref", "controller_mode",
-                                        "fdi_enable"}, required=False)
-    defaults = Defaults(
-        _bool(ctx, df, "defaults", "enable", True),
-        _float(ctx, df, "defaults", "speed_ref", 0.0),
-        _float(ctx, df, "defaults", "flux_ref", 1.0),
-        _str(ctx, df, "defaults", "controller_mode", "FTC", ("FTC", "FORCE_K1", "FORCE_K2")),
-        _bool(ctx, df, "defaults", "fdi_enable", True))
-
-    dz = _table(ctx, data, "design", {"weights"}, required=False)
-    design_weights = _str(ctx, dz, "design", "weights", "paper", ("paper", "design"))
-
-    return Preset(name=name, source=source, motor=motor, K1=k1, K2=k2, flux=flux, limits=limits,
-                  fdi=fdi, ftc=ftc, safety=safety, defaults=defaults, method=method,
-                  anti_windup=anti_windup, tracking_bandwidth=tracking,
-                  description=description, foc=foc, design_weights=design_weights)
+    m, fo, lt, ft, sf, df = f.motor, f.foc, f.limits, f.ftc, f.safety, f.defaults
+    return Preset(
+        name=f.name if f.name is not None else Path(source).stem, source=source,
+        motor=MotorModel(m.Rs, m.Rr, m.Ls, m.Lr, m.Lm, m.p, m.J, m.fv),
+        K1=specs["K1"], K2=specs["K2"],
+        flux=FluxControllerSpec(f.flux_controller.Kp, f.flux_controller.Ki,
+                                f.flux_controller.feedforward),
+        limits=Limits(lt.torque_max, lt.current_max, lt.psi_min),
+        fdi=FdiSpec(residual, EvaluationSpec(ev.norm, ev.window, flt), fd.threshold,
+                    fd.torque_input, fd.label, fdi_method),
+        ftc=FtcSpec(ft.hold_time, ft.clear_time),
+        safety=SafetySpec(sf.feedback_timeout_periods, sf.speed_max, sf.current_trip,
+                          sf.torque_ramp_rate, sf.max_delta_counter, sf.current_sum_tolerance,
+                          sf.freshness_window_periods),
+        defaults=Defaults(df.enable, df.speed_ref, df.flux_ref, df.controller_mode,
+                          df.fdi_enable),
+        method=method, anti_windup=sc.anti_windup, tracking_bandwidth=sc.tracking_bandwidth,
+        description=f.description, foc=FocSpec(fo.orientation_speed, fo.observer_bandwidth,
+                                               fo.angle_source, fo.encoder_counts_per_rev,
+                                               fo.encoder_counter_bits),
+        design_weights=f.design.weights)
 
 
 def resolve_preset_path(name_or_path: str | Path) -> Path:

@@ -24,7 +24,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-__all__ = ["TomlModel", "validate_file", "problems", "json_schema", "toml_type_name"]
+__all__ = ["TomlModel", "KeyProblem", "validate_file", "problems", "json_schema", "toml_type_name"]
 
 
 class TomlModel(BaseModel):
@@ -37,6 +37,20 @@ class TomlModel(BaseModel):
 
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True,
                               allow_inf_nan=False, validate_default=False)
+
+
+class KeyProblem(ValueError):
+    """A validator's refusal of a key below the table it validates.
+
+    A ``model_validator`` sees the whole table, so pydantic reports its error
+    at the table; raising ``KeyProblem("Lm", "...")`` (or a tuple of keys,
+    ``("safety", "torque_ramp_rate")``) puts the key path of the value at
+    fault into the message instead.
+    """
+
+    def __init__(self, key: str | tuple[str | int, ...], text: str) -> None:
+        super().__init__(text)
+        self.key: tuple[str | int, ...] = (key,) if isinstance(key, str) else tuple(key)
 
 
 M = typing.TypeVar("M", bound=BaseModel)
@@ -78,7 +92,11 @@ def problems(exc: ValidationError, model: type[BaseModel]) -> list[str]:
     # says more (which key was meant), so it comes first
     errors.sort(key=lambda err: err["type"] != "extra_forbidden")
     for err in errors:
-        path, container = _toml_path(model, err["loc"])
+        loc = err["loc"]
+        raised = (err.get("ctx") or {}).get("error")
+        if isinstance(raised, KeyProblem):
+            loc = (*loc, *raised.key)
+        path, container = _toml_path(model, loc)
         text = _text(err, container)
         out.append(f"{path}: {text}" if path else text)
     # one problem per key: a union reports each member it tried under one key

@@ -56,7 +56,7 @@ def _refused(doc, key):
     with pytest.raises(PresetError) as info:
         parse_preset(doc, source="bad.toml")
     msg = str(info.value)
-    assert "\n" not in msg and "bad.toml" in msg and f"'{key}'" in msg, msg
+    assert "\n" not in msg and msg.startswith(f"bad.toml: {key}"), msg
     return msg
 
 
