@@ -146,7 +146,7 @@ from typing import Any
 
 import numpy as np
 
-from controller.speed_control import ContinuousLti, Discretisation, max_real_pole, tf_is_proper
+from controller.speed_control import ContinuousLti, Discretisation, max_real_pole
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 

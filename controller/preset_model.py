@@ -80,19 +80,28 @@ class Ranged:
             out["anyOf"] = [{"const": 0}, limits]
         else:
             out.update(limits)
-        unit = f" ({bound.unit})" if bound.unit else ""
-        out["description"] = f"{out.get('description', '')}{unit}. Range: {bound.why}".lstrip(". ")
         return out
 
+    def document(self, schema: dict[str, Any]) -> None:
+        """``json_schema_extra`` of the field: the reason for the range after its description.
 
-def F(key: str, description: str, **kw: Any) -> Any:
-    """A float field with its preset range."""
-    return Annotated[float, Field(description=description, **kw), Ranged(key)]
+        (The field's own description replaces one set in the type's schema,
+        so the reason is added here, after it.)
+        """
+        why = self._bound().why
+        schema["description"] = f"{schema.get('description', '')}; range: {why}".lstrip("; ")
 
 
-def I(key: str, description: str, **kw: Any) -> Any:  # noqa: E743 - reads as the type it is
+def F(key: str, description: str) -> Any:
+    """A float field with its preset range (the description names the unit)."""
+    return Annotated[float, Field(description=description, json_schema_extra=Ranged(key).document),
+                     Ranged(key)]
+
+
+def I(key: str, description: str) -> Any:  # noqa: E743 - reads as the type it is
     """An integer field with its preset range."""
-    return Annotated[int, Field(description=description, **kw), Ranged(key)]
+    return Annotated[int, Field(description=description, json_schema_extra=Ranged(key).document),
+                     Ranged(key)]
 
 
 # -- LTI systems -----------------------------------------------------------------

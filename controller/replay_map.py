@@ -117,38 +117,10 @@ class Mapping:
     roles: dict[str, RoleMap] = field(default_factory=dict)
 
 
-def _number(where: str, table: dict, key: str, default: float) -> float:
-    value = table.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise MappingError(f"{where}.{key}: a finite number is needed, got {value!r}")
-    return float(value)
-
-
-def _role(where: str, role: str, table: Any, constant_ok: bool) -> RoleMap:
-    if not isinstance(table, dict):
-        raise MappingError(f"{where}: a table is needed, got {table!r}")
-    if "value" in table:
-        if not constant_ok:
-            raise MappingError(f"{where}: a constant 'value' is allowed for set-points only")
-        extra = set(table) - {"value"}
-        if extra:
-            raise MappingError(f"{where}: 'value' excludes {', '.join(sorted(extra))}")
-        return RoleMap(role, value=_number(where, table, "value", 0.0))
-    unknown = set(table) - {"message", "signal", "scale", "offset"}
-    if unknown:
-        raise MappingError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
-    for key in ("message", "signal"):
-        if not isinstance(table.get(key), str) or not table[key]:
-            raise MappingError(f"{where}.{key}: a name is needed")
-    scale = _number(where, table, "scale", 1.0)
-    if scale == 0.0:
-        raise MappingError(f"{where}.scale: must not be 0")
-    return RoleMap(role, table["message"], table["signal"], scale,
-                   _number(where, table, "offset", 0.0))
-
-
 def load_mapping(path: str | Path) -> Mapping:
     """Parse and validate a mapping file (names are checked against a DBC by :class:`Translator`).
+
+    The file's keys and types are :class:`controller.replay_map_model.MappingFile`.
 
     Raises
     ------
@@ -156,41 +128,25 @@ def load_mapping(path: str | Path) -> Mapping:
         Unreadable file, TOML error, unknown or missing key, bad number.
     """
     path = Path(path)
+    from controller.replay_map_model import ConstantRole, MappingFile
     from controller.toml_file import read_toml
+    from dbc.toml_model import validate_file
 
     try:
         doc = read_toml(path)
     except ValueError as exc:
         raise MappingError(f"mapping {exc}") from None
-    unknown = set(doc) - {"dbc", "control_period", "description", "feedback", "setpoints"}
-    if unknown:
-        raise MappingError(f"{path.name}: unknown key(s) {', '.join(sorted(unknown))}")
+    f = validate_file(MappingFile, doc, path, error=MappingError)
     roles: dict[str, RoleMap] = {}
-    feedback = doc.get("feedback", {})
-    setpoints = doc.get("setpoints", {})
-    for section, table, allowed in (("feedback", feedback, FEEDBACK_ROLES),
-                                    ("setpoints", setpoints, SETPOINT_ROLES)):
-        if not isinstance(table, dict):
-            raise MappingError(f"{path.name}: [{section}] must be a table")
-        for name in table:
-            if name not in allowed:
-                raise MappingError(f"{path.name}: [{section}.{name}] is not a role "
-                                   f"(roles: {', '.join(allowed)})")
-            roles[name] = _role(f"{path.name}: [{section}.{name}]", name, table[name],
-                                section == "setpoints")
-    missing = [r for r, required in FEEDBACK_ROLES.items() if required and r not in roles]
-    if missing:
-        raise MappingError(f"{path.name}: missing [feedback.{'], [feedback.'.join(missing)}] "
-                           "(the ECU needs speed and at least two phase currents)")
-    dbc = doc.get("dbc")
-    if dbc is not None and not isinstance(dbc, str):
-        raise MappingError(f"{path.name}: dbc must be a file name")
-    period = doc.get("control_period")
-    if period is not None:
-        period = _number(path.name, doc, "control_period", 0.0)
-        if period <= 0.0:
-            raise MappingError(f"{path.name}: control_period must be > 0")
-    return Mapping(path, (path.parent / dbc) if dbc else None, period, roles)
+    # in the file's order, as the old loader kept them
+    for section, model in (("feedback", f.feedback), ("setpoints", f.setpoints)):
+        for name in doc.get(section, {}):
+            spec = getattr(model, name)
+            if isinstance(spec, ConstantRole):
+                roles[name] = RoleMap(name, value=spec.value)
+            else:
+                roles[name] = RoleMap(name, spec.message, spec.signal, spec.scale, spec.offset)
+    return Mapping(path, (path.parent / f.dbc) if f.dbc else None, f.control_period, roles)
 
 
 class Translator:

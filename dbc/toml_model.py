@@ -165,7 +165,12 @@ def _unwrap(tp: Any) -> Any:
 
 def _union_args(tp: Any) -> tuple[Any, ...]:
     if typing.get_origin(tp) in (typing.Union, types.UnionType):
-        return tuple(_unwrap(a) for a in typing.get_args(tp))
+        # flattened: an optional tagged union (``Annotated[A | B, ...] | None``) nests one
+        out: list[Any] = []
+        for arg in typing.get_args(tp):
+            arg = _unwrap(arg)
+            out.extend(_union_args(arg) or (arg,))
+        return tuple(out)
     return ()
 
 

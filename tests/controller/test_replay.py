@@ -513,7 +513,7 @@ def test_mapping_file_errors(tmp_path):
     with pytest.raises(MappingError, match="feedback.ia"):
         load_mapping(bad)
     bad.write_text('[feedback.torque]\nmessage = "A"\nsignal = "B"\n')
-    with pytest.raises(MappingError, match="not a role"):
+    with pytest.raises(MappingError, match=r"bad.toml: feedback.torque: unknown key"):
         load_mapping(bad)
     bad.write_text('[feedback.speed]\nvalue = 3.0\n')
     with pytest.raises(MappingError, match="set-points only"):

@@ -6,9 +6,9 @@ import tomllib
 from typing import Annotated, Literal, Union
 
 import pytest
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
-from dbc.toml_model import TomlModel, json_schema, validate_file
+from dbc.toml_model import KeyProblem, TomlModel, json_schema, validate_file
 
 
 class Freeze(TomlModel):
@@ -87,3 +87,51 @@ def test_schema_carries_bounds_and_refuses_unknown_keys():
     assert schema["additionalProperties"] is False
     offset = schema["$defs"]["Offset"]["properties"]["offset"]
     assert (offset["minimum"], offset["maximum"]) == (-10.0, 10.0)
+
+
+class Tuned(TomlModel):
+    # an optional tagged union nests the union in Optional: its key paths stay the file's
+    fault: Annotated[Union[Freeze, Offset], Field(discriminator="kind")] | None = None
+
+
+def test_optional_tagged_union_keeps_the_key_path_and_the_allowed_keys():
+    with pytest.raises(KeyError) as info:
+        validate_file(Tuned, tomllib.loads('[fault]\nkind = "freeze"\nstart = 1\nstrat = 2'),
+                      "tuned.toml", error=KeyError)
+    assert info.value.args[0] == ("tuned.toml: fault.strat: unknown key (did you mean 'start'?; "
+                                  "allowed: kind, start)")
+
+
+class Machine(TomlModel):
+    Ls: float
+    Lm: float
+
+    @model_validator(mode="after")
+    def _leakage(self) -> "Machine":
+        if not self.Lm < self.Ls:
+            raise KeyProblem("Lm", f"{self.Lm:g} H must be < Ls = {self.Ls:g} H")
+        return self
+
+
+class Drive(TomlModel):
+    machine: Machine
+    limit: float = 1.0
+
+    @model_validator(mode="after")
+    def _limit(self) -> "Drive":
+        if self.limit > self.machine.Ls:
+            raise KeyProblem(("machine", "Ls"), f"must be >= limit = {self.limit:g}")
+        return self
+
+
+def test_a_table_validator_names_the_key_at_fault_with_key_problem():
+    def refusal(text):
+        with pytest.raises(KeyError) as info:
+            validate_file(Drive, tomllib.loads(text), "drive.toml", error=KeyError)
+        return info.value.args[0]
+
+    assert refusal("[machine]\nLs = 2\nLm = 3") == "drive.toml: machine.Lm: 3 H must be < Ls = 2 H"
+    # from the top-level table, a path two keys deep
+    assert refusal("limit = 5\n[machine]\nLs = 2\nLm = 1") == "drive.toml: machine.Ls: must be >= limit = 5"
+    # a file that keeps both rules passes
+    assert validate_file(Drive, tomllib.loads("[machine]\nLs = 2\nLm = 1"), "drive.toml").machine.Lm == 1
