@@ -2,8 +2,10 @@
 
 A preset says everything the ECU needs. It is looked up by name in
 ``controller/presets/<name>.toml`` or given as a file path. A malformed preset
-is refused with :class:`PresetError` naming the file and the key, before the
-node starts. Unknown keys are errors (a typo must not silently fall back to a
+is refused with :class:`PresetError` naming the file and the key path
+(``"default.toml: safety.speed_max: 400 is outside ..."``), before the node
+starts. The file is checked by its model, :class:`controller.preset_model.PresetFile`
+(which publishes the JSON Schema), then the LTI systems by the numerical checks below. Unknown keys are errors (a typo must not silently fall back to a
 default). Units are SI. Every number has a range (:func:`preset_ranges`, the
 wire's from ``dbc/drive.dbc``; docs/safety.md, "Configuration limits"): a value
 that would switch a protection off or that the ECU core could not build and

@@ -19,6 +19,7 @@ Roles (``?`` = optional)::
     [setpoints.flux_ref]?  rotor-flux reference (Wb)          -> BenchSetpoint.FluxRef
     [setpoints.enable]?    drive enable (>= 0.5 is on)        -> BenchSetpoint.Enable
 
+The file is checked by its model, :class:`controller.replay_map_model.MappingFile`.
 Each role is a table ``{ message = "...", signal = "...", scale? = 1.0,
 offset? = 0.0 }``; a set-point may instead be a constant ``{ value = ... }``.
 A set-point that is not given at all keeps the preset's default; so do the
