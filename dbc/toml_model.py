@@ -51,13 +51,13 @@ class ProblemAt(ValueError):
     Parameters
     ----------
     loc : key path below the validated value, as pydantic writes locations
-        (``("t", 1)`` for ``t[1]``).
+        (``("t", 1)`` for ``t[1]``), or one key (``"Lm"``).
     text : what was expected.
     """
 
-    def __init__(self, loc: typing.Iterable[str | int], text: str) -> None:
+    def __init__(self, loc: str | typing.Iterable[str | int], text: str) -> None:
         super().__init__(text)
-        self.loc = tuple(loc)
+        self.loc = (loc,) if isinstance(loc, str) else tuple(loc)
 
 
 M = typing.TypeVar("M", bound=BaseModel)
@@ -185,7 +185,12 @@ def _unwrap(tp: Any) -> Any:
 
 def _union_args(tp: Any) -> tuple[Any, ...]:
     if typing.get_origin(tp) in (typing.Union, types.UnionType):
-        return tuple(_unwrap(a) for a in typing.get_args(tp))
+        # flattened: an optional tagged union (``Annotated[A | B, ...] | None``) nests one
+        out: list[Any] = []
+        for arg in typing.get_args(tp):
+            arg = _unwrap(arg)
+            out.extend(_union_args(arg) or (arg,))
+        return tuple(out)
     return ()
 
 
