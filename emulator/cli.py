@@ -22,6 +22,7 @@ COMMANDS = {
     "dbc-report": ("dbc.report", "print the message table and the bus load"),
     "vcan": ("dbc.vcan", "create or remove a virtual SocketCAN interface"),
     "list": ("emulator.listing", "list the shipped scenarios, presets, fault kinds or DBC messages"),
+    "schema": ("emulator.schema", "print or write the JSON Schema of a scenario, preset, map or campaign file"),
     "compare": ("emulator.compare", "draw bench runs over each other with their KPIs side by side"),
     # a running bench, over the bus (docs/live-bench.md)
     "setpoint": ("emulator.live:setpoint", "change a running bench's set-points (BenchControl)"),
