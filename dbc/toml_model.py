@@ -24,9 +24,10 @@ import typing
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, Discriminator, Tag, ValidationError
 
-__all__ = ["TomlModel", "ProblemAt", "validate_file", "problems", "json_schema", "toml_type_name"]
+__all__ = ["TomlModel", "ProblemAt", "validate_file", "problems", "json_schema", "toml_type_name",
+           "key_path_type", "toml_key"]
 
 
 class TomlModel(BaseModel):
@@ -233,10 +234,176 @@ def _field_type(tp: Any, key: str) -> Any:
 
 
 def _known_keys(holder: Any) -> list[str]:
+    if isinstance(holder, _AnyOf):
+        return list(dict.fromkeys(k for table in holder.tables for k in _known_keys(table)))
     holder = _unwrap(holder)
     if isinstance(holder, type) and issubclass(holder, BaseModel):
         return [field.alias or name for name, field in holder.model_fields.items()]
     return []
+
+
+# -- walking a key path through a model ------------------------------------------
+
+def key_path_type(model: type[BaseModel], path: typing.Sequence[str | int], document: Any = None,
+                  name: str = "the file") -> Any:
+    """The annotation of the key *path* names in files of *model*, or ProblemAt at the bad key.
+
+    A campaign's axis (``motor.j``, ``faults[0].sigma``) names a key of a
+    scenario or preset file; this checks that the key exists in the model
+    before any file is built from it. Table keys are model fields (by alias
+    when they have one), ``[i]`` steps go into arrays, any key into a table
+    of free keys (``dict[str, V]``); Optional and Annotated are seen through.
+    At a tagged table (a discriminated union, ``faults[i]``) the member is the
+    one *document*'s table at that place names (its ``kind``, or what a
+    callable discriminator picks from it); without a table there, or when
+    its tag is unknown, a key of any member is accepted.
+
+    Parameters
+    ----------
+    model : the file's model class.
+    path : the parsed key path (``["faults", 0, "sigma"]``).
+    document : the parsed file the path walks through (None: no member choice).
+    name : what the file is, for a top-level key ("the scenario").
+
+    Returns
+    -------
+    The leaf's annotation, with its metadata (bounds, validators), for a
+    :class:`pydantic.TypeAdapter`; ``Any`` below a key of no known type.
+
+    Raises
+    ------
+    ProblemAt
+        ``loc`` the path up to the bad step; the text names the key, the
+        table it is not in and the closest known key::
+
+            unknown key 'jj' of [motor] (did you mean 'j'?)
+    """
+    tp: Any = model
+    node = document
+    walked = ""
+    for i, step in enumerate(path):
+        tp, label = _pick_member(tp, node)
+        if tp is Any:
+            return Any
+        here = tuple(path[:i + 1])
+        if isinstance(step, int):
+            item = _array_item(tp, step)
+            if item is None:
+                args = typing.get_args(tp) if typing.get_origin(tp) is tuple else ()
+                what = f"has {len(args)} items" if args else "is not an array"
+                raise ProblemAt(here, f"[{step}]: {walked or name} {what}")
+            tp = item
+        else:
+            if isinstance(tp, _AnyOf) or (isinstance(tp, type) and issubclass(tp, BaseModel)):
+                field = _model_field(tp, step)
+                if field is None:
+                    known = _known_keys(tp)
+                    close = difflib.get_close_matches(step, known, n=1, cutoff=0.6)
+                    hint = (f"did you mean {close[0]!r}?" if close
+                            else f"allowed: {', '.join(sorted(known))}")
+                    # a table reached by an index is named as the path writes it
+                    where = (name if not walked else f"{walked}{label}" if walked.endswith("]")
+                             else f"[{walked}]{label}")
+                    raise ProblemAt(here, f"unknown key {step!r} of {where} ({hint})")
+                tp = field
+            elif typing.get_origin(tp) in (dict, typing.Mapping) and typing.get_args(tp):
+                tp = typing.get_args(tp)[1]
+            else:
+                raise ProblemAt(here, f"{step!r}: {walked or name} is not a table")
+        walked = f"{walked}[{step}]" if isinstance(step, int) else (f"{walked}.{step}" if walked else step)
+        node = _doc_child(node, step)
+    return tp
+
+
+def toml_key(key: str) -> str:
+    """*key* as TOML writes it in a dotted key (quoted unless bare): ``"motor.j"`` for a path."""
+    return _toml_key(key)
+
+
+def _strip(tp: Any) -> tuple[Any, list[Any]]:
+    """*tp* without Annotated and None, and the metadata seen on the way."""
+    meta: list[Any] = []
+    while True:
+        if typing.get_origin(tp) is typing.Annotated:
+            meta.extend(tp.__metadata__)
+            tp = typing.get_args(tp)[0]
+            continue
+        args = typing.get_args(tp)
+        if typing.get_origin(tp) in (typing.Union, types.UnionType) and type(None) in args:
+            rest = tuple(a for a in args if a is not type(None))
+            tp = rest[0] if len(rest) == 1 else typing.Union[rest]  # type: ignore[valid-type]
+            continue
+        return tp, meta
+
+
+def _pick_member(tp: Any, node: Any) -> tuple[Any, str]:
+    """*tp* seen through; at a union, the member *node* selects (or all, as one Any-free union)."""
+    tp, meta = _strip(tp)
+    members = typing.get_args(tp) if typing.get_origin(tp) in (typing.Union, types.UnionType) else ()
+    if not members:
+        return tp, ""
+    disc = next((m for m in meta if isinstance(m, Discriminator)
+                 or isinstance(getattr(m, "discriminator", None), (str, Discriminator))), None)
+    disc = disc if isinstance(disc, Discriminator) or disc is None else disc.discriminator
+    tag = None
+    if isinstance(node, dict) and isinstance(disc, str):
+        tag = node.get(disc)
+    elif node is not None and isinstance(disc, Discriminator) and callable(disc.discriminator):
+        tag = disc.discriminator(node)
+    if tag is not None:
+        for member in members:
+            inner, mmeta = _strip(member)
+            tags = [m.tag for m in mmeta if isinstance(m, Tag)]
+            if isinstance(disc, str) and isinstance(inner, type) and issubclass(inner, BaseModel):
+                field = _model_field(inner, disc)
+                tags += list(typing.get_args(_strip(field)[0])) if field is not None else []
+            if tag in tags:
+                return inner, f" ({disc} = {tag!r})" if isinstance(disc, str) else ""
+    # no member chosen: the keys of every table member (a merged model is not needed,
+    # only the key lookup: the first member that has the key decides its type)
+    tables = [_strip(m)[0] for m in members]
+    if all(isinstance(t, type) and issubclass(t, BaseModel) for t in tables):
+        return _AnyOf(tuple(tables)), ""
+    return tp, ""
+
+
+class _AnyOf:
+    """Some table models, any of which a key may belong to (a union whose member is unknown)."""
+
+    def __init__(self, tables: tuple[type[BaseModel], ...]) -> None:
+        self.tables = tables
+
+
+def _model_field(tp: Any, key: str) -> Any:
+    """The annotation (with its metadata) of *tp*'s field written *key* in a file, or None."""
+    if isinstance(tp, _AnyOf):
+        for table in tp.tables:
+            found = _model_field(table, key)
+            if found is not None:
+                return found
+        return None
+    for fname, field in tp.model_fields.items():
+        if key == (field.alias or fname):
+            return typing.Annotated[(field.annotation, *field.metadata)] if field.metadata \
+                else field.annotation
+    return None
+
+
+def _array_item(tp: Any, index: int) -> Any:
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is tuple and args and args[-1] is not Ellipsis:
+        return args[index] if index < len(args) else None
+    if origin in (list, tuple, typing.Sequence) and args:
+        return args[0]
+    if tp is list:
+        return Any
+    return None
+
+
+def _doc_child(node: Any, step: str | int) -> Any:
+    if isinstance(step, int):
+        return node[step] if isinstance(node, list) and step < len(node) else None
+    return node.get(step) if isinstance(node, dict) else None
 
 
 # -- texts ---------------------------------------------------------------------

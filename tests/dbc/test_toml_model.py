@@ -6,7 +6,7 @@ import tomllib
 from typing import Annotated, Literal, Union
 
 import pytest
-from pydantic import AfterValidator, Field, field_validator, model_validator
+from pydantic import AfterValidator, Discriminator, Field, Tag, field_validator, model_validator
 
 from dbc.toml_model import ProblemAt, TomlModel, json_schema, validate_file
 
@@ -183,3 +183,96 @@ def test_a_table_validator_names_the_key_at_fault_with_problem_at():
     assert refusal("limit = 5\n[machine]\nLs = 2\nLm = 1") == "drive.toml: machine.Ls: must be >= limit = 5"
     # a file that keeps both rules passes
     assert validate_file(Drive, tomllib.loads("[machine]\nLs = 2\nLm = 1"), "drive.toml").machine.Lm == 1
+
+
+# -- key_path_type: a key path (a campaign axis) walked through a model --------------
+
+class Aliased(TomlModel):
+    time_constant: float = Field(1.0, alias="tau", ge=0.0)
+
+
+class Ss(TomlModel):
+    A: list[list[float]]
+
+
+class Tf(TomlModel):
+    num: list[float]
+
+
+def _form(v):
+    # callable discriminator, as the preset's LTI tables: which keys the table has
+    return "tf" if isinstance(v, dict) and "num" in v else "ss"
+
+
+class Axes(TomlModel):
+    run: Run
+    filter: Aliased | None = None
+    lti: Annotated[Union[Annotated[Tf, Tag("tf")], Annotated[Ss, Tag("ss")]], Discriminator(_form)]
+    gains: dict[str, float] = {}
+    pair: tuple[float, str] = (0.0, "")
+
+
+DOC = {"run": {"duration": 1.0, "faults": [{"kind": "freeze", "start": 0.1},
+                                           {"kind": "offset", "start": 0.2, "offset": 1.0}]},
+       "lti": {"num": [1.0]}}
+
+
+def walk(path, document=DOC):
+    from dbc.toml_model import key_path_type
+
+    return key_path_type(Axes, path, document, "axes.toml")
+
+
+def refused(path, document=DOC):
+    with pytest.raises(ProblemAt) as info:
+        walk(path, document)
+    return info.value.loc, str(info.value)
+
+
+def test_key_path_reaches_the_leaf_annotation_with_its_bounds():
+    from pydantic import TypeAdapter, ValidationError
+
+    assert walk(["run", "duration"]) is not None
+    # the leaf keeps its metadata: its bound refuses at the axis what the file would
+    leaf = TypeAdapter(walk(["filter", "tau"]))
+    assert leaf.validate_python(2.0) == 2.0
+    with pytest.raises(ValidationError):
+        leaf.validate_python(-1.0)
+    assert walk(["gains", "anything"]) is float              # a table of free keys
+    assert walk(["pair", 1]) is str                          # fixed-length array: its item's type
+    assert walk(["run", "faults", 1, "offset"]) is not None  # offset of the base's offset fault
+
+
+def test_misspelt_key_at_each_depth_names_its_table_and_the_closest_key():
+    assert refused(["rnu", "duration"]) == (("rnu",), "unknown key 'rnu' of axes.toml (did you mean 'run'?)")
+    assert refused(["run", "duratoin"]) == (("run", "duratoin"),
+                                            "unknown key 'duratoin' of [run] (did you mean 'duration'?)")
+    # an alias is the file's key; the field's Python name is not
+    assert refused(["filter", "time_constant"])[1] == "unknown key 'time_constant' of [filter] (allowed: tau)"
+    assert refused(["filter", "tua"])[1] == "unknown key 'tua' of [filter] (did you mean 'tau'?)"
+
+
+def test_tagged_table_member_is_the_one_the_document_names_there():
+    # faults[0] is a freeze in the document: it has no offset, faults[1] has
+    assert refused(["run", "faults", 0, "offset"]) == (
+        ("run", "faults", 0, "offset"),
+        "unknown key 'offset' of run.faults[0] (kind = 'freeze') (allowed: kind, start)")
+    assert refused(["run", "faults", 1, "ofset"])[1] == \
+        "unknown key 'ofset' of run.faults[1] (kind = 'offset') (did you mean 'offset'?)"
+    # the document's kind decides: the same path in a document with an offset there passes
+    swapped = {**DOC, "run": {"faults": [{"kind": "offset"}]}}
+    assert walk(["run", "faults", 0, "offset"], swapped) is not None
+    # no table there (or no document): a key of any member is accepted, a key of none refused
+    assert walk(["run", "faults", 5, "offset"]) is not None
+    assert refused(["run", "faults", 5, "ofset"], None)[1] == \
+        "unknown key 'ofset' of run.faults[5] (did you mean 'offset'?)"
+    # a callable discriminator picks by what the table holds
+    assert walk(["lti", "num"]) is not None
+    assert refused(["lti", "A"])[1] == "unknown key 'A' of [lti] (allowed: num)"
+    assert walk(["lti", "A"], {"lti": {"A": [[0.0]]}}) is not None
+
+
+def test_a_step_into_a_value_that_is_no_table_or_array_is_refused():
+    assert refused(["run", "duration", "x"]) == (("run", "duration", "x"), "'x': run.duration is not a table")
+    assert refused(["run", 0]) == (("run", 0), "[0]: run is not an array")
+    assert refused(["pair", 2])[1] == "[2]: pair has 2 items"
