@@ -59,7 +59,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dbc.toml_model import validate_file
+from dbc.toml_model import ProblemAt, key_path_type, problems, toml_key, validate_file
 from emulator.campaign_model import CampaignFile, LogUniform, Normal, Uniform
 
 __all__ = [
@@ -344,6 +344,10 @@ def parse_campaign(data: dict, source: Path, contract: Any = None) -> Campaign:
             raise fail("presets", str(exc)) from exc
         preset_texts[name] = ppath.read_text(encoding="utf-8")
 
+    # every axis's key against the file models, before any run is built: a
+    # misspelt key is named at the axis, not by the scenario loader at run N
+    _check_axes(spec, base, {n: tomllib.loads(t) for n, t in preset_texts.items()}, src, contract)
+
     samples, sampler, seed = spec.samples, spec.sampler, spec.seed
     grid = [(p, tuple(values)) for p, values in spec.grid.items()]
     sample = [(p, Distribution.of(d)) for p, d in spec.sample.items()]
@@ -399,6 +403,96 @@ def parse_campaign(data: dict, source: Path, contract: Any = None) -> Campaign:
         sample=tuple(sample), samples=samples if sample else 1, sampler=sampler, seed=seed,
         runs=tuple(runs),
     )
+
+
+def _check_axes(spec: CampaignFile, base: dict, presets: dict[str, dict], src: str,
+                contract: Any) -> None:
+    """Each axis path a key of :class:`ScenarioFile` (or, after ``preset.``, of :class:`PresetFile`),
+    and each grid value and distribution bound a value of that key.
+
+    The tagged member at a ``faults[i]`` (its kind) is the base's there, or the
+    axis value's when it sets ``kind``. ``"none"`` is not checked (it removes
+    the key), nor are the rules across keys (the run's loaders check them).
+
+    Raises
+    ------
+    CampaignError
+        ``<file>: grid."motor.jj": unknown key 'jj' of [motor] (did you mean 'j'?)``
+    """
+    from controller.preset_model import PresetFile
+    from emulator.scenario_model import ScenarioFile, scenario_context
+
+    context = scenario_context(contract)
+    axes: list[tuple[str, str, Any]] = [("grid", p, v) for p, v in spec.grid.items()]
+    axes += [("sample", p, d) for p, d in spec.sample.items()]
+    for table, path, values in axes:
+        at = f"{src}: {table}.{toml_key(path)}"
+        if path.startswith("preset."):
+            sub = path[len("preset."):]
+            several = len(presets) > 1
+            targets = [(PresetFile, doc, "the preset", None, f" (preset {name!r})" if several else "")
+                       for name, doc in presets.items()]
+        else:
+            sub, targets = path, [(ScenarioFile, base, "the scenario", context, "")]
+        parts = parse_path(sub)
+        for model, doc, name, ctx, which in targets:
+            check = _AxisCheck(model, doc, name, ctx, which)
+            leaf = check.leaf(parts, doc, at)
+            if table == "grid":
+                for k, value in enumerate(values):
+                    check.value(parts, leaf, value, f"{at}[{k}]")
+            else:
+                # the distribution's ends (the mean of a normal): sampled values are floats
+                for key in ("mean",) if isinstance(values, Normal) else ("low", "high"):
+                    check.value(parts, leaf, float(getattr(values, key)), f"{at}.{key}",
+                                " (a sampled axis gives floats)")
+
+
+@dataclass(frozen=True)
+class _AxisCheck:
+    """One axis against one file model: its key (:func:`key_path_type`), its values (TypeAdapter)."""
+
+    model: Any
+    doc: dict
+    name: str
+    context: dict | None
+    which: str
+
+    def leaf(self, parts: list[str | int], doc: dict, at: str) -> Any:
+        try:
+            return key_path_type(self.model, parts, doc, self.name)
+        except ProblemAt as exc:
+            raise CampaignError(f"{at}: {exc}{self.which}") from None
+
+    def value(self, parts: list[str | int], leaf: Any, value: Any, at: str, why: str = "") -> None:
+        from pydantic import TypeAdapter, ValidationError
+
+        if value == NONE or leaf is Any:
+            return
+        if isinstance(value, dict):
+            # a table's keys, one by one: at faults[i] it may give only some keys (they
+            # replace the base's), and its own kind picks the member they belong to
+            merged = copy.deepcopy(self.doc)
+            try:
+                apply_value(merged, _path_text(parts), value)
+            except KeyError:
+                merged = self.doc  # not in the base: apply_value names it when the runs are built
+            for key, item in value.items():
+                sub = parts + [key]
+                self.value(sub, self.leaf(sub, merged, at), item, f"{at}.{toml_key(key)}")
+            return
+        try:
+            TypeAdapter(leaf).validate_python(value, strict=True, context=self.context)
+        except ValidationError as exc:
+            line = problems(exc, leaf)[0]
+            # a problem inside an array value starts with its index: part of the key path
+            line = line if line.startswith("[") else f": {line}"
+            raise CampaignError(f"{at}{line}{why}{self.which}") from None
+
+
+def _path_text(parts: list[str | int]) -> str:
+    return "".join(f"[{p}]" if isinstance(p, int) else (f".{p}" if i else p)
+                   for i, p in enumerate(parts))
 
 
 def run_key(scenario: dict, preset_toml: str, version: str) -> str:

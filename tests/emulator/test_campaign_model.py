@@ -133,11 +133,14 @@ def test_what_lies_in_other_files_is_still_checked_by_the_loader(tmp_path):
     assert message(tmp_path, 'scenario = "no-such"') == "my-campaign.toml: scenario: no scenario 'no-such'"
     assert message(tmp_path, BASE + 'presets = ["no-such"]').startswith(
         "my-campaign.toml: presets: preset 'no-such': no such shipped preset")
-    # an axis's target: a missing table on the way is the campaign's, a new last key the scenario loader's
-    assert message(tmp_path, BASE + '[grid]\n"motr.j" = [0.01]') == \
-        "my-campaign.toml: axis motr.j: motr does not exist in the base"
-    assert message(tmp_path, BASE + '[grid]\n"motor.jj" = [0.01]').startswith(
-        "my-campaign.toml: run 0 (default, motor.jj = 0.01): short-noise.toml: motor.jj: unknown key")
+    # an axis's target: a key of the scenario model that the base has no table for is
+    # the campaign's too (the base has one load part)
+    assert message(tmp_path, BASE + '[grid]\n"load[3].t" = [0.5]') == \
+        "my-campaign.toml: axis load[3].t: load[3] does not exist in the base"
+    # a rule across keys is the scenario loader's, on the run that breaks it
+    assert message(tmp_path, BASE + '[grid]\n"faults[0].start" = [9.0]').startswith(
+        "my-campaign.toml: run 0 (default, faults[0].start = 9): short-noise.toml: faults[0].start: "
+        "9 s is outside the run")
 
 
 def test_runtime_distribution_keeps_the_files_parameters():
@@ -157,3 +160,81 @@ def test_smoke_campaign_loads_with_its_sampled_axes_as_written():
                            ("motor.f_v", Distribution("uniform", 0.00027, 0.000351)))
     assert (camp.samples, camp.sampler, camp.seed, camp.presets) == (2, "sobol", 1, ("default",))
     assert len(camp.runs) == 1 * 3 * 2
+
+
+# -- axis paths against the scenario and preset models, at load (before any run) ------
+
+@pytest.mark.parametrize("text, expected", [
+    # a top key of the scenario, a key of a nested table, a fault parameter under the
+    # tagged union (the base's faults[0] is a noise fault), a load part's key
+    ('[grid]\n"motr.j" = [0.01]',
+     "grid.\"motr.j\": unknown key 'motr' of the scenario (did you mean 'motor'?)"),
+    ('[grid]\n"motor.jj" = [0.01]', "grid.\"motor.jj\": unknown key 'jj' of [motor] (did you mean 'j'?)"),
+    ('[grid]\n"setpoints.speed_ref_rmp" = [1000.0]',
+     "grid.\"setpoints.speed_ref_rmp\": unknown key 'speed_ref_rmp' of [setpoints] "
+     "(did you mean 'speed_ref_rpm'?)"),
+    ('[sample]\n"faults[0].sigmaa" = {dist = "uniform", low = 1.0, high = 2.0}',
+     "sample.\"faults[0].sigmaa\": unknown key 'sigmaa' of faults[0] (kind = 'noise') "
+     "(did you mean 'sigma'?)"),
+    ('[sample]\n"load[0].torqe" = {dist = "normal", mean = 30.0, sd = 1.0}',
+     "sample.\"load[0].torqe\": unknown key 'torqe' of load[0] (kind = 'step') (did you mean 'torque'?)"),
+    # a key of another fault kind is no key of the base's noise fault
+    ('[grid]\n"faults[0].offset" = [3.0]',
+     "grid.\"faults[0].offset\": unknown key 'offset' of faults[0] (kind = 'noise') (allowed: "
+     "intermittent, kind, message, name, sigma, signal, start, stop)"),
+    # a table value that sets kind: its keys are the new kind's
+    ('[grid]\n"faults[0]" = ["none", {kind = "bias", offest = 3.0}]',
+     "grid.\"faults[0]\"[1]: unknown key 'offest' of faults[0] (kind = 'bias') (did you mean 'offset'?)"),
+    # the preset's keys after preset.
+    ('[sample]\n"preset.fdi.thresold" = {dist = "uniform", low = 1.0, high = 2.0}',
+     "sample.\"preset.fdi.thresold\": unknown key 'thresold' of [fdi] (did you mean 'threshold'?)"),
+    ('[grid]\n"preset.ftcc.hold_time" = [1.0]',
+     "grid.\"preset.ftcc.hold_time\": unknown key 'ftcc' of the preset (did you mean 'ftc'?)"),
+    ('[grid]\n"duration.s" = [1.0]', "grid.\"duration.s\": 's': duration is not a table"),
+])
+def test_misspelt_axis_path_is_refused_at_load_naming_the_axis(tmp_path, text, expected):
+    assert message(tmp_path, BASE + text) == f"my-campaign.toml: {expected}"
+
+
+@pytest.mark.parametrize("text, expected", [
+    ('[grid]\n"motor.j" = [0.01, "0.012"]', 'grid."motor.j"[1]: must be a number, not a string'),
+    ('[grid]\n"faults[0]" = ["none", {kind = "bias", offset = "3"}]',
+     'grid."faults[0]"[1].offset: must be a number, not a string'),
+    ('[grid]\n"seed" = [1, 2.5]', "grid.seed[1]: must be an integer, not a float"),
+    ('[sample]\n"seed" = {dist = "uniform", low = 1, high = 9}',
+     "sample.seed.low: must be an integer, not a float (a sampled axis gives floats)"),
+    ('[grid]\n"expect" = [[{check = "false_alarms == 0", coment = "x"}]]',
+     "grid.expect[0][0].coment: unknown key (did you mean 'comment'?; allowed: check, comment)"),
+])
+def test_axis_value_of_the_wrong_type_is_refused_at_load_naming_the_value(tmp_path, text, expected):
+    assert message(tmp_path, BASE + text) == f"my-campaign.toml: {expected}"
+
+
+def test_axis_value_out_of_its_keys_range_is_refused_at_the_axis(tmp_path):
+    # the same range the scenario loader applies (scenario_ranges), said at the axis
+    from dbc import load_contract
+    from emulator.scenario import scenario_ranges
+
+    problem = scenario_ranges(load_contract())["motor.j"].problem(-1.0)
+    assert problem
+    assert message(tmp_path, BASE + '[grid]\n"motor.j" = [0.01, -1.0]') == \
+        f'my-campaign.toml: grid."motor.j"[1]: {problem}'
+
+
+def test_partial_fault_tables_and_none_still_load(tmp_path):
+    # a table without kind keeps the base's kind (noise: sigma is its key); "none" is not typed
+    path = tmp_path / "ok.toml"
+    path.write_text(BASE + '[grid]\n"faults[0]" = ["none", {sigma = 2.0}, {kind = "bias", offset = 3.0}]\n'
+                    '"parameter_changes" = ["none"]\n', encoding="utf-8")
+    camp = load_campaign(path)
+    kinds = [[f["kind"] for f in r.scenario.get("faults", [])] for r in camp.runs]
+    assert kinds == [[], ["noise"], ["bias"]]
+    assert camp.runs[2].scenario["faults"][0]["offset"] == 3.0
+    assert "sigma" not in camp.runs[2].scenario["faults"][0]
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
+def test_every_shipped_campaign_loads_with_its_axes_checked(path):
+    camp = load_campaign(path)
+    assert camp.runs and set(camp.axis_paths) == set(tomllib.loads(path.read_text())["grid"]) | \
+        set(tomllib.loads(path.read_text()).get("sample", {}))
