@@ -30,8 +30,11 @@ Schema (its keys, types and bounds: :class:`emulator.campaign_model.CampaignFile
 Paths: dotted keys and ``[i]`` indices into the scenario's TOML
 (``load[0].t``, ``faults[0].sigma``); ``preset.`` in front addresses the
 preset's TOML instead (``preset.fdi.threshold``, ``preset.ftc.hold_time``).
-Tables and indices on the way must exist in the base; the last key may be
-new (the loader then says whether it is allowed). Values:
+Every path is a key of the scenario's model (or the preset's), checked when
+the campaign loads (:func:`dbc.toml_model.key_path_type`; at ``faults[i]``
+the kind the base or the axis's table gives), and so is every grid value and
+distribution end against that key's type and range. Tables and indices on
+the way must exist in the base; the last key may be new. Values:
 
 * ``"none"`` removes what the path names (``faults[0] = "none"``: the healthy
   run of the same campaign, for the false-alarm rates; ``faults = "none"``:
