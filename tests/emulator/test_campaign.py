@@ -152,10 +152,12 @@ def test_a_killed_worker_loses_no_runs(tmp_path, client):
 
 def test_bad_axis_is_refused_before_any_run(tmp_path, capsys):
     bad_path = CAMPAIGN.replace('"motor.j" = {', '"motor.jj[0]" = {')
-    with pytest.raises(CampaignError, match="axis motor.jj"):
+    # the path and the value are checked against the scenario's model at load, named at the axis
+    with pytest.raises(CampaignError, match=r"\"motor.jj\[0\]\": unknown key 'jj' of \[motor\] "
+                                            r"\(did you mean 'j'\?\)"):
         load_campaign(write_campaign(tmp_path / "a", bad_path))
     wrong_type = CAMPAIGN.replace('"duration" = [1.2]', '"duration" = [1.2, "long"]')
-    with pytest.raises(CampaignError, match=r"run \d+ .*duration"):
+    with pytest.raises(CampaignError, match=r"grid.duration\[1\]: must be a number, not a string"):
         load_campaign(write_campaign(tmp_path / "b", wrong_type))
     no_such_fault = CAMPAIGN.replace('"faults[0]"', '"faults[3]"')
     with pytest.raises(CampaignError, match=r"faults\[3\] does not exist"):

@@ -238,3 +238,21 @@ def test_every_shipped_campaign_loads_with_its_axes_checked(path):
     camp = load_campaign(path)
     assert camp.runs and set(camp.axis_paths) == set(tomllib.loads(path.read_text())["grid"]) | \
         set(tomllib.loads(path.read_text()).get("sample", {}))
+
+
+def test_the_axis_messages_docs_file_schemas_shows_are_the_loaders(tmp_path):
+    # docs/file-schemas.md shows paper-robustness with a misspelt sampled axis, then a
+    # misspelt fault parameter: those lines are what loading such a file says
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "file-schemas.md").read_text(encoding="utf-8")
+    shown = [line for line in doc.splitlines() if line.startswith("paper-robustness.toml: ")]
+    assert len(shown) == 2
+    text = (CAMPAIGN_DIR / "paper-robustness.toml").read_text(encoding="utf-8")
+    for edited, line in ((text.replace('"motor.j" =', '"motor.jj" ='), shown[0]),
+                         (text + '"faults[0].sigmaa" = {dist = "uniform", low = 1.0, high = 2.0}\n',
+                          shown[1])):
+        assert edited != text
+        path = tmp_path / "paper-robustness.toml"
+        path.write_text(edited, encoding="utf-8")
+        with pytest.raises(CampaignError) as info:
+            load_campaign(path)
+        assert str(info.value) == line
