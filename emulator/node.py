@@ -60,6 +60,12 @@ SETPOINT_EVERY = 10
 #: counter a frame. Command-identifier frames are still checked: the period's
 #: DriveFrame must be found among them.
 MAX_FRAMES_PER_PERIOD = 64
+#: Operator frames (BenchControl, BenchFault) still taken in a period beyond
+#: MAX_FRAMES_PER_PERIOD: a plant that falls behind its period reads a backlog
+#: of the ECU's status frames, and an operator's request behind it must not be
+#: dropped unread; beyond these few, a flood on the operator's identifiers is
+#: counted as overflow like any other.
+MAX_OPERATOR_FRAMES_PER_PERIOD = 4
 
 _CONTROLLER_MODES = {"FTC": 0, "FORCE_K1": 1, "FORCE_K2": 2}
 
@@ -176,6 +182,7 @@ class PlantNode:
         # lockstep: each command message's alive counter at period 0
         self._counter_base: dict[str, int] = {}
         self._seen = 0  # frames taken this period
+        self._seen_operator = 0  # of them, operator frames
         self.k = 0
         self.n_periods = scenario.period_count
         self.command = CurrentCommand(enable=False)
@@ -240,7 +247,9 @@ class PlantNode:
         """
         stats = self.stats
         self._seen += 1
-        if self._seen > MAX_FRAMES_PER_PERIOD and msg.arbitration_id not in self._ids:
+        if self._seen > MAX_FRAMES_PER_PERIOD and msg.arbitration_id not in self._ids and (
+                msg.arbitration_id not in self._control_ids
+                or self._seen_operator >= MAX_OPERATOR_FRAMES_PER_PERIOD):
             stats.ignore("overflow")
             return False
         kind = _frame_kind(msg)
@@ -251,6 +260,7 @@ class PlantNode:
         name = self._ids.get(arb)
         if name is None:
             if arb in self._control_ids:
+                self._seen_operator += 1
                 self.control.take(msg, self.k)  # checked there, applied next period
             elif arb in self._own_ids:
                 stats.foreign_own_id += 1
@@ -320,7 +330,7 @@ class PlantNode:
                 c.omega_frame, c.enable,
             )
         self._cmd = self._frame = None
-        self._seen = 0
+        self._seen = self._seen_operator = 0
         truth = self.plant.advance(self.command)
         # one sum, so that the check costs one call a period: NaN or inf in any
         # term makes it non-finite (inf - inf is NaN)

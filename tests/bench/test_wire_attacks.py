@@ -418,3 +418,35 @@ def test_any_attack_is_counted_and_a_corrupted_run_never_completes(clean_short, 
         # EcuStatus: the plant leaves the ECU's status to the bench; the ECU counts it
         assert seen >= sent["n"], (seen, sent["n"], s.as_dict(), vars(r))
         np.testing.assert_array_equal(speed, clean_short)
+
+
+def test_an_operator_request_behind_a_flood_is_still_taken_and_a_flood_of_them_is_bounded():
+    """A plant behind its period reads a backlog of frames in one period (the
+    QEMU guest's realtime bench lost an operator's BenchControl so): the
+    operator's request after MAX_FRAMES_PER_PERIOD other frames is taken and
+    applied; a flood on the operator's identifier is cut at the operator bound."""
+    from emulator.control import OperatorTool
+    from emulator.node import MAX_FRAMES_PER_PERIOD as PLANT_MAX
+    from emulator.node import MAX_OPERATOR_FRAMES_PER_PERIOD as OP_MAX
+
+    tool = OperatorTool(load_contract())
+
+    def attack(k, intruder, _ecu):
+        if k == 150:
+            for i in range(PLANT_MAX + 10):
+                intruder.send(can.Message(arbitration_id=0x3FF, is_extended_id=False,
+                                          data=i.to_bytes(8, "little")))
+            intruder.send(tool.inject("bias", "EncoderFeedback.Speed", {"offset": 5.0}, slot=2))
+        if k == 200:
+            for i in range(PLANT_MAX):
+                intruder.send(can.Message(arbitration_id=0x3FF, is_extended_id=False,
+                                          data=i.to_bytes(8, "little")))
+            for _ in range(OP_MAX + 6):
+                intruder.send(tool.clear(2))
+
+    node, _, _ = _run("attack-operator-backlog", attack)
+    op = node.control.stats
+    # 1 request at 150, then OP_MAX of the 10 clears at 200 read, the rest overflow
+    assert op.received == 1 + OP_MAX
+    assert op.applied == 1 + OP_MAX
+    assert node.stats.ignored["overflow"] >= 10 + 6
