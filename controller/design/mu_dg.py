@@ -228,6 +228,106 @@ def _optimise_one(Z, structure, target=None, p_levels=(100.0, 1e4), maxiter=60, 
     return beta, d, g, b_ab, d_ab, g_ab, (v_best[:nf], b_ab * v_best[nf:])
 
 
+#: Cutting-plane iterations per feasibility test of the affine solve (:func:`_affine_feasible`).
+AFFINE_ITERS = 300
+
+#: Bisection steps of the affine solve between the target and the scaled search's bound.
+AFFINE_STEPS = 8
+
+#: Box of G in the affine solve, relative to β² of the normalised matrix (Σ d = 1, ‖M/β_hi‖ ~ 1).
+AFFINE_G_MAX = 1e4
+
+#: Smallest d in the affine solve (Σ d = 1): the optimum may sit on d_i = 0; D must stay > 0.
+AFFINE_D_MIN = 1e-14
+
+
+def _affine_feasible(Z, blk, real, beta, x0, iters=AFFINE_ITERS):
+    """Is F_beta(D, G) ≺ 0 for some D, G?  Kelley cutting planes on the convex λ_max in the affine form.
+
+    φ(d, g) = λ_max(Z^H D Z + j(GZ - Z^H G) - β² D) is convex in (d, g)
+    (λ_max of an affine matrix function); with Σ d = 1, d ≥ AFFINE_D_MIN
+    and |g| ≤ AFFINE_G_MAX·β² each cut φ(x_k) + s_k·(x - x_k) is a global
+    under-estimate, so the LP over the cuts either finds x with φ(x) < 0
+    or proves φ > 0 on the whole box.  This form reaches the optimum at
+    d_i = 0 with finite G that the scaled form only approaches as Gt -> ∞.
+
+    Returns (d, g) per padded index with φ < 0, or None (proved infeasible in
+    the box, or not decided in ``iters`` cuts).
+    """
+    from scipy.optimize import linprog
+
+    nb = len(real)
+    rb = np.nonzero(real)[0]
+    n = Z.shape[0]
+    Fd, Fg = [], []
+    for b in range(nb):
+        e = (blk == b).astype(float)
+        Fd.append(Z.conj().T @ (e[:, None] * Z) - beta ** 2 * np.diag(e))
+    for b in rb:
+        e = (blk == b).astype(float)
+        EZ = e[:, None] * Z
+        Fg.append(1j * (EZ - EZ.conj().T))
+    basis = Fd + Fg
+    nx = len(basis)
+    gmax = AFFINE_G_MAX * beta ** 2
+    bounds = [(AFFINE_D_MIN, 1.0)] * nb + [(-gmax, gmax)] * len(rb) + [(None, None)]
+    x = np.clip(np.asarray(x0, float), [b[0] for b in bounds[:-1]], [b[1] for b in bounds[:-1]])
+    A, rhs = [], []
+    a_eq = np.r_[np.ones(nb), np.zeros(len(rb)), 0.0][None, :]
+    for _ in range(iters):
+        F = sum(xi * Bi for xi, Bi in zip(x, basis))
+        lam, V = np.linalg.eigh(0.5 * (F + F.conj().T))
+        if lam[-1] < 0:
+            return x[:nb][blk], _g_of(x[nb:], rb, blk, n)
+        v = V[:, -1]
+        s = np.array([np.real(v.conj() @ Bi @ v) for Bi in basis])
+        A.append(np.r_[s, -1.0])
+        rhs.append(s @ x - lam[-1])
+        r = linprog(np.r_[np.zeros(nx), 1.0], A_ub=np.array(A), b_ub=np.array(rhs), A_eq=a_eq, b_eq=[1.0],
+                    bounds=bounds, method="highs")
+        if r.status != 0 or r.x[-1] > 0:
+            return None  # the cuts' minimum is > 0: no (D, G) in the box
+        x = r.x[:nx]
+    return None
+
+
+def _g_of(gv, rb, blk, n):
+    g = np.zeros(n)
+    for val, b in zip(gv, rb):
+        g[blk == b] = val
+    return g
+
+
+def _affine_solve(Z, structure, beta_hi, target, d0, g0):
+    """Bisection on β between ``target`` and ``beta_hi`` with :func:`_affine_feasible`.
+
+    Returns (beta, d, g) of the smallest β shown feasible, or None.  Starts
+    with the target itself (one test when the bound can meet it).
+    """
+    sizes, real, blk = _layout(structure)
+    nb = len(sizes)
+    first = [int(np.nonzero(blk == b)[0][0]) for b in range(nb)]
+    Zs = Z / beta_hi
+    dv = np.array([d0[i] for i in first], float)
+    dv = dv / dv.sum()
+    gv = np.array([g0[first[b]] for b in np.nonzero(real)[0]], float) / (beta_hi * d0[first].sum())
+    lo, hi = target / beta_hi, 1.0
+    best = None
+    x0 = np.r_[dv, gv]
+    for k in range(AFFINE_STEPS + 1):
+        b = lo if k == 0 else 0.5 * (lo + hi)
+        got = _affine_feasible(Zs, blk, real, b, x0)
+        if got is not None:
+            d, g = got
+            hi, best = b, (b * beta_hi, d, g * beta_hi)
+            x0 = np.r_[d[first], g[[first[i] for i in np.nonzero(real)[0]]]]
+            if k == 0:
+                break
+        else:
+            lo = b
+    return best
+
+
 def dg_upper_bounds(H, structure, targets=None, warm_start=True, progress=None):
     """Optimal D-G upper bounds of μ for a stack of matrices, AB13MD first.
 
@@ -263,6 +363,12 @@ def dg_upper_bounds(H, structure, targets=None, warm_start=True, progress=None):
         cand = []
         if b_ab > 0:
             cand.append((beta, d, g))
+            if tgt is not None and beta > tgt:
+                # the scaled search stopped short: the convex affine form (nearly real M,
+                # optimum at d_i = 0 with finite G) by cutting planes and bisection
+                aff = _affine_solve(Z, structure, beta, tgt, d, g)
+                if aff is not None:
+                    cand.append(aff)
         cand.append((b_ab, d_ab, g_ab))
         # AB13MD's scalings miss its own LMI by up to ~3e-9 (relative): its bound raised by 1e-8 passes
         cand.append((b_ab * (1 + 1e-8), d_ab, g_ab))

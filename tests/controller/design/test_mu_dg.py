@@ -183,3 +183,31 @@ def test_sweep_tightened_where_the_gap_exceeds_the_aim():
     for k in range(len(w)):
         # the upper bound never below an independently computed verified lower bound
         assert new.upper[k] >= mu_lower(H[k], st)[0] * (1 - 1e-9)
+
+
+def test_drive_rs_near_dc_nearly_real_matrix():
+    """eq. 22 at 1e-3 rad/s: M nearly real (|Im M11| ~ 3e-7 |M11|), the optimum at d_k = 0 with finite G.
+
+    Reference: with the complex block left open (δc = 0), μ of the real pair
+    (δk, δa) is exact by a sign-change scan (:func:`_real_pair_mu`) and is a
+    lower bound of μ for the RS structure; the verified upper bound must
+    stay above it and, once the affine (D, G) form is solved, within 1 % of
+    it (the scaled search alone stopped at 0.19-0.20, 11 % above).
+    """
+    from controller.design.models import PAPER_K1_EQ22, generalized_plant, tf_from_coeffs
+    from controller.design.mu import frequency_response
+
+    gp = generalized_plant()
+    i, o = gp.channels("RS")
+    st = gp.structure("RS")
+    M = frequency_response(gp.closed_loop(tf_from_coeffs(*PAPER_K1_EQ22)), [1e-3])[0][o][:, i]
+    ref = _real_pair_mu(M[:2, :2])
+    assert 0.17 < ref < 0.18
+    lo, _ = mu_lower(M, st, upper=0.2)
+    assert lo >= ref * (1 - 1e-6)  # the mixed lower bound finds at least the real pair's μ
+    scaled = dg_upper_bound(M, st)  # no target: the scaled search only
+    assert scaled.bound >= 1.05 * ref  # the looseness fixed here (can fail if that search improves)
+    r = dg_upper_bound(M, st, target=1.005 * lo)
+    _check_valid(M, st, r)
+    assert r.bound >= lo * (1 - 1e-9)
+    assert r.bound <= 1.01 * ref
