@@ -210,9 +210,9 @@ def doc_block(rows, tight_rows=()) -> str:
         lines += ["", "With the optimal D-G upper bound (`controller/design/mu_dg.py`, "
                   "`mu_sweep(tighten_upper=True)`, what `drive-ecu analyze` uses) at the frequencies where "
                   "AB13MD leaves a gap above 2 %: AB13MD stops far short of the optimum of its own D-G problem "
-                  "on these RS matrices. What is left is at ω ≤ 0.012 rad/s on eq. 22/23, where the matrix is "
-                  "nearly real and the D-G search keeps improving slowly as G/D grows (a search limit, not "
-                  "shown to be the D-G bound's own).", "",
+                  "on these RS matrices. At ω ≤ 0.012 rad/s on eq. 22/23, where the matrix is nearly real, the "
+                  "optimum lies at d_k = 0 with finite G, which the scaled search only approaches as G/D -> ∞; "
+                  "there the convex affine form is solved by cutting planes and bisection.", "",
                   "| sweep | freqs > 2 % (AB13MD -> D-G) | median gap | worst gap | sweep time, s |",
                   "|---|---|---|---|---|"]
         lines += ["| " + " | ".join(r) + " |" for r in tight_rows]

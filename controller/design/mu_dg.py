@@ -30,11 +30,19 @@ round-off margin (ROUND_MARGIN·n·‖H‖₂), so it is valid whatever the
 optimiser did; :func:`lmi_residual` checks it independently on the
 unscaled LMI, and AB13MD's bound is kept where it is smaller.
 
-Not exact: for mixed structures the D-G bound can exceed μ.  On the
-shipped RS sweeps it meets the verified lower bound to < 2 % except near
-DC for eq. 22/23 (ω <= 0.012 rad/s, M nearly real), where longer searches
-keep lowering it (0.2000 -> 0.194 -> 0.191 at 1e-3 rad/s, lower bound
-0.1774) along G_t -> ∞: the search's limit there, not shown intrinsic.
+Where that search stops above the target (a verified lower bound times
+1.005), the D-G problem is solved again in the affine form: for fixed β,
+λ_max(F_β(D, G)) is convex in (D, G) (Σ d = 1), and Kelley cutting planes
+with an LP (scipy's HiGHS) either find D, G with F_β ≺ 0 or prove there is
+none in the box; a bisection on β from the target up.  This is what
+closes the near-DC gap of eq. 22/23 (ω <= 0.012 rad/s, M nearly real): the
+optimum there lies on d_k = 0 with finite G, which the scaled form only
+approaches as Gt = G/D -> ∞ (outside its box, and where round-off eats
+the bound).  At 1e-3 rad/s: scaled search 0.2000, affine form 0.1778
+(proved infeasible below 0.1778 in the box), verified lower bound 0.1774,
+the real pair's exact μ with the complex block open 0.1773.
+
+Not exact: for mixed structures the D-G bound can exceed μ.
 """
 
 from __future__ import annotations
