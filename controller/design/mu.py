@@ -500,8 +500,11 @@ def _tighten(H, structure, up, lo, gap_aim, deltas, tell=lambda done, total: Non
     if not len(sel):
         return 0
     n = 0
+    # the affine solve only where the scaled search leaves more than the aim:
+    # up > lo / (1 - gap_aim) with the target lo * 1.005
     dg = dg_upper_bounds(H[sel], structure, targets=lo[sel] * 1.005,
-                         progress=lambda j, _m: tell(min(done0 + j, total - 1), total))
+                         progress=lambda j, _m: tell(min(done0 + j, total - 1), total),
+                         affine_above=1.0 / (1.005 * (1.0 - gap_aim)))
     for k, r in zip(sel, dg):
         if r.bound < up[k]:
             up[k] = max(r.bound, lo[k])

@@ -336,7 +336,7 @@ def _affine_solve(Z, structure, beta_hi, target, d0, g0):
     return best
 
 
-def dg_upper_bounds(H, structure, targets=None, warm_start=True, progress=None):
+def dg_upper_bounds(H, structure, targets=None, warm_start=True, progress=None, affine_above=1.0):
     """Optimal D-G upper bounds of μ for a stack of matrices, AB13MD first.
 
     Parameters
@@ -351,6 +351,10 @@ def dg_upper_bounds(H, structure, targets=None, warm_start=True, progress=None):
         Also start from the previous matrix's optimum.
     progress : callable, optional
         ``progress(done, n_batch)`` after each matrix.
+    affine_above : float
+        The affine cutting-plane solve runs where the scaled search's bound
+        exceeds ``affine_above`` times the target (it is the slower one,
+        0.1-2 s per matrix; a caller aiming at a gap may skip it below that).
 
     Returns
     -------
@@ -371,7 +375,7 @@ def dg_upper_bounds(H, structure, targets=None, warm_start=True, progress=None):
         cand = []
         if b_ab > 0:
             cand.append((beta, d, g))
-            if tgt is not None and beta > tgt:
+            if tgt is not None and beta > tgt * affine_above:
                 # the scaled search stopped short: the convex affine form (nearly real M,
                 # optimum at d_i = 0 with finite G) by cutting planes and bisection
                 aff = _affine_solve(Z, structure, beta, tgt, d, g)
