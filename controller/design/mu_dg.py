@@ -39,8 +39,9 @@ closes the near-DC gap of eq. 22/23 (ω <= 0.012 rad/s, M nearly real): the
 optimum there lies on d_k = 0 with finite G, which the scaled form only
 approaches as Gt = G/D -> ∞ (outside its box, and where round-off eats
 the bound).  At 1e-3 rad/s: scaled search 0.2000, affine form 0.1778
-(proved infeasible below 0.1778 in the box), verified lower bound 0.1774,
-the real pair's exact μ with the complex block open 0.1773.
+(asked for 1.0001 times the lower bound; where between that and 0.1778 the
+D-G optimum lies is not pinned down), verified lower bound 0.1774, the real
+pair's exact μ with the complex block open 0.1773.
 
 Not exact: for mixed structures the D-G bound can exceed μ.
 """
