@@ -147,8 +147,9 @@ def preset_sweeps(points, old_lower, say, tighten=False, tight_rows=None):
     return table
 
 
-def random_cases(n, old_lower, say):
+def random_cases(n, old_lower, say, tighten=False):
     from controller.design.mu import Block, BlockStructure, mu_upper
+    from controller.design.mu_dg import dg_upper_bound
     from controller.design.mu_lower_bound import mixed_lower_bound
 
     rng = np.random.default_rng(2024)
@@ -160,7 +161,7 @@ def random_cases(n, old_lower, say):
     }
     table = []
     for label, st in structures.items():
-        g_new, g_old, clips = [], [], 0
+        g_new, g_old, g_tight, clips = [], [], [], 0
         for _ in range(n):
             M = rng.standard_normal((st.n_z, st.n_w)) + 1j * rng.standard_normal((st.n_z, st.n_w))
             ub, d, _ = mu_upper(M, st)
@@ -172,8 +173,17 @@ def random_cases(n, old_lower, say):
             lo_old, _ = old_lower(M, st, upper=ub)
             g_new.append((ub - lo_new) / ub)
             g_old.append((ub - min(lo_old, ub)) / ub)
+            if tighten:
+                # what analyze reports: the D-G bound where AB13MD leaves more than 2 %
+                ut = ub
+                if (ub - lo_new) / ub > 0.02:
+                    ut = min(ub, dg_upper_bound(M, st, target=1.005 * lo_new).bound)
+                g_tight.append((ut - min(lo_new, ut)) / ut)
         say(f"random {label} ({n}): gap new median {np.median(g_new):.2%} worst {max(g_new):.2%}; "
             f"old median {np.median(g_old):.2%} worst {max(g_old):.2%}; lower above upper (clipped) {clips}")
+        if tighten:
+            say(f"random {label} ({n}), upper bound tightened by D-G where above 2 %: gap median "
+                f"{np.median(g_tight):.2%} worst {max(g_tight):.2%}")
         table.append([f"random {label}, {n} cases", "median / worst gap", f"{np.median(g_old):.2%} / {max(g_old):.2%}",
                       f"{np.median(g_new):.2%} / {max(g_new):.2%}", "", "", ""])
     # purely real on complex matrices, two blocks: exact reference
@@ -245,7 +255,7 @@ def main() -> int:
         for r in tight_rows:
             say("| " + " | ".join(r) + " |")
     if not args.presets_only:
-        rows += random_cases(args.random, old, say)
+        rows += random_cases(args.random, old, say, tighten=args.tighten)
     if args.doc:
         page = Path(args.doc).read_text()
         block = doc_block(rows, tight_rows)
