@@ -35,7 +35,7 @@ test: $(STAMP)
 # the machine is shared (two guests at once, CPU-bound jobs beside it).
 VCAN_TIMEOUT ?= 4200
 test-vcan: $(STAMP)
-	RUN_WITH_VCAN_TIMEOUT=$${RUN_WITH_VCAN_TIMEOUT:-$(VCAN_TIMEOUT)} bash tools/run-with-vcan.sh $(BIN)/python -m pytest -q -m vcan tests/bench/test_vcan.py tests/bench/test_vcan_bench.py tests/bench/test_vcan_attacks.py
+	RUN_WITH_VCAN_TIMEOUT=$${RUN_WITH_VCAN_TIMEOUT:-$(VCAN_TIMEOUT)} bash tools/run-with-vcan.sh $(BIN)/python -m pytest -q -m vcan tests/bench/test_vcan.py tests/bench/test_vcan_bench.py tests/bench/test_vcan_attacks.py tests/bench/test_vcan_live.py tests/bench/test_vcan_connect_ecu.py
 
 # Coverage-guided fuzzing (fuzz/README.md): FUZZ_SECONDS per harness, then
 # FUZZ_FRAMES mutated frames through the uninstrumented ECU core.

@@ -1,6 +1,6 @@
 """docs/connect-an-ecu.md's can-utils session, run on a real SocketCAN vcan0.
 
-Not in ``make test-vcan`` yet; run it with ``bash tools/run-with-vcan.sh
+Part of ``make test-vcan``; alone: ``bash tools/run-with-vcan.sh
 .venv/bin/python -m pytest -q -m vcan tests/bench/test_vcan_connect_ecu.py``
 (in the QEMU guest where the host kernel has no vcan; it skips without
 can-utils' cansend and candump). The commands are

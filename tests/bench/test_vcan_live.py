@@ -5,8 +5,8 @@ The bench runs in realtime as two processes (the plant node, and the ECU as
 its ``drive-ecu run`` child); once the plant's feedback is on vcan0, a third
 process, the operator, runs ``drive-emulator setpoint`` and ``drive-emulator
 inject`` as a user at the bench would. What is checked is function, not
-timing (the guest's Python is an order of magnitude slower than a host's and
-does not hold 1 ms): both requests are taken and applied, each from the
+timing (the guest's Python is an order of magnitude slower than a host's;
+the run uses a 10 ms control period, which it can follow): both requests are taken and applied, each from the
 period after the one the plant read it in (so within two periods of its
 arrival, counted in the plant's own feedback frames in ``bus.log``), their
 effect is in the trace and the events, and the realtime timing figures are in
@@ -35,15 +35,27 @@ STARTUP_TIMEOUT_S = os.environ.get("VCAN_STARTUP_TIMEOUT", "900")
 REPO = Path(__file__).resolve().parents[2]
 #: scenario seconds: long enough for two operator commands to start (each a
 #: new Python process, several seconds in the guest) while the run goes on
-DURATION_S = 60.0
+DURATION_S = 150.0
+#: the guest does not hold the drive's 1 ms with both processes (every period
+#: overruns, the run takes 17 times its length and the ECU's watchdog trips);
+#: 10 ms, the longest period the scenario ranges allow, it holds or nearly
+#: (benchmarks/bench_rt_period.py measures it, docs/live-bench.md)
+CONTROL_PERIOD_S = 0.01
 SPEED_RPM = 900.0
-BIAS_RAD_S = 40.0  # far above the feedback's 0.01 rad/s resolution and the drive's ripple
+#: the runtime fault: EncoderFeedback.Speed stuck at this value (rad/s), a value
+#: the drive's speed never has, plain to see in every frame while it acts
+STUCK_RAD_S = 12.34
 
 
 def _scenario(folder: Path) -> Path:
-    """short-noise without its fault and requirements, held for DURATION_S."""
+    """short-noise without its load, fault and requirements, DURATION_S long at CONTROL_PERIOD_S."""
     text = (REPO / "emulator" / "scenarios" / "short-noise.toml").read_text(encoding="utf-8")
-    text = text[: text.index("[[faults]]")].replace("duration = 3.5", f"duration = {DURATION_S}")
+    # no load step: when the guest's ECU falls back to its safe state (its
+    # watchdog trips on late feedback, docs/live-bench.md) the motor coasts
+    # instead of being driven backwards into the Speed signal's DBC limit,
+    # where the fault's bias could not show
+    text = (text[: text.index("[[load]]")].replace("duration = 3.5", f"duration = {DURATION_S}")
+            .replace("control_period = 1e-3", f"control_period = {CONTROL_PERIOD_S}"))
     path = folder / "live.toml"
     path.write_text(text, encoding="utf-8")
     return path
@@ -55,14 +67,54 @@ def _operator(*words: str, counters: Path) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=600)
 
 
+#: how often a command is sent before its effect must have shown on the bus,
+#: and how long to look for it after each (s)
+ATTEMPTS, EFFECT_WAIT_S = 4, 20.0
+
+
+def _steer(words: list[str], frame_id: int, shows, counters: Path, bench) -> int:
+    """Run an operator command until its effect shows on the bus; the number of sends.
+
+    A plant that falls behind its period (the guest's does, the more so on a
+    busy machine) can lose a frame in its own socket queue before it reads
+    it, a request too: then nothing of it is in bus.log and the operator, who
+    watches the bench, sends it again (a new alive counter; a lost frame does
+    not block the next, docs/live-bench.md). A request that arrives and is not
+    applied is still a failure: the effect never shows. The watch reads all
+    the while the command runs, so that its own queue never overflows.
+    """
+    watch = can.Bus(interface="socketcan", channel=CHANNEL,
+                    can_filters=[{"can_id": frame_id, "can_mask": 0x7FF}])
+    try:
+        for attempt in range(1, ATTEMPTS + 1):
+            proc = subprocess.Popen([sys.executable, "-m", "emulator", *words, "--bus",
+                                     f"socketcan:{CHANNEL}", "--counter-file", str(counters)],
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            deadline = None
+            while True:
+                msg = watch.recv(timeout=0.5)
+                if deadline is None and proc.poll() is not None:
+                    assert proc.returncode == 0, proc.communicate()
+                    deadline = time.monotonic() + EFFECT_WAIT_S
+                if msg is not None and shows(msg) and deadline is not None:
+                    return attempt
+                if deadline is not None and time.monotonic() > deadline:
+                    break
+            assert bench.poll() is None, f"the run ended before {words[0]} took effect"
+    finally:
+        watch.shutdown()
+    raise AssertionError(f"{' '.join(words)}: no effect on the bus after {ATTEMPTS} sends")
+
+
 @pytest.fixture(scope="module")
 def live_run(tmp_path_factory):
-    """(bench process, its output folder, the two operator processes)."""
+    """(bench process, its output folder, the sends the inject and the setpoint took)."""
     if not Path(f"/sys/class/net/{CHANNEL}").exists():
         pytest.skip(f"{CHANNEL} does not exist here (run through make test-vcan)")
     from dbc import load_contract
 
-    feedback_id = load_contract().frame_id("EncoderFeedback")
+    wc = load_contract()
+    feedback_id, setpoint_id = wc.frame_id("EncoderFeedback"), wc.frame_id("BenchSetpoint")
     work = tmp_path_factory.mktemp("vcan-live")
     out = work / "run"
     watch = can.Bus(interface="socketcan", channel=CHANNEL,
@@ -74,39 +126,41 @@ def live_run(tmp_path_factory):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + float(STARTUP_TIMEOUT_S) + 60
-        while watch.recv(timeout=1.0) is None:
+        while (first := watch.recv(timeout=1.0)) is None:
             assert bench.poll() is None, f"the bench ended before its first feedback: {bench.communicate()}"
             assert time.monotonic() < deadline, "no EncoderFeedback on the bus"
     finally:
         watch.shutdown()
     counters = work / "counters.json"
-    # the fault first, while the speed is steady: its step in the feedback is then
-    # plain to see against the frame before it
-    inject = _operator("inject", "bias", f"offset={BIAS_RAD_S:g}", "--target", "EncoderFeedback.Speed",
-                       "--slot", "1", counters=counters)
-    setpoint = _operator("setpoint", "--speed-rpm", f"{SPEED_RPM:g}", counters=counters)
-    stdout, stderr = bench.communicate(timeout=1800)
+    inject = _steer(["inject", "stuck", f"value={STUCK_RAD_S:g}", "--target", "EncoderFeedback.Speed",
+                     "--slot", "1"], feedback_id,
+                    lambda m: abs(float(wc.decode(m)["Speed"]) - STUCK_RAD_S) < 0.005,
+                    counters, bench)
+    setpoint = _steer(["setpoint", "--speed-rpm", f"{SPEED_RPM:g}"], setpoint_id,
+                      lambda m: abs(float(wc.decode(m)["SpeedRef"]) - SPEED_RPM * math.pi / 30) < 0.02,
+                      counters, bench)
+    stdout, stderr = bench.communicate(timeout=3600)
     print(stdout)
     print(stderr, file=sys.stderr)
     return bench, out, setpoint, inject
 
 
-def test_operator_commands_are_sent_and_the_run_completes(live_run):
+def test_operator_commands_are_taken_and_applied_and_the_run_completes(live_run):
     bench, out, setpoint, inject = live_run
-    assert setpoint.returncode == 0, setpoint.stderr
-    assert inject.returncode == 0, inject.stderr
+    print(f"sends: inject {inject}, setpoint {setpoint}")
     report = json.loads((out / "report.json").read_text())
     assert report["run"]["status"] == "completed", bench.stderr[-2000:]
     op = report["run"]["operator"]
+    # every request the plant read was applied; at most the resent ones were lost
     assert op["refused"] == {}, op
-    assert op["received"] == 2 and op["applied"] == 2, (
-        f"{op}: the run ended before both requests arrived (raise DURATION_S?)")
+    assert 2 <= op["received"] <= inject + setpoint and op["applied"] == op["received"], op
 
 
 def test_each_request_acts_from_the_period_after_it_was_read(live_run):
     """In bus.log the plant logs the operator frame in the period it read it;
-    the next feedback frames are its own periods. The biased speed must be in
-    the first or second feedback after the BenchFault frame, and not before."""
+    the next feedback frames are its own periods. The stuck speed must be in
+    the first or second feedback after the BenchFault frame, not before it,
+    and stay."""
     from dbc import load_contract
 
     _, out, _, _ = live_run
@@ -115,7 +169,7 @@ def test_each_request_acts_from_the_period_after_it_was_read(live_run):
     speeds_before, after = [], None
     with can.LogReader(str(out / "bus.log")) as reader:
         for msg in reader:
-            if msg.arbitration_id == fault:
+            if msg.arbitration_id == fault and after is None:
                 after = []
             elif msg.arbitration_id == fb:
                 speed = float(wc.decode(msg)["Speed"])
@@ -124,11 +178,11 @@ def test_each_request_acts_from_the_period_after_it_was_read(live_run):
                     break
     assert after is not None, "no BenchFault frame in bus.log"
     assert len(after) == 3 and len(speeds_before) >= 3
-    # the speed moves by far less than the bias from one 1 ms period to the next
-    reference = speeds_before[-1]
-    jumped = [abs(s - reference) > BIAS_RAD_S / 2 for s in after]
-    assert jumped[:2] != [False, False], (reference, after)
-    assert jumped[2], (reference, after)
+    stuck = [abs(s - STUCK_RAD_S) < 0.005 for s in after]
+    # (the last frames before it: the run-up from standstill passes every speed)
+    assert not any(abs(s - STUCK_RAD_S) < 0.005 for s in speeds_before[-5:]), speeds_before[-5:]
+    assert stuck[:2] != [False, False], after
+    assert stuck[2], after
 
 
 def test_effects_are_in_trace_and_events(live_run):
