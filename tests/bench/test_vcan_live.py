@@ -96,7 +96,9 @@ def _steer(words: list[str], frame_id: int, shows, counters: Path, bench) -> int
                 if deadline is None and proc.poll() is not None:
                     assert proc.returncode == 0, proc.communicate()
                     deadline = time.monotonic() + EFFECT_WAIT_S
-                if msg is not None and shows(msg) and deadline is not None:
+                # a socket gets every frame until its filter is set: look at its own id only
+                if (msg is not None and msg.arbitration_id == frame_id and shows(msg)
+                        and deadline is not None):
                     return attempt
                 if deadline is not None and time.monotonic() > deadline:
                     break
@@ -132,6 +134,19 @@ def live_run(tmp_path_factory):
     finally:
         watch.shutdown()
     counters = work / "counters.json"
+    try:
+        inject, setpoint, stdout, stderr = _steered(bench, wc, feedback_id, setpoint_id, counters)
+    finally:
+        if bench.poll() is None:  # a failed step must not leave the bench on the bus for the next test
+            bench.kill()
+            bench.communicate()
+    print(stdout)
+    print(stderr, file=sys.stderr)
+    return bench, out, setpoint, inject
+
+
+def _steered(bench, wc, feedback_id: int, setpoint_id: int, counters: Path):
+    """The inject, then the setpoint, then the run to its end; (sends, sends, stdout, stderr)."""
     inject = _steer(["inject", "stuck", f"value={STUCK_RAD_S:g}", "--target", "EncoderFeedback.Speed",
                      "--slot", "1"], feedback_id,
                     lambda m: abs(float(wc.decode(m)["Speed"]) - STUCK_RAD_S) < 0.005,
@@ -140,16 +155,14 @@ def live_run(tmp_path_factory):
                       lambda m: abs(float(wc.decode(m)["SpeedRef"]) - SPEED_RPM * math.pi / 30) < 0.02,
                       counters, bench)
     stdout, stderr = bench.communicate(timeout=3600)
-    print(stdout)
-    print(stderr, file=sys.stderr)
-    return bench, out, setpoint, inject
+    return inject, setpoint, stdout, stderr
 
 
 def test_operator_commands_are_taken_and_applied_and_the_run_completes(live_run):
     bench, out, setpoint, inject = live_run
     print(f"sends: inject {inject}, setpoint {setpoint}")
     report = json.loads((out / "report.json").read_text())
-    assert report["run"]["status"] == "completed", bench.stderr[-2000:]
+    assert report["run"]["status"] == "completed", report["run"]
     op = report["run"]["operator"]
     # every request the plant read was applied; at most the resent ones were lost
     assert op["refused"] == {}, op
