@@ -210,8 +210,18 @@ def test_effects_are_in_trace_and_events(live_run):
     assert np.all(faults[faults != 0] == 1 << 1)  # slot 1's bit
     first = int(np.argmax(faults != 0))
     assert faults[first] and np.all(faults[first:] != 0)  # until cleared: to the end
-    speed_ref = np.asarray(trace["speed_ref"], dtype=float)
-    assert math.isclose(speed_ref[-1], SPEED_RPM * math.pi / 30, abs_tol=0.01)
+    # the plant's set-point frames carry the operator's speed from then on (the
+    # ECU's own speed_ref column depends on its state: the stuck speed may have
+    # put it into its safe state first)
+    from dbc import load_contract
+
+    wc = load_contract()
+    refs = []
+    with can.LogReader(str(out / "bus.log")) as reader:
+        for msg in reader:
+            if msg.arbitration_id == wc.frame_id("BenchSetpoint"):
+                refs.append(float(wc.decode(msg)["SpeedRef"]))
+    assert math.isclose(refs[-1], SPEED_RPM * math.pi / 30, abs_tol=0.01), refs[-3:]
 
 
 def test_realtime_timing_figures_are_in_the_report(live_run):
