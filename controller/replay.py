@@ -1303,23 +1303,13 @@ class _shown:
         if (total is None and not self.counted and self.path.suffix == ".log"
                 and time.monotonic() - self.t0 >= PROGRESS_DELAY):
             self.counted = True
-            total = _line_count(self.path)
+            from dbc.progress import line_count
+
+            total = line_count(self.path)
         self.bar.update(done, total)
 
     def close(self) -> None:
         self.bar.close()
-
-
-def _line_count(path: Path) -> int | None:
-    """Newlines of a plain text log (a candump ``.log`` has one frame a line), or None."""
-    n = 0
-    try:
-        with open(path, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                n += block.count(b"\n")
-    except OSError:
-        return None
-    return n or None
 
 
 def _counting(frames, shown: _shown, every: int = 2000):

@@ -26,9 +26,10 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 from typing import Callable, TextIO
 
-__all__ = ["PLAIN_EVERY", "Progress", "ProgressCallback", "Stages"]
+__all__ = ["PLAIN_EVERY", "Progress", "ProgressCallback", "Stages", "line_count"]
 
 #: seconds between two plain lines (stderr not a terminal)
 PLAIN_EVERY = 5.0
@@ -230,3 +231,20 @@ class Stages:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def line_count(path: Path) -> int | None:
+    """Newlines of a plain text log (a candump ``.log`` has one frame a line), or None.
+
+    The total a progress display shows for reading such a log; counting
+    newlines is a small fraction of decoding them. None when the file cannot
+    be read or is empty.
+    """
+    n = 0
+    try:
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                n += block.count(b"\n")
+    except OSError:
+        return None
+    return n or None

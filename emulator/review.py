@@ -257,19 +257,14 @@ def decode_log(path: Path, contract: Any, max_delta_counter: int = 1, progress: 
 def _line_count(path: Path) -> int | None:
     """Lines of a plain candump ``.log`` (one frame a line: the frames to read), else None.
 
-    Counting newlines is a small fraction of decoding them; other formats
-    (binary, compressed) have no cheap count and show the frames read only.
+    Other formats (binary, compressed) have no cheap count and show the
+    frames read only.
     """
+    from dbc.progress import line_count
+
     if path.suffix.lower() != ".log" or not path.is_file():
         return None
-    n = 0
-    try:
-        with open(path, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                n += block.count(b"\n")
-    except OSError:
-        return None
-    return n or None
+    return line_count(path)
 
 
 def write_recording(decoded: Decoded, out: Path, recording_id: str, spawn: bool = False) -> int:
