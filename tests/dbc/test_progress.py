@@ -50,6 +50,7 @@ def test_delay_keeps_short_work_silent(capsys):
 
 def test_terminal_mode_when_stderr_is_a_tty():
     import fcntl
+    import select
     import struct
     import termios
 
@@ -64,7 +65,12 @@ def test_terminal_mode_when_stderr_is_a_tty():
                 p.update(k)
             assert p._bar is not None and p._bar.n == 10  # drawn by tqdm
             p.close()
-        text = os.read(master, 65536).decode("utf-8", "replace")
+        # one read of a pty can return only the first chunk of what was
+        # written (a clean-clone CI run saw only the 0/10 bar), so read
+        # until the final bar is in or nothing more comes for 5 s
+        text = ""
+        while "10/10" not in text and select.select([master], [], [], 5.0)[0]:
+            text += os.read(master, 65536).decode("utf-8", "replace")
         assert "\r" in text and "10/10" in text  # a bar redrawn in place, not lines
     finally:
         os.close(master)
