@@ -383,7 +383,9 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
         Where the relative gap (upper - lower)/upper after AB13MD exceeds
         ``gap_aim``, solve the D-G scaling problem to its optimum
         (:func:`controller.design.mu_dg.dg_upper_bounds`, verified by its
-        LMI) and keep the smaller bound.  Needs ``lower``.  About 0.05-0.25 s
+        LMI) and keep the smaller bound; where a gap above ``gap_aim`` is
+        left with real blocks, branch and bound over the real parameters
+        (:func:`controller.design.mu_bnb.bnb_upper_bound`).  Needs ``lower``.  About 0.05-0.25 s
         per such frequency (benchmarks/bench_design.py), so off by default.
     gap_aim : float
         Relative gap above which ``tighten_upper`` works on a frequency.
@@ -454,8 +456,12 @@ def mu_sweep(N, structure: BlockStructure, omega, lower: bool = True, response=N
             Mp = response(w_peak)
             lb_p = mu_lower(Mp, structure, upper=peak_u)[0]
             if peak_u - lb_p > gap_aim * peak_u:
-                peak_u = max(min(peak_u, dg_upper_bound(Mp, structure, target=lb_p * 1.005).bound),
-                             float(up[kp]), lb_p)
+                tight = dg_upper_bound(Mp, structure, target=lb_p * 1.005).bound
+                if tight - lb_p > gap_aim * tight and structure.has_real:
+                    from .mu_bnb import bnb_upper_bound
+
+                    tight = min(tight, bnb_upper_bound(Mp, structure, lb_p, tight, rtol=0.5 * gap_aim).bound)
+                peak_u = max(min(peak_u, tight), float(up[kp]), lb_p)
                 if peak_u == float(up[kp]):
                     w_peak = float(omega[kp])
         if lower and w_peak != float(omega[kp]):
@@ -485,8 +491,12 @@ def _tighten(H, structure, up, lo, gap_aim, deltas, tell=lambda done, total: Non
     set to it).  Where the gap still exceeds the aim, the lower bound is
     searched again in full (the sweep's lighter search away from the peak
     is what falls short there on the shipped presets) and kept if higher,
-    with its perturbation.
+    with its perturbation.  Where the gap then still exceeds the aim and
+    the structure has real blocks, the upper bound is tightened by branch
+    and bound over the real parameters (:mod:`controller.design.mu_bnb`),
+    aiming at half the gap aim; a level is kept only where it was proved.
     """
+    from .mu_bnb import bnb_upper_bound
     from .mu_dg import dg_upper_bounds
     from .mu_lower_bound import mixed_lower_bound
 
@@ -499,16 +509,17 @@ def _tighten(H, structure, up, lo, gap_aim, deltas, tell=lambda done, total: Non
     tell(done0, total)
     if not len(sel):
         return 0
-    n = 0
     # the affine solve only where the scaled search leaves more than the aim:
     # up > lo / (1 - gap_aim) with the target lo * 1.005
     dg = dg_upper_bounds(H[sel], structure, targets=lo[sel] * 1.005,
                          progress=lambda j, _m: tell(min(done0 + j, total - 1), total),
                          affine_above=1.0 / (1.005 * (1.0 - gap_aim)))
+    changed = set()
     for k, r in zip(sel, dg):
         if r.bound < up[k]:
             up[k] = max(r.bound, lo[k])
-            n += 1
+            changed.add(k)
+    n = len(changed)
     for k in sel:
         if up[k] - lo[k] > gap_aim * up[k]:
             lb = mixed_lower_bound(H[k], structure, upper=up[k])
@@ -517,5 +528,12 @@ def _tighten(H, structure, up, lo, gap_aim, deltas, tell=lambda done, total: Non
                     up[k] = lb.bound  # both verified: cannot happen beyond round-off, but never report upper < lower
                 lo[k] = min(lb.bound, up[k])
                 deltas[k] = lb.delta
+        if up[k] - lo[k] > gap_aim * up[k] and structure.has_real:
+            # what is left is the D-G bound's own conservatism with real
+            # blocks: branch and bound over the real parameters
+            bb = bnb_upper_bound(H[k], structure, lo[k], up[k], rtol=0.5 * gap_aim)
+            if bb.proved and bb.bound < up[k]:
+                up[k] = max(bb.bound, lo[k])
+                n += k not in changed
     tell(total, total)
     return n

@@ -211,3 +211,79 @@ def test_drive_rs_near_dc_nearly_real_matrix():
     _check_valid(M, st, r)
     assert r.bound >= lo * (1 - 1e-9)
     assert r.bound <= 1.01 * ref
+
+
+# --------------------------------------------------------------- branch and bound
+
+def test_branch_and_bound_two_real_scalars_meets_exact_mu():
+    """Two real scalars: the D-G bound stays well above exact μ; branch and bound brings it within 1.5 %."""
+    from controller.design.mu_bnb import bnb_upper_bound
+
+    st = BlockStructure((Block(real=True), Block(real=True)))
+    rng = np.random.default_rng(11)
+    loose = 0
+    for _ in range(12):
+        M = _complex(rng, 2, 2)
+        ref = _real_pair_mu(M)
+        if ref == 0.0:
+            continue
+        up = mu_upper(M, st)[0]
+        lo, _ = mu_lower(M, st, upper=up)
+        loose += up > 1.05 * ref
+        r = bnb_upper_bound(M, st, lo, up)
+        assert r.bound >= ref * (1 - 1e-9)  # valid
+        assert r.bound <= up * (1 + 1e-12)
+        assert r.bound <= ref * 1.015 or up <= ref * 1.015
+    assert loose >= 2  # the D-G gap the branch and bound is for (can fail if AB13MD improves)
+
+
+def test_branch_and_bound_rs_structure_random():
+    """δ1, δ2 real and one complex scalar: gaps up to 40 % of the D-G bound closed to the 1 % aim, never below brute force."""
+    from controller.design.mu_bnb import bnb_upper_bound
+
+    st = BlockStructure((Block(real=True), Block(real=True), Block(1, 1)))
+    rng = np.random.default_rng(2024)
+    before, after = [], []
+    for _ in range(30):
+        M = _complex(rng, 3, 3)
+        up = mu_upper(M, st)[0]
+        lo, _ = mu_lower(M, st, upper=up)
+        lo = min(lo, up)
+        before.append((up - lo) / up)
+        if before[-1] <= 0.01:
+            after.append(before[-1])
+            continue
+        ref = _rs_grid_mu(M)
+        r = bnb_upper_bound(M, st, lo, up, rtol=0.01)
+        assert r.bound >= ref * (1 - 1e-9)  # valid against an independent search
+        assert lo <= r.bound <= up * (1 + 1e-12)
+        after.append((r.bound - lo) / r.bound)
+        # started from a lower bound far too low, the levels below μ must fail
+        # to be proved: what is returned is still above the brute force
+        low = bnb_upper_bound(M, st, 0.6 * lo, up, rtol=0.01)
+        assert low.levels >= 2 and low.bound >= ref * (1 - 1e-9)
+    assert max(before) > 0.10 and sum(g > 0.02 for g in before) >= 3  # the gaps this is for
+    assert max(after) <= 0.02
+    assert np.median(after) <= 0.005
+
+
+def test_sweep_tightened_by_branch_and_bound_where_dg_is_not_enough():
+    """mu_sweep(tighten_upper=True) on random RS-like matrices: every gap within the 2 % aim after branch and bound."""
+    from controller.design.mu import mu_sweep
+
+    st = BlockStructure((Block(real=True), Block(real=True), Block(1, 1)))
+    rng = np.random.default_rng(2024)
+    H = np.array([_complex(rng, 3, 3) for _ in range(30)])
+    gap = []
+    for M in H:
+        up = mu_upper(M, st)[0]
+        gap.append((up - min(mu_lower(M, st, upper=up)[0], up)) / up)
+    pick = np.argsort(gap)[-5:]  # the five loosest: D-G leaves 6-40 % there
+    Hs = H[pick]
+    w = np.arange(1.0, len(pick) + 1.0)
+    dg_only = [dg_upper_bound(M, st).bound for M in Hs]
+    new = mu_sweep(Hs, st, w, tighten_upper=True)
+    assert np.all(new.upper - new.lower <= 0.02 * new.upper)
+    assert np.any(new.upper < np.array(dg_only) * 0.95)  # beyond what D-G alone gives
+    for k, M in enumerate(Hs):
+        assert new.upper[k] >= _rs_grid_mu(M) * (1 - 1e-9)
