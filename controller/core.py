@@ -68,6 +68,11 @@ SENT_ORDER = ("EcuStatus", "EcuFdi", "EcuDiagnostics", "DriveCommand", "DriveFra
 _THETA_LSB = 9.587379924285257e-05
 _THETA_WRAP = TWO_PI - 0.5 * _THETA_LSB
 
+#: Pack the ECU's frames through the transmitters' compiled packers (False:
+#: ``Transmitter.pack`` from a dict, the reference path the benchmark and the
+#: tests compare against; the bytes are the same)
+COMPILED_FRAMES = True
+
 STATUS_EVERY = 10
 DIAGNOSTICS_EVERY = 100
 #: Frames checked per period. A period's own traffic is 3 frames (EncoderFeedback,
@@ -705,8 +710,60 @@ class EcuCore:
             float(self._e2e_errors), enable_f)
         return sig, status_due
 
+    #: the compiled per-message packers (``Transmitter.compiled``), made on the first period
+    _packers: tuple | None = None
+
+    def _make_packers(self) -> tuple:
+        packers = (
+            self._tx_status.compiled(("ActiveController", "Alarm", "State", "SwitchReason",
+                                      "FaultCode", "ResidualLevel", "E2EErrors")),
+            self._tx_fdi.compiled(("Residual", "ResidualLevel", "Threshold")),
+            self._tx_diag.compiled(("WrongCrc", "Repeated", "WrongSequence", "WrongLength",
+                                    "UnknownId", "OutOfRange")),
+            self._tx_cmd.compiled(("Enable", "IsdRef", "IsqRef", "Theta")),
+            self._tx_frame.compiled(("OmegaFrame", "TorqueRef", "FluxRef")))
+        self._packers = packers
+        return packers
+
     def _frames(self, sig: EcuSignals, status_due: bool, k: int) -> list[can.Message]:
-        """The frames of period *k* from its signals (which and when: the module docstring)."""
+        """The frames of period *k* from its signals (which and when: the module docstring).
+
+        With :data:`COMPILED_FRAMES` (the default) through the transmitters'
+        compiled packers, positional values and no dict a frame; otherwise
+        through ``Transmitter.pack`` from a dict (the reference path: the
+        bytes are the same, ``tests/dbc/test_compiled_packer.py``).
+        """
+        if not COMPILED_FRAMES:
+            return self._frames_dict(sig, status_due, k)
+        packers = self._packers
+        if packers is None:
+            packers = self._make_packers()
+        pack_status, pack_fdi, pack_diag, pack_cmd, pack_frame = packers
+        t = sig.t
+        level = sig.residual_level
+        level = 0.0 if level < 0.0 else 65.535 if level > 65.535 else level
+        frames_out: list[can.Message] = []
+        if status_due:
+            e2e = int(sig.e2e_errors)
+            frames_out.append(pack_status(
+                int(sig.active_controller), sig.alarm, int(sig.state), int(sig.switch_reason),
+                int(sig.fault_code), level, e2e if e2e < 65535 else 65535, t))
+        if k % STATUS_EVERY == 0:
+            frames_out.append(pack_fdi(_sat(sig.residual, -32.768, 32.767), level,
+                                       _sat(sig.threshold, 0.0, 65.535), t))
+        if k % DIAGNOSTICS_EVERY == 0:
+            rej = self.rejects
+            frames_out.append(pack_diag(
+                min(rej.wrong_crc, 255), min(rej.repeated, 255), min(rej.wrong_sequence, 255),
+                min(rej.wrong_length, 255), min(rej.unknown_id, 255),
+                min(rej.out_of_range + rej.decode_error, 255), t))
+        # the command pair goes last: on the wire DriveFrame closes the period
+        frames_out.append(pack_cmd(sig.enable, sig.isd_ref, sig.isq_ref, sig.theta, t))
+        frames_out.append(pack_frame(sig.omega_frame, sig.torque_ref, sig.flux_ref, t))
+        return frames_out
+
+    def _frames_dict(self, sig: EcuSignals, status_due: bool, k: int) -> list[can.Message]:
+        """:meth:`_frames` through ``Transmitter.pack`` from a dict per frame (the reference)."""
         t = sig.t
         level = sig.residual_level
         frames_out: list[can.Message] = []

@@ -720,6 +720,88 @@ class Transmitter:
         return can.Message(timestamp, self._arbitration_id, self._is_extended, False, False, None,
                            self._length, self.pack_data(values, counter))
 
+    def compiled(self, names: Iterable[str]):
+        """A packer of this message for a fixed signal list: ``pack(*values, timestamp)``.
+
+        Gives the frame :meth:`pack` gives for ``dict(zip(names, values))``
+        with the next alive counter, byte for byte (same clamping and
+        ``clamped`` count, same NaN refusal, same Freshness rule), and
+        advances this transmitter's counter as :meth:`pack` does, so that
+        the two may be mixed. It is Python source generated for the
+        message's layout (the shift codec's start, mask and limits as
+        constants, the CRC over the payload unrolled): no dict is built,
+        no table is searched, per frame. Only for shift-codec messages;
+        a forced counter is :meth:`pack`'s.
+
+        Parameters
+        ----------
+        names : iterable of str
+            Short signal names, in the order the packer takes the values
+            (physical units of the DBC). Missing signals take their
+            initial value.
+
+        Returns
+        -------
+        callable
+            ``pack(v0, v1, ..., timestamp) -> can.Message``.
+
+        Raises
+        ------
+        EncodeError
+            An unknown or E2E-owned signal name, a repeated one, or a
+            message the shift codec cannot pack.
+        """
+        names = tuple(names)
+        if not self._shift:
+            raise EncodeError(f"{self.name}: only shift-codec messages have a compiled packer")
+        if len(set(names)) != len(names):
+            raise EncodeError(f"{self.name}: a signal named twice in {names}")
+        table = self._pack_table
+        env: dict[str, Any] = {"Message": can.Message, "EncodeError": EncodeError,
+                               "round": round, "tx": self}
+        args = [f"v{i}" for i in range(len(names))]
+        lines = [f"def pack({', '.join(args + ['timestamp'])}):", f"    word = {self._default_word}"]
+        for i, short in enumerate(names):
+            if short not in table:
+                raise EncodeError(self._unknown(short))
+            _, scale, offset, lo, hi, start, mask, clear = table[short]
+            env[f"S{i}"], env[f"O{i}"], env[f"LO{i}"], env[f"HI{i}"] = scale, offset, lo, hi
+            lines += [
+                f"    r = (v{i} - O{i}) / S{i}",
+                f"    if not LO{i} <= r <= HI{i}:",
+                "        if r != r:",
+                f"            raise EncodeError({self.name + '.' + short + ': value is NaN'!r})",
+                f"        r = LO{i} if r < LO{i} else HI{i}",
+                "        tx.clamped += 1",
+                f"    word = (word & {clear}) | ((round(r) & {mask}) << {start})",
+            ]
+        if self._crc_start < 0:
+            lines.append(f"    data = bytearray(word.to_bytes({self._length}, 'little'))")
+        else:
+            if self._fresh is not None and "Freshness" not in names:
+                modulus, start, mask, clear = self._fresh
+                lines.append(f"    word = (word & {clear}) | ((tx._sequence % {modulus}) << {start})")
+            env["T"] = CRC8_TABLE
+            # _take_counter(None) inlined
+            lines += [
+                "    c = tx._next",
+                f"    tx._next = 0 if c == {COUNTER_MAX} else c + 1",
+                "    tx._sequence += 1",
+                "    tx._last = c",
+                f"    word = (word & {_NOT_COUNTER & ((1 << (8 * self._length)) - 1)}) | (c << 8)",
+            ]
+            crc = str(self._crc_start)
+            for j in range(1, self._length):
+                crc = f"T[{crc} ^ ((word >> {8 * j}) & 255)]" if j < self._length - 1 \
+                    else f"T[{crc} ^ (word >> {8 * j})]"
+            lines += [f"    word = (word & {~0xFF & ((1 << (8 * self._length)) - 1)}) | {crc}",
+                      f"    data = bytearray(word.to_bytes({self._length}, 'little'))"]
+        # positional, as in pack: python-can's constructor costs half as much so
+        lines.append(f"    return Message(timestamp, {self._arbitration_id}, {self._is_extended}, "
+                     f"False, False, None, {self._length}, data)")
+        exec(compile("\n".join(lines), f"<packer {self.name}>", "exec"), env)
+        return env["pack"]
+
     def pack_columns(self, values: Mapping[str, Any], n: int):
         """Payloads of the next *n* frames at once, as *n* calls of :meth:`pack_data` give them.
 

@@ -248,6 +248,13 @@ class RunState:
     interrupted: bool = False
 
 
+#: Write bus.log in blocks of LOG_BLOCK lines formatted by FrameLog itself
+#: (False: python-can's CanutilsLogWriter a line at a time, the reference
+#: path; the file's bytes are the same, tests/bench/test_bench_framepath.py)
+BLOCK_LOG = True
+LOG_BLOCK = 1000
+
+
 class FrameLog:
     """``bus.log`` (candump) plus an optional ``--record`` file, written as the run goes.
 
@@ -270,6 +277,19 @@ class FrameLog:
         self.channel = channel
         self.lockstep = lockstep
         self.count = 0
+        # bus.log in blocks (BLOCK_LOG): lines formatted here, written
+        # LOG_BLOCK at a time and at close; the first writer then takes only
+        # the frames the fast line does not cover (written after the block)
+        first = self.writers[0] if self.writers else None
+        self._block: list[str] | None = None
+        if BLOCK_LOG and type(first) is can.CanutilsLogWriter and not str(channel).isdigit():
+            self._block = []
+            self._log = first
+            self._others = self.writers[1:]
+            # python-can stamps a frame older than the log's first with that
+            # first time (CanutilsLogWriter.last_timestamp, set once)
+            self._first_ts: float | None = None
+            self._rx_tail = f" {channel} ", " R\n", " T\n"
         # frame kinds a --record format loses (dbc.logformats.LOSES), counted
         # so that the run says so instead of leaving a copy silently short
         from dbc.logformats import LOSES, log_format
@@ -283,26 +303,60 @@ class FrameLog:
         # (sent frames were copied into the receivers' queues on send, received
         # ones are the copies), and a constructor copy per frame costs as much
         # as the log line itself.
-        msg.timestamp = t + LOG_EPOCH if self.lockstep else t
+        ts = msg.timestamp = t + LOG_EPOCH if self.lockstep else t
         msg.is_rx = is_rx
         msg.channel = self.channel
-        for w in self.writers:
-            w.on_message_received(msg)
+        block = self._block
+        if block is None:
+            for w in self.writers:
+                w.on_message_received(msg)
+        else:
+            first = self._first_ts
+            if first is None:
+                first = self._first_ts = ts or 0.0
+            if (msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame or msg.is_fd
+                    or ts is None):
+                # the rare kinds: python-can's own line, after the block in hand
+                self._write_block()
+                self._log.last_timestamp = first
+                self._log.on_message_received(msg)
+            else:
+                # CanutilsLogWriter.on_message_received's line of a classic data frame
+                chan, rx, tx = self._rx_tail
+                block.append(f"({first if ts < first else ts:f}){chan}{msg.arbitration_id:03X}#"
+                             f"{msg.data.hex().upper()}{rx if is_rx else tx}")
+                if len(block) >= LOG_BLOCK:
+                    self._write_block()
+            for w in self._others:
+                w.on_message_received(msg)
         self.count += 1
         if self.loses and (msg.is_remote_frame or msg.is_fd):
             self.lost["remote" if msg.is_remote_frame else "fd"] += 1
         if self.count % 5000 == 0:
             self.flush()
 
+    def _write_block(self) -> None:
+        block = self._block
+        if block:
+            self._log.file.write("".join(block))
+            block.clear()
+
     def flush(self) -> None:
+        if self._block is not None:
+            self._write_block()
         for w in self.writers:
             file = getattr(w, "file", None)
             if file is not None and not file.closed:
                 file.flush()
 
     def close(self) -> None:
-        for w in self.writers:
-            w.stop()
+        """Write what is pending and close every writer (the bench calls it whatever ends the run)."""
+        try:
+            if self._block is not None:
+                self._write_block()
+        finally:
+            for w in self.writers:
+                w.stop()
 
     def losses(self) -> list[str]:
         """One line per ``--record`` file that lost frames of a kind its format cannot hold."""
