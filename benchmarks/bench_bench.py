@@ -4,9 +4,11 @@ Runs ``drive-emulator bench --scenario paper-test2`` (18 s simulated plus 0.3 s
 pre-magnetisation, lockstep, both nodes in this process on the virtual bus)
 in one process, with ``--rerun off`` and saving ``run.rrd``, each with the
 frame path as it is now ("new": the compiled per-message packers of the
-ECU's frames, ``bus.log`` formatted and written in blocks) and as it was
+ECU's frames, ``bus.log`` formatted and written in blocks, a waiting frame
+taken off the virtual bus directly) and as it was
 ("old": ``Transmitter.pack`` from a dict per frame, python-can's candump
-writer a line at a time; ``emulator.framepath.use_old_frame_path``), runs
+writer a line at a time, python-can's ``recv`` a frame;
+``emulator.framepath.use_old_frame_path``), runs
 interleaved so that a change in machine load hits every variant. It prints
 each real-time factor (simulated time / wall time of the run loop, as the
 bench itself measures it; the report and plots written afterwards are not
@@ -182,8 +184,6 @@ def profile_once(rerun: str, out: Path, old: bool) -> tuple[Split, float, int, l
         split.wrap(node_mod.PlantNode, "startup_frame", "frame check")
         split.wrap(bench.FrameLog, "__call__", "bus log writing")
         split.wrap(bench.LockstepVirtualBus, "send", "bus")
-        # recv is BusABC's; wrapped on the subclass so that no other bus is touched
-        bench.LockstepVirtualBus.recv = bench.LockstepVirtualBus.recv
         split.wrap(bench.LockstepVirtualBus, "recv", "bus")
         split.wrap(bench.LockstepVirtualBus, "drain", "bus")
         split.wrap(bench, "_rerun_block", "Rerun")
@@ -191,7 +191,6 @@ def profile_once(rerun: str, out: Path, old: bool) -> tuple[Split, float, int, l
             timing = run_once(rerun, out)
     finally:
         split.restore()
-        del bench.LockstepVirtualBus.recv
         node_mod.run_lockstep = plain_lockstep
         DrivePlant.advance = plain_advance
     periods = round(timing["sim_time_s"] / 1e-3)

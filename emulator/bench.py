@@ -187,6 +187,22 @@ class LockstepVirtualBus(VirtualBus):
         except self._empty:
             return out
 
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """``BusABC.recv``, without its bookkeeping when a frame is waiting and no filter is set.
+
+        In lockstep the in-process ECU has answered before the plant reads,
+        so the frame is there: taken at once (python-can's path, a filter
+        test and a log call a frame, stays for an empty queue, a timeout
+        and filtered buses; :data:`FAST_RECV` False uses it always).
+        """
+        if FAST_RECV and self._filters is None:
+            self._check_if_open()
+            try:
+                return self.queue.get_nowait()
+            except self._empty:
+                pass
+        return super().recv(timeout)
+
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._check_if_open()
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
@@ -253,6 +269,9 @@ class RunState:
 #: path; the file's bytes are the same, tests/bench/test_bench_framepath.py)
 BLOCK_LOG = True
 LOG_BLOCK = 1000
+#: LockstepVirtualBus.recv takes a waiting frame without BusABC.recv's
+#: per-frame filter test and log call (False: python-can's recv, the reference)
+FAST_RECV = True
 
 
 class FrameLog:
