@@ -720,7 +720,7 @@ class Transmitter:
         return can.Message(timestamp, self._arbitration_id, self._is_extended, False, False, None,
                            self._length, self.pack_data(values, counter))
 
-    def compiled(self, names: Iterable[str]):
+    def compiled(self, names: Iterable[str], forced_counter: bool = False):
         """A packer of this message for a fixed signal list: ``pack(*values, timestamp)``.
 
         Gives the frame :meth:`pack` gives for ``dict(zip(names, values))``
@@ -730,8 +730,7 @@ class Transmitter:
         the two may be mixed. It is Python source generated for the
         message's layout (the shift codec's start, mask and limits as
         constants, the CRC over the payload unrolled): no dict is built,
-        no table is searched, per frame. Only for shift-codec messages;
-        a forced counter is :meth:`pack`'s.
+        no table is searched, per frame. Only for shift-codec messages.
 
         Parameters
         ----------
@@ -739,11 +738,15 @@ class Transmitter:
             Short signal names, in the order the packer takes the values
             (physical units of the DBC). Missing signals take their
             initial value.
+        forced_counter : bool
+            The packer takes the alive counter (0..15) before the timestamp,
+            as ``pack(counter=N)`` (the counter sequence does not advance).
 
         Returns
         -------
         callable
-            ``pack(v0, v1, ..., timestamp) -> can.Message``.
+            ``pack(v0, v1, ..., timestamp) -> can.Message``, or
+            ``pack(v0, v1, ..., counter, timestamp)`` with *forced_counter*.
 
         Raises
         ------
@@ -759,7 +762,9 @@ class Transmitter:
         table = self._pack_table
         env: dict[str, Any] = {"Message": can.Message, "EncodeError": EncodeError,
                                "round": round, "tx": self}
-        args = [f"v{i}" for i in range(len(names))]
+        if forced_counter and self._crc_start < 0:
+            raise EncodeError(f"{self.name} has no alive counter (not E2E protected)")
+        args = [f"v{i}" for i in range(len(names))] + (["counter"] if forced_counter else [])
         lines = [f"def pack({', '.join(args + ['timestamp'])}):", f"    word = {self._default_word}"]
         for i, short in enumerate(names):
             if short not in table:
@@ -782,14 +787,23 @@ class Transmitter:
                 modulus, start, mask, clear = self._fresh
                 lines.append(f"    word = (word & {clear}) | ((tx._sequence % {modulus}) << {start})")
             env["T"] = CRC8_TABLE
-            # _take_counter(None) inlined
-            lines += [
-                "    c = tx._next",
-                f"    tx._next = 0 if c == {COUNTER_MAX} else c + 1",
-                "    tx._sequence += 1",
-                "    tx._last = c",
-                f"    word = (word & {_NOT_COUNTER & ((1 << (8 * self._length)) - 1)}) | (c << 8)",
-            ]
+            # _take_counter inlined
+            if forced_counter:
+                lines += [
+                    "    if not 0 <= counter <= 15:",
+                    f"        raise EncodeError({self.name + ': forced counter must be 0..15, got '!r}"
+                    " + str(counter))",
+                    "    c = tx._last = counter",
+                ]
+            else:
+                lines += [
+                    "    c = tx._next",
+                    f"    tx._next = 0 if c == {COUNTER_MAX} else c + 1",
+                    "    tx._sequence += 1",
+                    "    tx._last = c",
+                ]
+            lines.append(
+                f"    word = (word & {_NOT_COUNTER & ((1 << (8 * self._length)) - 1)}) | (c << 8)")
             crc = str(self._crc_start)
             for j in range(1, self._length):
                 crc = f"T[{crc} ^ ((word >> {8 * j}) & 255)]" if j < self._length - 1 \

@@ -90,6 +90,12 @@ _SIMSYNC_ID = 0x7F0
 #: E2E Profile 1 alive counter: 0..14 valid, 15 sent only by a fault
 _COUNTER_MODULO = 15
 
+#: Pack the plant's frames (the feedback here, SimSync in emulator.node)
+#: through ``Transmitter.compiled`` packers from positional values; False:
+#: ``Transmitter.pack`` from a dict, the reference (the same bytes;
+#: emulator.framepath switches both paths)
+COMPILED_FRAMES = True
+
 
 class MeasurementsLike(Protocol):
     """What :meth:`FaultInjector.frames` reads (``emulator.plant.Measurements``)."""
@@ -296,6 +302,17 @@ class FaultInjector:
             if f.message not in SIGNAL_SOURCES:
                 raise ValueError(f"{f.name}: the injector does not send {f.message!r}")
         self._tx = {name: contract.transmitter(name) for name in SIGNAL_SOURCES}
+        # per message: its compiled packer (sources' signals, then Freshness;
+        # the counter forced), the measurement attributes, the wrapping
+        # signals by argument index
+        self._packers = {}
+        for name, sources in SIGNAL_SOURCES.items():
+            sigs = tuple(sources)
+            self._packers[name] = (
+                self._tx[name].compiled(sigs + ("Freshness",), forced_counter=True),
+                tuple(sources.values()),
+                tuple((sigs.index(sig), modulo) for (msg_name, sig), modulo
+                      in WRAPPING_SIGNALS.items() if msg_name == name))
         self._states = [_State(f, seed) for f in self.faults]
         self._seed = seed
         self._scenario_faults = self.faults
@@ -316,7 +333,8 @@ class FaultInjector:
              tuple(s for s in states if s.fault.message == name
                    and s.fault.kind in FRAME_FAULTS - COUNTER_FAULTS),
              tuple((sig, modulo) for (msg_name, sig), modulo in WRAPPING_SIGNALS.items()
-                   if msg_name == name))
+                   if msg_name == name),
+             self._packers[name])
             for name, sources in SIGNAL_SOURCES.items())
 
     def set_runtime(self, slot: int, fault: Fault | None) -> None:
@@ -371,17 +389,32 @@ class FaultInjector:
         """
         out: list[can.Message] = []
         freshness = k % FRESHNESS_MODULUS
-        for name, sources, signal_states, counter_states, frame_states, wrapping in self._plan:
-            values = {sig: float(getattr(measurements, attr)) for sig, attr in sources}
-            for st in signal_states:
-                self._signal_fault(st, t, values)
-            for sig, modulo in wrapping:
-                values[sig] = float(int(round(values[sig])) % modulo)
-            values["Freshness"] = freshness
+        compiled = COMPILED_FRAMES
+        for (name, sources, signal_states, counter_states, frame_states, wrapping,
+             (packer, attrs, wrap_at)) in self._plan:
+            if compiled and not signal_states:
+                # no signal fault on this message: positional values, no dict
+                args = [float(getattr(measurements, attr)) for attr in attrs]
+                for i, modulo in wrap_at:
+                    args[i] = float(int(round(args[i])) % modulo)
+            else:
+                values = {sig: float(getattr(measurements, attr)) for sig, attr in sources}
+                for st in signal_states:
+                    self._signal_fault(st, t, values)
+                for sig, modulo in wrapping:
+                    values[sig] = float(int(round(values[sig])) % modulo)
+                args = None
             counter = k % _COUNTER_MODULO
             for st in counter_states:
                 counter = self._counter_fault(st, t, counter)
-            frame: can.Message | None = self._tx[name].pack(values, timestamp=t, counter=counter)
+            frame: can.Message | None
+            if compiled:
+                if args is None:
+                    args = [values[sig] for sig, _ in sources]
+                frame = packer(*args, freshness, counter, t)
+            else:
+                values["Freshness"] = freshness
+                frame = self._tx[name].pack(values, timestamp=t, counter=counter)
             for st in frame_states:
                 if frame is None:
                     break

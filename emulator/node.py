@@ -42,6 +42,7 @@ import can
 
 from dbc import WireContract
 from dbc.e2e import COUNTER_MODULUS
+from emulator import fault_injection as _fi
 from emulator.fault_injection import FaultInjector
 from emulator.plant import DrivePlant, Measurements, TruthSample
 from emulator.power_stage import CurrentCommand
@@ -171,6 +172,7 @@ class PlantNode:
         self.rx = contract.receiver(max_delta_counter=max_delta_counter)
         self._setpoint_tx = contract.transmitter("BenchSetpoint")
         self._sync_tx = contract.transmitter("SimSync")
+        self._sync_pack = None  # its compiled packer, made on first use
         self._ids = {contract.frame_id(n): n for n in ("DriveCommand", "DriveFrame")}
         # identifiers only this node transmits: one received is another sender
         self._own_ids = frozenset(contract.frame_id(n) for n in contract.sent_by("EMULATOR")
@@ -233,6 +235,11 @@ class PlantNode:
 
     def sync_frame(self) -> can.Message:
         """SimSync(k): lockstep marker that period k's frames are all sent."""
+        if _fi.COMPILED_FRAMES:
+            pack = self._sync_pack
+            if pack is None:
+                pack = self._sync_pack = self._sync_tx.compiled(("Period",))
+            return pack(self.k, self.t)
         return self._sync_tx.pack({"Period": self.k}, timestamp=self.t)
 
     def accept(self, msg: can.Message, strict: bool = False) -> bool:

@@ -178,3 +178,24 @@ def test_compiled_check_equals_the_table_loops(name, monkeypatch):
     assert results[True] == results[False]
     statuses = {r.status for r in results[True][:-1]}
     assert len(statuses) >= (4 if spec.protected else 2), statuses
+
+
+def test_forced_counter_equals_pack_with_a_counter():
+    """The plant's packers: Freshness given, the counter forced (faults send 15), no advance."""
+    rng = np.random.default_rng(11)
+    for name in ("EncoderFeedback", "PhaseCurrents"):
+        sigs = [s for s in _signals(name)]
+        names = [s.name for s in sigs]
+        ref, fast = CONTRACT.transmitter(name), CONTRACT.transmitter(name)
+        pack = fast.compiled(names, forced_counter=True)
+        for i in range(60):
+            values = [_draw(s, rng) for s in sigs]
+            counter = int(rng.integers(0, 16))
+            want = ref.pack(dict(zip(names, values)), timestamp=0.5, counter=counter)
+            assert bytes(pack(*values, counter, 0.5).data) == bytes(want.data)
+        assert fast.clamped == ref.clamped > 0
+        assert fast.counter == ref.counter == 0 and fast.last_counter == ref.last_counter
+        with pytest.raises(EncodeError, match="0..15"):
+            pack(*values, 16, 0.5)
+    with pytest.raises(EncodeError, match="no alive counter"):
+        CONTRACT.transmitter("SimSync").compiled(["Period"], forced_counter=True)

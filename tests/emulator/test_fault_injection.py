@@ -311,3 +311,24 @@ def test_fault_to_the_end_of_the_run(wc):
                       "start": 0.9, "offset": 1.0})
     inj = FaultInjector.from_scenario(s, contract=wc)
     assert inj.active(DURATION) == [s.faults[0].name]
+
+
+@pytest.mark.parametrize("faults", [
+    (),
+    (fault("noise", signal="Speed", sigma=2.0),),
+    (fault("stuck", message="PhaseCurrents", signal="Ia"), fault("bias", signal="Position",
+                                                                  offset=60000.0)),
+    (fault("counter_frozen", value=15), fault("drift", message="PhaseCurrents", signal="Ib",
+                                              rate=3.0)),
+    (fault("counter_skip", step=3), fault("dropout", message="PhaseCurrents", rate=0.5)),
+    (fault("delay", periods=2), fault("gain", signal="Edges", factor=-3.0)),
+], ids=["none", "noise", "stuck+bias", "frozen+drift", "skip+dropout", "delay+gain"])
+def test_compiled_packers_give_the_reference_frames(wc, monkeypatch, faults):
+    """The injector's compiled packers against Transmitter.pack from a dict, byte for byte."""
+    from emulator import fault_injection
+
+    got = {}
+    for compiled in (True, False):
+        monkeypatch.setattr(fault_injection, "COMPILED_FRAMES", compiled)
+        got[compiled] = [key(f) for f in run(wc, *faults)[1]]
+    assert got[True] == got[False]
