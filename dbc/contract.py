@@ -872,54 +872,6 @@ def _check_rows(codec: _Codec) -> tuple[tuple, ...]:
     return tuple(rows)
 
 
-#: Receiver.check through per-message generated code (the CRC over the
-#: payload word unrolled, the fields unpacked and range-checked with their
-#: layout as constants, the values dict built as one literal); False: the
-#: table-driven loops, the reference (same results, tests/dbc/test_compiled_packer.py)
-COMPILED_CHECK = True
-
-
-def _compiled_check(codec: _Codec, rows: tuple) -> tuple[Any, Any]:
-    """``(crc(word), unpack(word) -> (values, bad))`` of a shift-codec message, generated.
-
-    *rows* are :func:`_check_rows`'s. ``crc`` is None for an unprotected
-    message. ``unpack`` gives what :meth:`Receiver.check`'s fused loop gives:
-    physical values by short name, and the first out-of-range signal's text
-    (None when every signal is in range).
-    """
-    if not codec.shift_codec:
-        return None, None
-    length = codec.spec.length
-    env: dict[str, Any] = {"T": CRC8_TABLE}
-    crc_fun = None
-    if codec.crc_start >= 0:
-        crc = str(codec.crc_start)
-        for j in range(1, length):
-            crc = (f"T[{crc} ^ ((word >> {8 * j}) & 255)]" if j < length - 1
-                   else f"T[{crc} ^ (word >> {8 * j})]")
-        exec(compile(f"def crc(word):\n    return {crc}\n", f"<crc {codec.spec.name}>", "exec"),
-             env)
-        crc_fun = env["crc"]
-    lines = ["def unpack(word):", "    bad = None"]
-    items = []
-    for i, (short, k, o, lo, hi, choices, start, mask, sign, free) in enumerate(rows):
-        lines.append(f"    r{i} = (word >> {start}) & {mask}")
-        if sign:
-            lines.append(f"    if r{i} & {sign}:\n        r{i} -= {mask + 1}")
-        if not free:
-            test = f"r{i} < {lo} or r{i} > {hi}"
-            if choices:
-                env[f"C{i}"] = choices
-                test += f" or r{i} not in C{i}"
-            text = f"{short} raw {{r{i}}} outside [{lo}, {hi}] or its value table"
-            lines.append(f"    if bad is None and ({test}):\n        bad = f{text!r}")
-        env[f"K{i}"], env[f"O{i}"] = k, o
-        items.append(f"{short!r}: r{i} * K{i} + O{i}")
-    lines.append(f"    return {{{', '.join(items)}}}, bad")
-    exec(compile("\n".join(lines), f"<unpack {codec.spec.name}>", "exec"), env)
-    return crc_fun, env["unpack"]
-
-
 class Receiver:
     """E2E Profile 1 check state per message; :meth:`check` never raises.
 
@@ -934,17 +886,14 @@ class Receiver:
         if not 1 <= max_delta_counter <= COUNTER_MAX:
             raise ValueError(f"max_delta_counter must be 1..14, got {max_delta_counter}")
         self.max_delta_counter = max_delta_counter
-        # id key -> (codec, state, check rows, crc, unpack); state is None for
-        # unprotected messages, see _check_rows for the rows, _compiled_check
-        # for the last two.
-        self._by_id: dict[int, tuple] = {}
+        # id key -> (codec, state, check rows); state is None for unprotected
+        # messages, see _check_rows for the rows.
+        self._by_id: dict[int, tuple[_Codec, P01CheckState | None, tuple]] = {}
         self._states: dict[str, P01CheckState | None] = {}
         for codec in codecs:
             state = P01CheckState(max_delta_counter) if codec.crc_start >= 0 else None
-            rows = _check_rows(codec)
-            # (codec, state, check rows, generated crc, generated unpack)
             self._by_id[_id_key(codec.spec.frame_id, codec.spec.is_extended_id)] = (
-                codec, state, rows, *_compiled_check(codec, rows))
+                codec, state, _check_rows(codec))
             self._states[codec.spec.name] = state
         self.counts: dict[FrameStatus, int] = {s: 0 for s in FrameStatus}
 
@@ -976,7 +925,7 @@ class Receiver:
                 kind = "extended" if msg.is_extended_id else "standard"
                 return self._result(None, FrameStatus.UNKNOWN_ID, ts,
                                     f"{kind} identifier 0x{msg.arbitration_id:X} not received here")
-            codec, state, rows, crc_fun, unpack = entry
+            codec, state, rows = entry
             spec = codec.spec
             name = spec.name
             data = bytes(msg.data)
@@ -986,17 +935,11 @@ class Receiver:
                                     f"{len(data)} data bytes instead of {length}")
             status = _OK
             detail = ""
-            compiled = COMPILED_CHECK and unpack is not None
-            if compiled:
-                word = int.from_bytes(data, "little")
             if state is not None:
-                if compiled:
-                    crc = crc_fun(word)
-                else:
-                    crc = codec.crc_start
-                    table = CRC8_TABLE
-                    for byte in data[1:]:
-                        crc = table[crc ^ byte]
+                crc = codec.crc_start
+                table = CRC8_TABLE
+                for byte in data[1:]:
+                    crc = table[crc ^ byte]
                 if crc != data[0]:
                     return self._result(name, FrameStatus.WRONG_CRC, ts,
                                         f"CRC 0x{data[0]:02X}, expected 0x{crc:02X}")
@@ -1018,9 +961,7 @@ class Receiver:
                     detail = "initial"
             values = {}
             bad = None
-            if compiled:
-                values, bad = unpack(word)
-            elif codec.shift_codec:
+            if codec.shift_codec:
                 # fused unpack + range check: this is the per-frame hot path
                 word = int.from_bytes(data, "little")
                 for short, k, o, lo, hi, choices, start, mask, sign, free in rows:

@@ -1,6 +1,6 @@
 """Select the bench's frame path: the compiled one (default) or the reference it replaced.
 
-Five switches make the in-process bench's per-frame work cheaper without
+Four switches make the in-process bench's per-frame work cheaper without
 changing a byte on the wire or in ``bus.log``, each a module constant read
 per frame (or at a ``FrameLog``'s start):
 
@@ -9,8 +9,6 @@ per frame (or at a ``FrameLog``'s start):
   instead of ``Transmitter.pack`` from a dict;
 - ``emulator.fault_injection.COMPILED_FRAMES``: the same for the plant's
   feedback (no dict unless a signal fault needs one) and SimSync;
-- ``dbc.contract.COMPILED_CHECK``: ``Receiver.check`` through generated
-  per-message CRC and unpack code instead of its table loops;
 - ``emulator.bench.BLOCK_LOG``: ``bus.log`` lines formatted by ``FrameLog``
   and written in blocks instead of python-can's writer a line at a time;
 - ``emulator.bench.FAST_RECV``: the lockstep virtual bus hands over a
@@ -32,11 +30,10 @@ from contextlib import contextmanager
 def use_old_frame_path(old: bool = True) -> Iterator[None]:
     """Within the block, the reference frame path if *old* (the compiled one otherwise)."""
     from controller import core
-    from dbc import contract
     from emulator import bench, fault_injection
 
     switches = ((core, "COMPILED_FRAMES"), (fault_injection, "COMPILED_FRAMES"),
-                (contract, "COMPILED_CHECK"), (bench, "BLOCK_LOG"), (bench, "FAST_RECV"))
+                (bench, "BLOCK_LOG"), (bench, "FAST_RECV"))
     saved = [getattr(module, name) for module, name in switches]
     for module, name in switches:
         setattr(module, name, not old)

@@ -138,48 +138,6 @@ def test_the_ecu_core_packs_the_same_frames_both_ways(monkeypatch):
     assert fast.transmitter("DriveCommand").clamped > 0
 
 
-@pytest.mark.parametrize("name", SHIFT)
-def test_compiled_check_equals_the_table_loops(name, monkeypatch):
-    """Receiver.check with the generated CRC/unpack and with the loops: the same results.
-
-    Frames: valid ones from the transmitter, random payloads (mostly a wrong CRC),
-    random payloads with their CRC fixed (out-of-range fields, counter 15,
-    sequence jumps), and a wrong length.
-    """
-    import can
-
-    from dbc import contract as contract_mod
-    from dbc.e2e import compute_p01_crc
-
-    rng = np.random.default_rng(abs(hash(name)) % 2**32)
-    spec = CONTRACT.message(name)
-    tx = CONTRACT.transmitter(name)
-    sigs = _signals(name)
-    frames = []
-    for i in range(300):
-        kind = i % 4
-        if kind == 0:
-            data = bytes(tx.pack_data({s.name: _draw(s, rng) for s in sigs}))
-        else:
-            data = bytearray(rng.integers(0, 256, spec.length, dtype=np.uint8).tobytes())
-            if kind >= 2 and spec.protected:
-                data[0] = compute_p01_crc(data, spec.data_id)
-            data = bytes(data)
-        if i % 37 == 0:
-            data = data[:-1]
-        frames.append(can.Message(timestamp=0.001 * i, arbitration_id=spec.frame_id,
-                                  is_extended_id=spec.is_extended_id, data=data))
-    results = {}
-    for compiled in (True, False):
-        monkeypatch.setattr(contract_mod, "COMPILED_CHECK", compiled)
-        rx = CONTRACT.receiver(max_delta_counter=2)
-        assert all(entry[4] is not None for entry in rx._by_id.values())  # generated
-        results[compiled] = [rx.check(m) for m in frames] + [dict(rx.counts)]
-    assert results[True] == results[False]
-    statuses = {r.status for r in results[True][:-1]}
-    assert len(statuses) >= (4 if spec.protected else 2), statuses
-
-
 def test_forced_counter_equals_pack_with_a_counter():
     """The plant's packers: Freshness given, the counter forced (faults send 15), no advance."""
     rng = np.random.default_rng(11)
