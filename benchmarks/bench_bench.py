@@ -143,8 +143,13 @@ def wrapper_cost_ns() -> float:
     return (best_wrapped - best_raw) / n
 
 
-def profile_once(rerun: str, out: Path, old: bool) -> tuple[Split, float, int, list]:
-    """One instrumented bench run: the split, the loop's wall time (ns), periods, commands."""
+#: frames (and periods) of the run the per-part comparison replays
+CAPTURE = 3000
+
+
+def profile_once(rerun: str, out: Path, old: bool) -> tuple:
+    """One instrumented bench run: the split, the loop's wall time (ns), periods, commands
+    and the inputs :func:`parts` replays (ECU signals, measurements, logged frames)."""
     from controller.core import EcuCore
     from dbc.contract import Transmitter
     from emulator import node as node_mod
@@ -152,6 +157,7 @@ def profile_once(rerun: str, out: Path, old: bool) -> tuple[Split, float, int, l
 
     split = Split()
     commands: list = []
+    captured: dict = {"signals": [], "measurements": [], "log": []}
     loop = {"ns": 0}
     plain_advance = DrivePlant.advance
     plain_lockstep = node_mod.run_lockstep
@@ -175,6 +181,26 @@ def profile_once(rerun: str, out: Path, old: bool) -> tuple[Split, float, int, l
             return timed_advance(self, command, *args, **kwargs)
 
         DrivePlant.advance = advance_recorded
+        timed_sample, timed_period, timed_log = (DrivePlant.sample, EcuCore._period,
+                                                 bench.FrameLog.__call__)
+
+        def sample_recorded(self, *args, **kwargs):
+            m = timed_sample(self, *args, **kwargs)
+            captured["measurements"].append(m)
+            return m
+
+        def period_recorded(self, *args, **kwargs):
+            out = timed_period(self, *args, **kwargs)
+            captured["signals"].append(out)
+            return out
+
+        def log_recorded(self, msg, t, is_rx):
+            if len(captured["log"]) < CAPTURE:
+                captured["log"].append((msg, t, is_rx))
+            return timed_log(self, msg, t, is_rx)
+
+        DrivePlant.sample, EcuCore._period = sample_recorded, period_recorded
+        bench.FrameLog.__call__ = log_recorded
         split.wrap(EcuCore, "_period", "ECU law")
         split.wrap(EcuCore, "_take_feedback", "ECU law")
         split.wrap(EcuCore, "_frames", "frame pack")
@@ -194,7 +220,7 @@ def profile_once(rerun: str, out: Path, old: bool) -> tuple[Split, float, int, l
         node_mod.run_lockstep = plain_lockstep
         DrivePlant.advance = plain_advance
     periods = round(timing["sim_time_s"] / 1e-3)
-    return split, float(loop["ns"]), periods, commands
+    return split, float(loop["ns"]), periods, commands, captured
 
 
 def plant_alone_us(commands: list) -> float:
@@ -214,34 +240,130 @@ def plant_alone_us(commands: list) -> float:
     return best
 
 
+def parts(captured: dict, rounds: int = 15) -> dict[str, tuple[float, float, float]]:
+    """Old and new cost of each changed part on the run's own inputs, interleaved.
+
+    Each part is replayed over :data:`CAPTURE` items of the profiled run,
+    the old and the new path alternately, *rounds* times; the best of each
+    is kept (on a shared machine the best is the least disturbed).
+    Returns part -> (old ns, new ns, items a period).
+    """
+    from controller import core as core_mod
+    from controller.core import EcuCore
+    from controller.preset import load_preset
+    from dbc import load_contract
+    from emulator import fault_injection
+    from emulator.scenario import load_scenario
+
+    contract = load_contract()
+    scenario = load_scenario("paper-test2", contract)
+    preset = load_preset("default")
+    signals = captured["signals"][:CAPTURE]
+    measurements = captured["measurements"][:CAPTURE]
+    logged = captured["log"][:CAPTURE]
+    tmp = Path(tempfile.mkdtemp())
+
+    def ecu_pack() -> int:
+        core = EcuCore(preset, contract, scenario.control_period)
+        if core_mod.COMPILED_FRAMES:
+            core._make_packers()  # made once a run, outside the timed loop
+        frames = core._frames
+        t0 = time.perf_counter_ns()
+        for k, (sig, due) in enumerate(signals):
+            frames(sig, due, k)
+        return time.perf_counter_ns() - t0
+
+    def plant_pack() -> int:
+        from emulator.fault_injection import FaultInjector
+
+        inj = FaultInjector.from_scenario(scenario, contract)
+        frames = inj.frames
+        t0 = time.perf_counter_ns()
+        for k, m in enumerate(measurements):
+            frames(k, m.t, m)
+        return time.perf_counter_ns() - t0
+
+    def log_write() -> int:
+        log = bench.FrameLog([tmp / "bus.log"], "virtual", True)
+        t0 = time.perf_counter_ns()
+        for msg, t, is_rx in logged:
+            log(msg, t, is_rx)
+        log.close()
+        return time.perf_counter_ns() - t0
+
+    def bus_recv() -> int:
+        channel = f"profile-{time.monotonic_ns()}"
+        tx = bench.LockstepVirtualBus(channel=channel, preserve_timestamps=True)
+        rx = bench.LockstepVirtualBus(channel=channel, preserve_timestamps=True)
+        try:
+            for msg, _, _ in logged:
+                tx.send(msg)
+            recv = rx.recv
+            t0 = time.perf_counter_ns()
+            for _ in logged:
+                recv(0.0)
+            return time.perf_counter_ns() - t0
+        finally:
+            tx.shutdown()
+            rx.shutdown()
+
+    # the flag each part reads, and items a period
+    table = {
+        "ECU frame pack (_frames)": (ecu_pack, (core_mod, "COMPILED_FRAMES"), len(signals), 1.0),
+        "plant feedback pack": (plant_pack, (fault_injection, "COMPILED_FRAMES"),
+                                len(measurements), 1.0),
+        "bus log writing": (log_write, (bench, "BLOCK_LOG"), len(logged), None),
+        "bus recv": (bus_recv, (bench, "FAST_RECV"), len(logged), None),
+    }
+    out = {}
+    for part, (fun, (module, flag), items, per_period) in table.items():
+        saved = getattr(module, flag)
+        best = {True: float("inf"), False: float("inf")}
+        try:
+            for _ in range(rounds):
+                for new in (False, True):
+                    setattr(module, flag, new)
+                    best[new] = min(best[new], fun() / items)
+        finally:
+            setattr(module, flag, saved)
+        out[part] = (best[False], best[True], per_period)
+    return out
+
+
 def profile(rerun: str, repeat: int) -> int:
     cost = wrapper_cost_ns()
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeat):
             for label, old in (("old", True), ("new", False)):
-                split, loop_ns, periods, commands = profile_once(
+                split, loop_ns, periods, commands, captured = profile_once(
                     rerun, Path(tmp) / f"prof-{label}-{i}", old)
                 if label not in results or loop_ns < results[label][1]:
-                    results[label] = (split, loop_ns, periods, commands)
+                    results[label] = (split, loop_ns, periods, commands, captured)
+                # every row at its best over the repeats (the least disturbed)
+                rows = results.setdefault(f"rows {label}", {})
+                for row in ROWS:
+                    rows[row] = min(rows.get(row, float("inf")), split.ns.get(row, 0))
+                rows["calls"] = min(rows.get("calls", float("inf")), sum(split.calls.values()))
+                rows["loop"] = min(rows.get("loop", float("inf")), loop_ns)
             for label, old in (("old", True), ("new", False)):
                 timing = run_variant(old, rerun, Path(tmp) / f"plain-{label}-{i}")
                 key = f"plain {label}"
                 if key not in results or timing["wall_time_s"] < results[key]["wall_time_s"]:
                     results[key] = timing
         reference = plant_alone_us(results["new"][3])
+        compared = parts(results["new"][4])
     sys.stdout.flush()
     print(f"\npaper-test2, lockstep, virtual bus, one process, rerun {rerun}: "
           "µs per period (exclusive perf_counter_ns accumulators)")
     print(f"{'':<24} {'old µs':>8} {'old %':>6}   {'new µs':>8} {'new %':>6}   {'new/old':>7}")
     table = {}
     for label in ("old", "new"):
-        split, loop_ns, periods, _ = results[label]
-        per = {row: split.ns.get(row, 0) / periods / 1e3 for row in ROWS}
-        calls = sum(split.calls.values())
-        per["instrumentation (est.)"] = calls * cost / periods / 1e3
-        per["rest"] = loop_ns / periods / 1e3 - sum(per.values())
-        per["total (instrumented)"] = loop_ns / periods / 1e3
+        rows, periods = results[f"rows {label}"], results[label][2]
+        per = {row: rows[row] / periods / 1e3 for row in ROWS}
+        per["instrumentation (est.)"] = rows["calls"] * cost / periods / 1e3
+        per["rest"] = rows["loop"] / periods / 1e3 - sum(per.values())
+        per["total (instrumented)"] = rows["loop"] / periods / 1e3
         table[label] = per
     for row in (*ROWS, "instrumentation (est.)", "rest", "total (instrumented)"):
         o, n = table["old"][row], table["new"][row]
@@ -256,7 +378,18 @@ def profile(rerun: str, repeat: int) -> int:
               f"period, real-time factor {t['real_time_factor']:.1f}x")
     print(f"plant alone (same process, the run's commands): {reference:.1f} µs per period; "
           f"in the bench: {table['new']['plant']:.1f} µs")
-    print(f"wrapper cost {cost:.0f} ns a call")
+    print(f"wrapper cost {cost:.0f} ns a call; every row is its best over {repeat} run(s), "
+          "'rest' and the total from the best loop")
+    periods = results["new"][2]
+    frames = results["new"][0].calls["bus log writing"]
+    print(f"\nthe changed parts on the run's own inputs, old and new interleaved, best of 15 "
+          f"({CAPTURE} items; {frames / periods:.2f} frames a period)")
+    print(f"{'':<26} {'old ns':>8} {'new ns':>8} {'new/old':>7}   {'saved µs/period':>15}")
+    for part, (o, n, per_period) in compared.items():
+        items = per_period if per_period is not None else frames / periods
+        unit = "a period" if per_period is not None else "a frame"
+        print(f"{part:<26} {o:8.0f} {n:8.0f} {n / o:7.2f}   {(o - n) * items / 1e3:15.1f}"
+              f"   ({unit})")
     return 0
 
 
