@@ -159,7 +159,9 @@ def profile_once(rerun: str, out: Path, old: bool) -> tuple:
     commands: list = []
     captured: dict = {"signals": [], "measurements": [], "log": []}
     loop = {"ns": 0}
-    plain_advance = DrivePlant.advance
+    plain = [(DrivePlant, "advance", DrivePlant.advance), (DrivePlant, "sample", DrivePlant.sample),
+             (EcuCore, "_period", EcuCore._period),
+             (bench.FrameLog, "__call__", bench.FrameLog.__call__)]
     plain_lockstep = node_mod.run_lockstep
 
     def lockstep_timed(*args, **kwargs):
@@ -174,6 +176,10 @@ def profile_once(rerun: str, out: Path, old: bool) -> tuple:
     try:
         split.wrap(DrivePlant, "sample", "plant")
         split.wrap(DrivePlant, "advance", "plant")
+        split.wrap(EcuCore, "_period", "ECU law")
+        split.wrap(bench.FrameLog, "__call__", "bus log writing")
+        # the recorders go around the timed wrappers, so that their own
+        # appends are in no row (only in "rest")
         timed_advance = DrivePlant.advance
 
         def advance_recorded(self, command, *args, **kwargs):
@@ -201,14 +207,12 @@ def profile_once(rerun: str, out: Path, old: bool) -> tuple:
 
         DrivePlant.sample, EcuCore._period = sample_recorded, period_recorded
         bench.FrameLog.__call__ = log_recorded
-        split.wrap(EcuCore, "_period", "ECU law")
         split.wrap(EcuCore, "_take_feedback", "ECU law")
         split.wrap(EcuCore, "_frames", "frame pack")
         split.wrap(Transmitter, "pack", "frame pack")
         split.wrap(EcuCore, "_receive", "frame check")
         split.wrap(node_mod.PlantNode, "accept", "frame check")
         split.wrap(node_mod.PlantNode, "startup_frame", "frame check")
-        split.wrap(bench.FrameLog, "__call__", "bus log writing")
         split.wrap(bench.LockstepVirtualBus, "send", "bus")
         split.wrap(bench.LockstepVirtualBus, "recv", "bus")
         split.wrap(bench.LockstepVirtualBus, "drain", "bus")
@@ -218,7 +222,8 @@ def profile_once(rerun: str, out: Path, old: bool) -> tuple:
     finally:
         split.restore()
         node_mod.run_lockstep = plain_lockstep
-        DrivePlant.advance = plain_advance
+        for owner, attr, fun in plain:
+            setattr(owner, attr, fun)
     periods = round(timing["sim_time_s"] / 1e-3)
     return split, float(loop["ns"]), periods, commands, captured
 

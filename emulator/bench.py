@@ -308,7 +308,7 @@ class FrameLog:
             # python-can stamps a frame older than the log's first with that
             # first time (CanutilsLogWriter.last_timestamp, set once)
             self._first_ts: float | None = None
-            self._rx_tail = f" {channel} ", " R\n", " T\n"
+            self._line_parts = f" {channel} ", " R\n", " T\n"
         # frame kinds a --record format loses (dbc.logformats.LOSES), counted
         # so that the run says so instead of leaving a copy silently short
         from dbc.logformats import LOSES, log_format
@@ -341,7 +341,7 @@ class FrameLog:
                 self._log.on_message_received(msg)
             else:
                 # CanutilsLogWriter.on_message_received's line of a classic data frame
-                chan, rx, tx = self._rx_tail
+                chan, rx, tx = self._line_parts
                 block.append(f"({first if ts < first else ts:f}){chan}{msg.arbitration_id:03X}#"
                              f"{msg.data.hex().upper()}{rx if is_rx else tx}")
                 if len(block) >= LOG_BLOCK:
