@@ -41,7 +41,9 @@ from dataclasses import dataclass
 from typing import NamedTuple, Sequence
 
 import can
+import numpy as np
 
+from controller import law_kernel
 from controller.fdi import Fdi, load_torque_observer
 from controller.foc import (
     TWO_PI,
@@ -149,6 +151,10 @@ class EcuSignals(NamedTuple):
     enable: float
 
 
+#: EcuSignals from a list of its fields in order (what namedtuple's _make does, without its check)
+_signals = EcuSignals._make
+
+
 class EcuStepResult(NamedTuple):
     """Frames to send this period and the signals of the period.
 
@@ -237,6 +243,11 @@ _MAGNETISING = EcuState.MAGNETISING
 _RUN = EcuState.RUN
 _SAFE_STATE = EcuState.SAFE_STATE
 
+#: The control law EcuCore runs unless told otherwise: "kernel" (controller/law_kernel.py,
+#: compiled by numba) or "python" (the objects of foc, speed_control, fdi, ftc, safety).
+#: tests/controller/test_law_kernel.py holds the two equal bit for bit.
+DEFAULT_LAW = "kernel"
+
 
 class EcuCore:
     """The drive ECU as a step function.
@@ -256,16 +267,26 @@ class EcuCore:
         the realtime node passes ``safety.freshness_window_periods``, and
         then a reference older than ``feedback_timeout_periods`` is given up
         (the drive is in the safe state by then).
+    law : {"kernel", "python"} or None
+        The control law's implementation (:data:`DEFAULT_LAW` when None):
+        the compiled kernel of :mod:`controller.law_kernel`, or the objects
+        (``flux_observer``, ``speed``, ``fdi``, ``ftc``, ``safety``, ...)
+        it is built from. Both give the same signals to the last bit. With
+        the kernel, ``safety``, ``ftc`` and ``speed`` are read-only views of
+        its state and the other law objects are not kept.
     """
 
     def __init__(self, preset: Preset, contract, control_period: float = 1e-3,
-                 freshness_window: int = 0) -> None:
+                 freshness_window: int = 0, law: str | None = None) -> None:
         from dbc import FrameStatus
         from dbc.freshness import FreshnessCheck
 
         Ts = float(control_period)
         if not Ts > 0.0:
             raise ValueError(f"control_period must be > 0, got {control_period}")
+        law = DEFAULT_LAW if law is None else law
+        if law not in ("kernel", "python"):
+            raise ValueError(f"law must be 'kernel' or 'python', got {law!r}")
         self.preset = preset
         self.Ts = Ts
         self._rx = contract.receiver(preset.safety.max_delta_counter, names=RECEIVED)
@@ -359,11 +380,38 @@ class EcuCore:
         self.speed_meas = 0.0
         self.position = 0.0
         self.i_abc = (0.0, 0.0, 0.0)
-        self.torque_applied = 0.0
-        self.torque_ref = 0.0
-        self.reason = SwitchReason.NONE
+        self._torque_applied = 0.0
+        self._torque_ref = 0.0
+        self._reason = SwitchReason.NONE
         self.k = 0
         self._last_decision: tuple | None = None
+
+        self.law = law
+        self._S = None
+        if law == "kernel":
+            # The kernel's arrays from the objects just built (their constants and
+            # their initial state); the objects themselves are then dropped, so
+            # that nothing reads a state the kernel no longer advances.
+            P, S, self.law_layout = law_kernel.build_law(
+                Ts=Ts, k_t=self._k_t, torque_max=self._torque_max,
+                current_max=self._current_max, psi_min=self._psi_min, theta_wrap=_THETA_WRAP,
+                flux_observer=self.flux_observer, encoder_angle=self.encoder_angle,
+                pole_pairs=self._pole_pairs, flux_controller=self.flux_controller,
+                speed=self.speed, fdi=self.fdi, fdi_estimated=self._fdi_estimated,
+                orient_by_observer=self._orient_by_observer,
+                speed_observer=self.speed_observer, ftc=self.ftc, safety=self.safety)
+            self._P = P
+            self._S = S
+            self._out = np.zeros(law_kernel.N_SIGNALS)
+            self._law_period = law_kernel.law_period
+            self.safety = law_kernel.SafetyView(S, preset.safety)
+            self.ftc = law_kernel.SwitchingLawView(S, self.ftc.hold_periods,
+                                                   self.ftc.clear_periods)
+            self.speed = law_kernel.SpeedPairView(P, S)
+            del (self.flux_observer, self.encoder_angle, self.flux_controller, self.fdi,
+                 self.speed_observer)
+        else:
+            self._period = self._period_objects
 
     # ------------------------------------------------------------------ frames
 
@@ -602,7 +650,24 @@ class EcuCore:
 
     def _period(self, t: float, enc: bool, cur: bool, reset_edge: bool
                 ) -> tuple[EcuSignals, bool]:
-        """The control law of one period on the held inputs; advances the period count."""
+        """The control law of one period on the held inputs; advances the period count.
+
+        The compiled kernel (:func:`controller.law_kernel.law_period`); with
+        ``law="python"`` the instance runs :meth:`_period_objects` instead.
+        """
+        ia, ib, ic = self.i_abc
+        k = self.k
+        out = self._out
+        due = self._law_period(self._P, self._S, out, t, enc, cur, reset_edge, ia, ib, ic,
+                               self.speed_meas, self.position, self.enable, int(self.mode),
+                               self.fdi_enable, self.speed_ref, self.flux_ref,
+                               self._e2e_errors, k)
+        self.k = k + 1
+        return _signals(out.tolist()), due
+
+    def _period_objects(self, t: float, enc: bool, cur: bool, reset_edge: bool
+                        ) -> tuple[EcuSignals, bool]:
+        """:meth:`_period` on the law's objects (``law="python"``)."""
         ia, ib, ic = self.i_abc
         speed_meas = self.speed_meas
         i_peak = max(abs(ia), abs(ib), abs(ic))
@@ -610,7 +675,7 @@ class EcuCore:
         prev_state = sup.state
         state = sup.step_values(t, self.enable, enc, cur, speed_meas, i_peak, reset_edge)
         if sup.entered_safe:
-            sup.start_ramp(self.torque_ref)
+            sup.start_ramp(self._torque_ref)
         if prev_state is _SAFE_STATE and state is not _SAFE_STATE:
             self._restart()
         running = state is _RUN
@@ -645,9 +710,9 @@ class EcuCore:
         flux_ref = self.flux_ref
         ftc = self.ftc
         if running or state is _MAGNETISING:
-            self.reason = ftc.step_reason(alarm, self.mode)
+            self._reason = ftc.step_reason(alarm, self.mode)
         elif safe:
-            self.reason = SwitchReason.SAFE_STATE
+            self._reason = SwitchReason.SAFE_STATE
         active = int(ftc.active)
 
         enable = True
@@ -673,9 +738,9 @@ class EcuCore:
             i_sq_ref = 0.0
             self.speed.reset()
             self.flux_controller.reset()
-        self.torque_ref = torque
+        self._torque_ref = torque
         torque_applied = self._k_t * psi * i_sq if self._fdi_estimated else torque
-        self.torque_applied = torque_applied
+        self._torque_applied = torque_applied
         fdi.update(torque_applied)
         if self._orient_by_observer:
             self.speed_observer.update_pair(speed_meas, torque_applied)
@@ -701,7 +766,7 @@ class EcuCore:
             t, speed_ref, speed_meas, torque, speed.k1.torque, speed.k2.torque,
             i_sd_ref, i_sq_ref, i_sd, i_sq, flux_ref, psi, theta_tx, omega_frame,
             residual, level, fdi.threshold, alarm_f, float(active),
-            float(state_i), float(fault), float(self.reason), speed.bump,
+            float(state_i), float(fault), float(self._reason), speed.bump,
             float(self._e2e_errors), enable_f)
         return sig, status_due
 
@@ -763,7 +828,13 @@ class EcuCore:
             "E2EErrors": min(self.rejects.e2e_errors, 65535)}, timestamp=t)
 
     def _restart(self) -> None:
-        """Leaving the safe state: controllers, FDI and switching law start afresh."""
+        """Leaving the safe state: controllers, FDI and switching law start afresh.
+
+        The object path's; the kernel restarts itself (``law_kernel.law_restart``).
+        """
+        if self._S is not None:
+            law_kernel.law_restart(self._P, self._S)
+            return
         self.speed.reset()
         self.speed.active = int(ActiveController.K1)
         self.flux_controller.reset()
@@ -771,8 +842,29 @@ class EcuCore:
         self.speed_observer.reset()
         self._obs_u_prev = 0.0
         self.ftc.reset()
-        self.torque_ref = 0.0
-        self.torque_applied = 0.0
+        self._torque_ref = 0.0
+        self._torque_applied = 0.0
+
+    @property
+    def reason(self) -> SwitchReason:
+        """Reason of the latest FTC decision."""
+        if self._S is not None:
+            return SwitchReason(int(self._S[law_kernel.S_REASON]))
+        return self._reason
+
+    @property
+    def torque_ref(self) -> float:
+        """Torque reference of the latest period (N m)."""
+        if self._S is not None:
+            return float(self._S[law_kernel.S_TORQUE_REF])
+        return self._torque_ref
+
+    @property
+    def torque_applied(self) -> float:
+        """Torque the FDI took as applied in the latest period (N m)."""
+        if self._S is not None:
+            return float(self._S[law_kernel.S_TORQUE_APPLIED])
+        return self._torque_applied
 
     @property
     def fault_code(self) -> FaultCode:
