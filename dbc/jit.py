@@ -34,10 +34,31 @@ def jit_time() -> tuple[float, int, int]:
     """
     return _JIT["seconds"], _JIT["compiled"], _JIT["loaded"]
 
-try:
-    from numba import njit as _njit
-except ImportError:  # pragma: no cover - exercised only without numba
-    _njit = None
+def _import_njit():
+    """numba's ``njit`` (None without numba), imported without the scipy numba imports to check its version.
+
+    ``import numba`` imports scipy only to refuse a scipy older than 1.0
+    (``numba._ensure_critical_deps``); that is 20-30 ms here, seconds in a
+    slow guest, and ``drive-ecu run`` must start without scipy
+    (tests/controller/test_speed_control.py). While numba is imported,
+    ``import scipy`` fails as if scipy were absent (numba then skips the
+    check); nothing else numba imports at import time needs scipy, and
+    ``np.dot``/``np.linalg`` in a kernel import it themselves when compiled.
+    """
+    hide = "scipy" not in sys.modules and "numba" not in sys.modules
+    if hide:
+        sys.modules["scipy"] = None  # import scipy -> ImportError
+    try:
+        from numba import njit
+    except ImportError:  # pragma: no cover - exercised only without numba
+        return None
+    finally:
+        if hide and "scipy" in sys.modules and sys.modules["scipy"] is None:
+            del sys.modules["scipy"]
+    return njit
+
+
+_njit = _import_njit()
 
 
 def _register_numpy_without_blas_probe() -> bool:
