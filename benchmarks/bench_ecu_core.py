@@ -1,9 +1,15 @@
 """Cost of one EcuCore.step per control period, including the dbc checks and packs.
 
-Prints the median and the 99th percentile of the step time next to the
-control period and the 5 % budget (50 us at 1 ms). The frames fed in are
-pre-packed (their packing is the emulator's cost, not the ECU's) and follow
-a steady run at rated speed and load, so the numbers are those of RUN.
+Prints, for the object path (``law="python"``) beside the compiled kernel
+(``law="kernel"``, controller/law_kernel.py) in the same run, the median and
+the 99th percentile of ``EcuCore.step`` (frame checks, the law, packing) and
+of ``EcuCore.step_checked`` (plausibility and the law on checked inputs, what
+the columnar replay calls), next to the control period and the 5 % budget
+(50 us at 1 ms). The frames fed in are pre-packed (their packing is the
+emulator's cost, not the ECU's) and follow a steady run at rated speed and
+load, so the numbers are those of RUN. For the kernel it also splits
+step_checked into the kernel call alone and the building of the period's
+EcuSignals from the kernel's output array.
 
 A second table floods every period with ``--flood`` junk frames (random
 payloads on the EncoderFeedback and PhaseCurrents identifiers, so that each
@@ -23,6 +29,14 @@ import math
 import statistics
 import time
 
+LAWS = ("python", "kernel")
+
+
+def _stats(times_ns: list[int], skip: int) -> tuple[float, float, float]:
+    """Median, p99 and max (us) of *times_ns* after the first *skip* (warm-up)."""
+    us = sorted(x / 1000.0 for x in times_ns[skip:])
+    return statistics.median(us), us[int(0.99 * (len(us) - 1))], us[-1]
+
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -36,49 +50,106 @@ def main() -> int:
     from controller.core import EcuCore
     from controller.preset import load_preset
     from dbc import load_contract
+    from dbc.jit import jit_time
 
     wc = load_contract()
-    core = EcuCore(load_preset(args.preset), wc, args.ts)
+    preset = load_preset(args.preset)
     tx_enc = wc.transmitter("EncoderFeedback")
     tx_cur = wc.transmitter("PhaseCurrents")
     tx_set = wc.transmitter("BenchSetpoint")
     n = args.periods
     ts = args.ts
-    # Pre-pack the input traffic: rated speed and load, rotating currents.
+    # Pre-pack the input traffic: rated speed and load, rotating currents;
+    # and the same inputs as checked values (what step_checked takes).
     inputs = []
+    checked = []
     for k in range(n):
         t = k * ts
         w_e = 331.4 * t
         amp = 12.0 * math.sqrt(2.0 / 3.0)
-        frames = [
-            tx_enc.pack({"Position": (k * 198) % 65536, "Speed": 151.8 + 0.77 * (k % 2),
-                         "Edges": 198}, timestamp=t),
-            tx_cur.pack({"Ia": amp * math.cos(w_e), "Ib": amp * math.cos(w_e - 2.094),
-                         "Ic": amp * math.cos(w_e + 2.094)}, timestamp=t),
-        ]
+        enc = {"Position": (k * 198) % 65536, "Speed": 151.8 + 0.77 * (k % 2), "Edges": 198}
+        cur = {"Ia": amp * math.cos(w_e), "Ib": amp * math.cos(w_e - 2.094),
+               "Ic": amp * math.cos(w_e + 2.094)}
+        frames = [tx_enc.pack(enc, timestamp=t), tx_cur.pack(cur, timestamp=t)]
+        setpoints = ()
         if k % 10 == 0:
-            frames.append(tx_set.pack({"SpeedRef": 151.8, "FluxRef": 1.0, "Enable": 1,
-                                       "ResetSafeState": 0, "ControllerMode": 0,
-                                       "FdiEnable": 1}, timestamp=t))
+            sp = {"SpeedRef": 151.8, "FluxRef": 1.0, "Enable": 1, "ResetSafeState": 0,
+                  "ControllerMode": 0, "FdiEnable": 1}
+            frames.append(tx_set.pack(sp, timestamp=t))
+            setpoints = ((151.8, 1.0, 1.0, 0.0, 1.0, 0.0),)
         inputs.append((t, frames))
-    times = []
+        # the values as the receiver decodes them (quantised to the DBC's scale)
+        d_enc = wc.decode(frames[0])
+        d_cur = wc.decode(frames[1])
+        checked.append((t, (d_enc["Speed"], d_enc["Position"], k % 15, k % 16),
+                        (d_cur["Ia"], d_cur["Ib"], d_cur["Ic"], k % 15, k % 16), setpoints, ()))
     clock = time.perf_counter_ns
-    for t, frames in inputs:
-        t0 = clock()
-        core.step(t, frames)
-        times.append(clock() - t0)
-    times_us = [x / 1000.0 for x in times[n // 10:]]  # skip the warm-up
-    times_us.sort()
-    med = statistics.median(times_us)
-    p99 = times_us[int(0.99 * (len(times_us) - 1))]
+    skip = n // 10
+    rows = {}
+    for law in LAWS:
+        core = EcuCore(preset, wc, ts, law=law)
+        core.step(-1.0, [])  # the kernel's first call loads it (numba's cache) or compiles it
+        times = []
+        for t, frames in inputs:
+            t0 = clock()
+            core.step(t, frames)
+            times.append(clock() - t0)
+        state = core.state.name
+        core = EcuCore(preset, wc, ts, law=law)
+        step = core.step_checked
+        times_c = []
+        for a in checked:
+            t0 = clock()
+            step(*a)
+            times_c.append(clock() - t0)
+        rows[law] = (_stats(times, skip), _stats(times_c, skip), state, core.state.name)
     period_us = ts * 1e6
-    print(f"EcuCore.step ({args.preset}), {len(times_us)} periods after warm-up")
-    print(f"  control period   {period_us:8.1f} us   (5 % budget {0.05 * period_us:.1f} us)")
-    print(f"  median           {med:8.1f} us   ({100 * med / period_us:.2f} % of the period)")
-    print(f"  p99              {p99:8.1f} us   ({100 * p99 / period_us:.2f} % of the period)")
-    print(f"  max              {times_us[-1]:8.1f} us")
+    print(f"EcuCore ({args.preset}), {n - skip} periods after warm-up; control period "
+          f"{period_us:.1f} us (5 % budget {0.05 * period_us:.1f} us)")
+    print(f"  {'us':26s} {'python':>9s} {'kernel':>9s} {'ratio':>7s}")
+    for i, what in enumerate(("step", "step_checked")):
+        for j, stat in enumerate(("median", "p99", "max")):
+            old = rows["python"][i][j]
+            new = rows["kernel"][i][j]
+            print(f"  {what + ' ' + stat:26s} {old:9.2f} {new:9.2f} {old / new:6.2f}x")
+    print(f"  final state (step, step_checked): python {rows['python'][2]}, "
+          f"{rows['python'][3]}; kernel {rows['kernel'][2]}, {rows['kernel'][3]}")
+    _split(preset, wc, ts, checked, skip)
     _flood(args, inputs)
+    seconds, compiled, loaded = jit_time()
+    print(f"numba: {seconds:.2f} s making kernels ready ({compiled} compiled, {loaded} from cache)")
     return 0
+
+
+def _split(preset, wc, ts, checked, skip) -> None:
+    """The kernel's step_checked in parts: the kernel call alone, EcuSignals from its output."""
+    from controller import law_kernel
+    from controller.core import EcuCore, EcuSignals
+
+    core = EcuCore(preset, wc, ts, law="kernel")
+    for a in checked[:skip]:
+        core.step_checked(*a)
+    P, S, out = core._P, core._S, core._out
+    kernel = law_kernel.law_period
+    clock = time.perf_counter_ns
+    t_kernel = []
+    t_sig = []
+    ia, ib, ic = core.i_abc
+    args = (core.speed_meas, core.position, core.enable, int(core.mode), core.fdi_enable,
+            core.speed_ref, core.flux_ref, 0)
+    make = EcuSignals._make
+    for k, a in enumerate(checked):
+        t0 = clock()
+        kernel(P, S, out, a[0], True, True, False, ia, ib, ic, *args, k)
+        t1 = clock()
+        make(out.tolist())
+        t2 = clock()
+        t_kernel.append(t1 - t0)
+        t_sig.append(t2 - t1)
+    k_med = _stats(t_kernel, skip)[0]
+    s_med = _stats(t_sig, skip)[0]
+    print(f"  kernel step_checked in parts (median): law_period call {k_med:.2f} us, "
+          f"EcuSignals from its output {s_med:.2f} us")
 
 
 def _flood(args, inputs) -> None:
