@@ -85,24 +85,30 @@ def main() -> int:
                         (d_cur["Ia"], d_cur["Ib"], d_cur["Ic"], k % 15, k % 16), setpoints, ()))
     clock = time.perf_counter_ns
     skip = n // 10
-    rows = {}
-    for law in LAWS:
-        core = EcuCore(preset, wc, ts, law=law)
+    # The two laws are timed interleaved, period by period (the order swapped
+    # every period), so that a load on the machine falls on both alike.
+    cores = {law: EcuCore(preset, wc, ts, law=law) for law in LAWS}
+    checked_cores = {law: EcuCore(preset, wc, ts, law=law) for law in LAWS}
+    for core in cores.values():
         core.step(-1.0, [])  # the kernel's first call loads it (numba's cache) or compiles it
-        times = []
-        for t, frames in inputs:
+    times = {law: [] for law in LAWS}
+    times_c = {law: [] for law in LAWS}
+    for k in range(n):
+        t, frames = inputs[k]
+        a = checked[k]
+        for law in (LAWS if k % 2 else LAWS[::-1]):
+            step = cores[law].step
             t0 = clock()
-            core.step(t, frames)
-            times.append(clock() - t0)
-        state = core.state.name
-        core = EcuCore(preset, wc, ts, law=law)
-        step = core.step_checked
-        times_c = []
-        for a in checked:
+            step(t, frames)
+            t1 = clock()
+            times[law].append(t1 - t0)
+            step_checked = checked_cores[law].step_checked
             t0 = clock()
-            step(*a)
-            times_c.append(clock() - t0)
-        rows[law] = (_stats(times, skip), _stats(times_c, skip), state, core.state.name)
+            step_checked(*a)
+            t1 = clock()
+            times_c[law].append(t1 - t0)
+    rows = {law: (_stats(times[law], skip), _stats(times_c[law], skip), cores[law].state.name,
+                  checked_cores[law].state.name) for law in LAWS}
     period_us = ts * 1e6
     print(f"EcuCore ({args.preset}), {n - skip} periods after warm-up; control period "
           f"{period_us:.1f} us (5 % budget {0.05 * period_us:.1f} us)")
@@ -135,12 +141,13 @@ def _split(preset, wc, ts, checked, skip) -> None:
     t_kernel = []
     t_sig = []
     ia, ib, ic = core.i_abc
-    args = (core.speed_meas, core.position, core.enable, int(core.mode), core.fdi_enable,
-            core.speed_ref, core.flux_ref, 0)
+    flags = (law_kernel.F_ENCODER | law_kernel.F_CURRENTS | law_kernel.F_ENABLE
+             | law_kernel.F_FDI_ENABLE)
+    args = (core.speed_meas, core.position, int(core.mode), core.speed_ref, core.flux_ref, 0)
     make = EcuSignals._make
     for k, a in enumerate(checked):
         t0 = clock()
-        kernel(P, S, out, a[0], True, True, False, ia, ib, ic, *args, k)
+        kernel(P, S, out, a[0], flags, ia, ib, ic, *args, k)
         t1 = clock()
         make(out.tolist())
         t2 = clock()

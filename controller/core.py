@@ -658,9 +658,10 @@ class EcuCore:
         ia, ib, ic = self.i_abc
         k = self.k
         out = self._out
-        due = self._law_period(self._P, self._S, out, t, enc, cur, reset_edge, ia, ib, ic,
-                               self.speed_meas, self.position, self.enable, int(self.mode),
-                               self.fdi_enable, self.speed_ref, self.flux_ref,
+        # the booleans as one int (law_kernel.F_*): numba types an int faster than five bools
+        flags = enc + 2 * cur + 4 * reset_edge + 8 * self.enable + 16 * self.fdi_enable
+        due = self._law_period(self._P, self._S, out, t, flags, ia, ib, ic, self.speed_meas,
+                               self.position, int(self.mode), self.speed_ref, self.flux_ref,
                                self._e2e_errors, k)
         self.k = k + 1
         return _signals(out.tolist()), due

@@ -162,6 +162,9 @@ LTI_N, LTI_M, LTI_X, LTI_COEF = range(4)
  S_DEC_VALID, S_DEC_ACTIVE, S_DEC_ALARM, S_DEC_STATE, S_DEC_FAULT,
  S_FIXED) = range(47)
 
+#: Bits of law_period's ``flags``
+F_ENCODER, F_CURRENTS, F_RESET, F_ENABLE, F_FDI_ENABLE = 1, 2, 4, 8, 16
+
 #: The signals of one period in ``out``, in :class:`controller.core.EcuSignals` order.
 N_SIGNALS = 25
 
@@ -691,8 +694,8 @@ def law_restart(P, S):
 # ------------------------------------------------------------------ one period
 
 @_compiled
-def law_period(P, S, out, t, enc, cur, reset_edge, ia, ib, ic, speed_meas, position, enable,
-               mode, fdi_enable, speed_ref_in, flux_ref, e2e_errors, k):
+def law_period(P, S, out, t, flags, ia, ib, ic, speed_meas, position, mode, speed_ref_in,
+               flux_ref, e2e_errors, k):
     """The control law of period k on the held inputs; signals into ``out``; returns status_due.
 
     Parameters
@@ -703,14 +706,15 @@ def law_period(P, S, out, t, enc, cur, reset_edge, ia, ib, ic, speed_meas, posit
         The period's :class:`controller.core.EcuSignals`, in field order.
     t : float
         Scenario time (s).
-    enc, cur, reset_edge : bool
-        A plausible EncoderFeedback / PhaseCurrents was taken; a confirmed reset request.
+    flags : int
+        The period's booleans as bits (:data:`F_ENCODER` ...): a plausible
+        EncoderFeedback / PhaseCurrents was taken, a confirmed reset request,
+        the bench's enable and FDI enable. One int, because numba types a
+        bool argument several times slower than an int or a float.
     ia, ib, ic : float
         Held phase currents (A).
     speed_meas, position : float
         Held speed (rad/s) and position count.
-    enable, fdi_enable : bool
-        Bench enable, FDI enable.
     mode : int
         ControllerMode value.
     speed_ref_in, flux_ref : float
@@ -720,6 +724,11 @@ def law_period(P, S, out, t, enc, cur, reset_edge, ia, ib, ic, speed_meas, posit
     k : int
         Period index (EcuStatus cycle).
     """
+    enc = (flags & F_ENCODER) != 0
+    cur = (flags & F_CURRENTS) != 0
+    reset_edge = (flags & F_RESET) != 0
+    enable = (flags & F_ENABLE) != 0
+    fdi_enable = (flags & F_FDI_ENABLE) != 0
     i_peak = max(abs(ia), abs(ib), abs(ic))
     prev_state = int(S[S_STATE])
     state = safety_supervisor_step(P, S, t, enable, enc, cur, speed_meas, i_peak, reset_edge)
