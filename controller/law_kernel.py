@@ -38,6 +38,11 @@ nor contracts to FMA. ``tests/controller/test_law_kernel.py`` holds the
 compiled kernel and its Python source (the same functions run by CPython)
 to the object path with ``==`` on every signal.
 
+Not in the kernel: the frame checks, the freshness and plausibility checks
+of the feedback and the set-point handling (``EcuCore._receive``,
+``_fresh``, ``_take_feedback``, ``_apply_setpoint``) stay in Python and hand
+the kernel the held values; the frames are packed by ``EcuCore._frames``.
+
 Simplified against the object path: nothing in the arithmetic. Enumerations
 (state, fault, reason, active controller, mode) are stored as their integer
 values, counters and flags as floats (exact below 2**53); the core turns
@@ -373,14 +378,14 @@ def current_limit(P, torque_ref, i_sd_ref, psi_rd):
 # --------------------------------------------------------------- speed control
 
 @_compiled
-def speed_controller_step(P, S, o, torque_slot, unsat_slot, e, torque_limit):
+def speed_controller_step(P, S, o, torque_slot, unsat_slot, e, limit):
     """One controller (``SpeedController.step``): limited torque (N m), state held by anti-windup."""
     n = int(P[o + LTI_N])
     xo = int(P[o + LTI_X])
     sc = int(P[P_SCRATCH])
     y = lti_output(P, o, S, xo, e, 0.0)
     lti_next_state(P, o, S, sc, e, 0.0)
-    lim = torque_limit
+    lim = limit
     if y > lim:
         ys = lim
     elif y < -lim:
@@ -401,10 +406,14 @@ def speed_controller_step(P, S, o, torque_slot, unsat_slot, e, torque_limit):
 
 
 @_compiled
-def speed_controllers_step(P, S, e, torque_limit, active):
-    """K1 and K2 on the speed error ``e`` (rad/s); the torque of ``active`` (1|2), tracking, bump."""
-    t1 = speed_controller_step(P, S, int(P[P_K1]), S_K1_TORQUE, S_K1_UNSAT, e, torque_limit)
-    t2 = speed_controller_step(P, S, int(P[P_K2]), S_K2_TORQUE, S_K2_UNSAT, e, torque_limit)
+def speed_controllers_step(P, S, e, limit, active):
+    """K1 and K2 on the speed error ``e`` (rad/s) within +-``limit`` (N m); the torque of ``active`` (1|2).
+
+    The idle controller tracks the applied torque when the preset asks for
+    it (``SpeedControllerPair``); ``bump`` is the step at a switch.
+    """
+    t1 = speed_controller_step(P, S, int(P[P_K1]), S_K1_TORQUE, S_K1_UNSAT, e, limit)
+    t2 = speed_controller_step(P, S, int(P[P_K2]), S_K2_TORQUE, S_K2_UNSAT, e, limit)
     if active != int(S[S_PAIR_ACTIVE]):
         S[S_BUMP] = (t2 - t1) if active == 2 else (t1 - t2)
         S[S_PAIR_ACTIVE] = float(active)
