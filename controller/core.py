@@ -404,6 +404,7 @@ class EcuCore:
             self._S = S
             self._out = np.zeros(law_kernel.N_SIGNALS)
             self._law_period = law_kernel.law_period
+            law_kernel.warm_up(P, S)  # compiled (or loaded) before the first period
             self.safety = law_kernel.SafetyView(S, preset.safety)
             self.ftc = law_kernel.SwitchingLawView(S, self.ftc.hold_periods,
                                                    self.ftc.clear_periods)

@@ -838,6 +838,18 @@ def law_period(P, S, out, t, flags, ia, ib, ic, speed_meas, position, mode, spee
     return due
 
 
+def warm_up(P: np.ndarray, S: np.ndarray) -> None:
+    """Compile (or load from numba's cache) :func:`law_period` now, outside any timed loop.
+
+    numba compiles at the first call (about 10 s without a cache); the core
+    calls this when it is built, so that its first period does not pay it.
+    The call runs on copies: the types, not the values, select the code
+    (those of :meth:`controller.core.EcuCore._period`'s call).
+    """
+    law_period(P, S.copy(), np.zeros(N_SIGNALS), 0.0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0.0, 0.0,
+               0, 0)
+
+
 #: every compiled function of the kernel, by name (the tests swap in their Python source)
 KERNELS = ("lti_output", "lti_next_state", "lti_update", "lti_reset", "wrap_angle", "clarke_park",
            "encoder_angle_update", "flux_observer_align", "flux_observer_update",

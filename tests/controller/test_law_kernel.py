@@ -343,3 +343,32 @@ def test_golden_log_bit_for_bit(tmp_path, monkeypatch, python_source):
     assert sigs[0].state == float(EcuState.MAGNETISING)
     assert sigs[-1].active_controller == float(ActiveController.K2)
     assert max(s.alarm for s in sigs) == 1.0
+
+
+def test_warm_up_compiles_the_signature_the_periods_use(tmp_path, monkeypatch):
+    # a period whose argument types differ from the warm-up's would compile
+    # a second specialisation in the middle of a run (seconds, in a realtime loop)
+    if not law_kernel.COMPILED:
+        pytest.skip("numba disabled: nothing is compiled")
+    preset = load_preset("default")
+    core = EcuCore(preset, CONTRACT, TS, law="kernel")
+    warm = set(law_kernel.law_period.signatures)
+    assert warm
+    for args in random_inputs(preset, 4, n=600):
+        core.step_checked(*args)
+    _golden_inputs(tmp_path, monkeypatch)  # the columnar replay's core
+    # and step() on packed frames, as the node runs it
+    stepped = EcuCore(preset, CONTRACT, TS, law="kernel")
+    tx = {n: CONTRACT.transmitter(n) for n in ("EncoderFeedback", "PhaseCurrents", "BenchSetpoint")}
+    for k in range(30):
+        t = k * TS - 0.01
+        frames = [tx["EncoderFeedback"].pack({"Position": 3 * k, "Speed": 20.0, "Edges": 3},
+                                             timestamp=t),
+                  tx["PhaseCurrents"].pack({"Ia": 2.0, "Ib": -1.0, "Ic": -1.0}, timestamp=t)]
+        if k % 10 == 0:
+            frames.append(tx["BenchSetpoint"].pack(
+                {"SpeedRef": 20.0, "FluxRef": 1.0, "Enable": 1, "ResetSafeState": 0,
+                 "ControllerMode": 2, "FdiEnable": 1}, timestamp=t))
+        stepped.step(t, frames)
+    assert stepped.state is EcuState.RUN and stepped.ftc.active is ActiveController.K2
+    assert set(law_kernel.law_period.signatures) == warm
