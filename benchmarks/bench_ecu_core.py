@@ -128,35 +128,74 @@ def main() -> int:
 
 
 def _split(preset, wc, ts, checked, skip) -> None:
-    """The kernel's step_checked in parts: the kernel call alone, EcuSignals from its output."""
+    """step_checked in its parts for both laws, and the kernel's call in its parts (medians, us).
+
+    The parts: the freshness check (``_fresh``), the plausibility checks
+    (``_take_feedback``), the law (``_period``: for the kernel, the call,
+    of which numba's dispatch is an empty compiled function of the same
+    arguments, and EcuSignals from the output array).
+    """
+    from numba import njit
+
     from controller import law_kernel
     from controller.core import EcuCore, EcuSignals
+
+    clock = time.perf_counter_ns
+    print("  step_checked in parts, median us: _fresh, _take_feedback, _period")
+    for law in LAWS:
+        core = EcuCore(preset, wc, ts, law=law)
+        parts = []
+        for t, enc, cur, setpoints, _ in checked:
+            t0 = clock()
+            e, c = core._fresh(enc, cur)
+            t1 = clock()
+            e, c = core._take_feedback(e, c)
+            t2 = clock()
+            reset = False
+            for v in setpoints:
+                reset |= core._apply_setpoint(*v)
+            t3 = clock()
+            core._period(t, e, c, reset)
+            t4 = clock()
+            parts.append((t1 - t0, t2 - t1, t4 - t3))
+        meds = [_stats(list(x), skip)[0] for x in zip(*parts)]
+        print(f"    {law:8s} {meds[0]:6.2f} {meds[1]:6.2f} {meds[2]:6.2f}")
 
     core = EcuCore(preset, wc, ts, law="kernel")
     for a in checked[:skip]:
         core.step_checked(*a)
     P, S, out = core._P, core._S, core._out
     kernel = law_kernel.law_period
-    clock = time.perf_counter_ns
-    t_kernel = []
-    t_sig = []
-    ia, ib, ic = core.i_abc
+
+    @njit
+    def empty(P, S, out, t, flags, ia, ib, ic, speed, pos, mode, sref, fref, e2e, k):
+        return True
+
     flags = (law_kernel.F_ENCODER | law_kernel.F_CURRENTS | law_kernel.F_ENABLE
              | law_kernel.F_FDI_ENABLE)
+    ia, ib, ic = core.i_abc
     args = (core.speed_meas, core.position, int(core.mode), core.speed_ref, core.flux_ref, 0)
+    empty(P, S, out, 0.0, flags, ia, ib, ic, *args, 0)
     make = EcuSignals._make
+    t_kernel = []
+    t_empty = []
+    t_sig = []
     for k, a in enumerate(checked):
         t0 = clock()
         kernel(P, S, out, a[0], flags, ia, ib, ic, *args, k)
         t1 = clock()
         make(out.tolist())
         t2 = clock()
+        empty(P, S, out, a[0], flags, ia, ib, ic, *args, k)
+        t3 = clock()
         t_kernel.append(t1 - t0)
         t_sig.append(t2 - t1)
+        t_empty.append(t3 - t2)
     k_med = _stats(t_kernel, skip)[0]
+    e_med = _stats(t_empty, skip)[0]
     s_med = _stats(t_sig, skip)[0]
-    print(f"  kernel step_checked in parts (median): law_period call {k_med:.2f} us, "
-          f"EcuSignals from its output {s_med:.2f} us")
+    print(f"  kernel _period in parts, median us: law_period call {k_med:.2f} (numba's dispatch "
+          f"of its 15 arguments {e_med:.2f}), EcuSignals from its output {s_med:.2f}")
 
 
 def _flood(args, inputs) -> None:
