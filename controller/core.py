@@ -33,6 +33,11 @@ Order inside a period k (measurements sampled at t_k):
 6. FDI state update with the torque of this period;
 7. pack DriveCommand (Theta = theta_k, the angle at the start of the period
    the command applies to) and DriveFrame (OmegaFrame = omega_frame_k).
+
+Steps 2-6 are one compiled function, :func:`controller.law_kernel.law_period`
+(``law="kernel"``, the default), or the objects of :mod:`controller.foc`,
+``speed_control``, ``fdi``, ``ftc`` and ``safety`` (``law="python"``); the
+two agree to the last bit (tests/controller/test_law_kernel.py).
 """
 
 from __future__ import annotations
@@ -151,7 +156,7 @@ class EcuSignals(NamedTuple):
     enable: float
 
 
-#: EcuSignals from a list of its fields in order (what namedtuple's _make does, without its check)
+#: EcuSignals from a list of its fields in order (the kernel's output array as floats)
 _signals = EcuSignals._make
 
 
@@ -387,7 +392,7 @@ class EcuCore:
         self._last_decision: tuple | None = None
 
         self.law = law
-        self._S = None
+        self._P = self._S = None
         if law == "kernel":
             # The kernel's arrays from the objects just built (their constants and
             # their initial state); the objects themselves are then dropped, so
