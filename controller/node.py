@@ -60,6 +60,15 @@ def add_arguments(parser) -> None:
     parser.add_argument("--preset", default="default", help="preset name (controller/presets) or TOML file")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--period", type=float, default=1e-3, help="control period Ts (s)")
+    # A node on a bus spends its period waiting for frames, so the compiled
+    # law's saving (about 10 us a period) buys nothing there, while compiling
+    # it on a machine without a warm numba cache costs 10-30 s before the
+    # first frame (minutes in an emulated guest). The in-process bench and
+    # the replays, where the law's time is the run's time, use the kernel.
+    parser.add_argument("--law", choices=("python", "kernel"), default="python",
+                        help="the control law's implementation: the Python objects (default) or the "
+                             "compiled kernel (controller/law_kernel.py); both give the same signals "
+                             "to the last bit")
     parser.add_argument("--t0", type=float, default=0.0,
                         help="scenario time of period 0 (s), negative with pre-magnetisation")
     parser.add_argument("--trace", type=Path, default=None, help="write the signals to FILE.parquet at exit")
@@ -337,7 +346,7 @@ def main(args) -> int:
     # must match the ECU's count exactly; realtime allows the preset's window.
     core = EcuCore(preset, contract, args.period,
                    freshness_window=(preset.safety.freshness_window_periods
-                                     if args.mode == "realtime" else 0))
+                                     if args.mode == "realtime" else 0), law=args.law)
     from dbc import rt_options
 
     rt, refused = rt_options.checked_or_message(args, "drive-ecu")
