@@ -5,10 +5,11 @@ pre-magnetisation, lockstep, both nodes in this process on the virtual bus)
 in one process, with ``--rerun off`` and saving ``run.rrd``, each with the
 frame path as it is now ("new": the compiled per-message packers of the
 ECU's frames, ``bus.log`` formatted and written in blocks, a waiting frame
-taken off the virtual bus directly) and as it was
-("old": ``Transmitter.pack`` from a dict per frame, python-can's candump
-writer a line at a time, python-can's ``recv`` a frame;
-``emulator.framepath.use_old_frame_path``), runs
+taken off the virtual bus directly, the ECU's control law compiled:
+``controller.law_kernel``) and as it was ("old": ``Transmitter.pack`` from
+a dict per frame, python-can's candump writer a line at a time,
+python-can's ``recv`` a frame, ``emulator.framepath.use_old_frame_path``;
+the law on its Python objects, ``EcuCore(law="python")``), runs
 interleaved so that a change in machine load hits every variant. It prints
 each real-time factor (simulated time / wall time of the run loop, as the
 bench itself measures it; the report and plots written afterwards are not
@@ -17,7 +18,8 @@ machine about 2x faster than a busy 2-core one): at least 30x without Rerun;
 Rerun costing less than 20 % extra wall time.
 
 ``--profile`` prints instead where a period's time goes, for the old and the
-new frame path of the same process: plant (``DrivePlant.sample`` +
+new frame path of the same process (the control law is the compiled kernel
+in both columns; benchmarks/bench_ecu_core.py sets it beside the Python one): plant (``DrivePlant.sample`` +
 ``advance``), ECU law (``EcuCore._period`` + ``_take_feedback``), frame pack
 (the ECU's ``_frames`` and every ``Transmitter.pack`` of both nodes), frame
 check (the ECU's ``_receive`` and the plant's ``PlantNode.accept``/
@@ -62,8 +64,16 @@ def run_once(rerun: str, out: Path, scenario: str = "paper-test2") -> dict:
 
 
 def run_variant(old: bool, rerun: str, out: Path) -> dict:
-    with framepath.use_old_frame_path(old):
-        return run_once(rerun, out)
+    """One bench run; *old*: the reference frame path and the Python control law."""
+    from controller import core
+
+    saved = core.DEFAULT_LAW
+    core.DEFAULT_LAW = "python" if old else "kernel"
+    try:
+        with framepath.use_old_frame_path(old):
+            return run_once(rerun, out)
+    finally:
+        core.DEFAULT_LAW = saved
 
 
 # --------------------------------------------------------------------------- profile

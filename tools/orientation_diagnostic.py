@@ -40,9 +40,17 @@ REPO = Path(__file__).resolve().parents[1]
 
 @contextlib.contextmanager
 def true_speed_orientation():
-    """Feed the in-process ECU's flux observer the plant's true speed (diagnostic only)."""
+    """Feed the in-process ECU's flux observer the plant's true speed (diagnostic only).
+
+    The observer's Python object is wrapped, so the ECU runs its law on the
+    objects (``law="python"``) inside the block: the compiled kernel has no
+    such hook.
+    """
+    from controller import core
+
     seen = {}
     outgoing, update = plant_node.PlantNode.outgoing, foc.CurrentModelFluxObserver.update
+    law = core.DEFAULT_LAW
 
     def outgoing_seen(self):
         seen["plant"] = self.plant  # the plant is at t_k while the ECU steps period k
@@ -54,11 +62,13 @@ def true_speed_orientation():
 
     plant_node.PlantNode.outgoing = outgoing_seen
     foc.CurrentModelFluxObserver.update = update_true
+    core.DEFAULT_LAW = "python"
     try:
         yield
     finally:
         plant_node.PlantNode.outgoing = outgoing
         foc.CurrentModelFluxObserver.update = update
+        core.DEFAULT_LAW = law
 
 
 def run(scenario: Path, preset: str, out: Path) -> dict:
