@@ -368,6 +368,11 @@ def main(args) -> int:
             print(f"drive-ecu: {exc}", file=sys.stderr)
             return 2
     stop = _Stop()
+    if args.trace is not None:
+        # imported now, not at exit: on a slow machine the import alone takes
+        # seconds, and the parent waits for the start-up frame but gives a
+        # stopping node a deadline
+        import pyarrow.parquet  # noqa: F401
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     rows = _Rows(rerun.log_rows if rerun is not None else None)
     overruns = 0

@@ -812,7 +812,7 @@ def run_bench(scenario: Any, preset: Any, *, out: Path, preset_name: str = "defa
                 if not ecu_exited and state.error is not None:
                     state.error += f"; the ECU process had exited with status {ecu_proc.returncode}"
                 ecu_exited = True
-            _stop_child(ecu_proc, err)
+            _stop_child(ecu_proc, err, max(startup_timeout, 30.0))
             if ecu_proc.returncode != 0 and state.error is None:
                 state.error = f"the ECU process exited with status {ecu_proc.returncode}"
         for b in (emu_bus, ecu_bus, op_bus):
@@ -1135,14 +1135,20 @@ def _merge_recordings(out: Path, err) -> None:
         p.unlink(missing_ok=True)
 
 
-def _stop_child(proc: subprocess.Popen, err) -> None:
-    """Ask the ECU child to stop (SIGTERM), then insist."""
+def _stop_child(proc: subprocess.Popen, err, timeout: float) -> None:
+    """Ask the ECU child to stop (SIGTERM), then, after *timeout* (s), insist.
+
+    The bench passes its ``--startup-timeout``: a child given that long to
+    start is given as long to stop (it writes its trace on the way out). A
+    fixed 30 s killed a lagging ECU in an emulated vcan guest on a busy
+    machine while it was still writing, and its trace was lost.
+    """
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
         try:
-            proc.wait(timeout=30)
+            proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
-            print("bench: the ECU did not stop within 30 s; killing it", file=err)
+            print(f"bench: the ECU did not stop within {timeout:g} s; killing it", file=err)
             proc.kill()
             proc.wait()
     print(f"bench: ECU process exited with status {proc.returncode}", file=err)
