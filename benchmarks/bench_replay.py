@@ -110,11 +110,17 @@ def main() -> int:
         age = (k % 15, k % 16)
         held.append((t, (core.speed_meas, core.position, *age), (*core.i_abc, *age)))
 
+    from controller import core as core_mod
+
+    law_default = core_mod.DEFAULT_LAW
     for i in range(args.repeat):
         print(f"bench_replay: run {i + 1} of {args.repeat}", file=sys.stderr)
         for label, extra in (("columnar", []), ("  with --out", ["--out"]),
                              ("frame-by-frame", ["--stream"]),
-                             ("  with --out ", ["--stream", "--out"])):
+                             ("  with --out ", ["--stream", "--out"]),
+                             ("columnar, Python law", []), ("frame-by-frame, Python law", ["--stream"])):
+            # the old path beside the new: the control law on its objects
+            core_mod.DEFAULT_LAW = "python" if "Python law" in label else law_default
             argv = [str(log_path), "--preset", args.preset] + extra
             if "--out" in extra:
                 argv.append(str(Path(tmp.name) / "replay"))
@@ -127,6 +133,7 @@ def main() -> int:
                 print(f"bench_replay: warning: {label.strip()}: the replay does not match the "
                       f"log ({result['comparison']['first_divergence']})", file=sys.stderr)
             keep(label, result["run"]["wall_time"], c)
+        core_mod.DEFAULT_LAW = law_default
 
         def read_python_can():
             with can.CanutilsLogReader(str(log_path)) as reader:
@@ -168,6 +175,8 @@ def main() -> int:
           f"{'(CPU)':>8s} {'us/period (CPU)':>16s}")
     rows = [("drive-ecu replay, columnar", "columnar"), ("  with --out", "  with --out"),
             ("drive-ecu replay --stream", "frame-by-frame"), ("  with --out", "  with --out "),
+            ("columnar, Python law (old)", "columnar, Python law"),
+            ("--stream, Python law (old)", "frame-by-frame, Python law"),
             ("read: python-can reader", "python-can"), ("read: compiled scanner", "scanner"),
             ("EcuCore.step alone", "EcuCore.step"), ("EcuCore.step_checked alone", "step_checked")]
     for title, key in rows:
