@@ -1209,6 +1209,12 @@ def run_replay(args) -> dict[str, Any]:
         from controller import frame_table
 
         frame_table.warm_up()  # numba: load (or compile) the scanner before the clock starts
+    from controller import core as core_mod
+
+    if core_mod.DEFAULT_LAW == "kernel":
+        # the same for the control law: a core built makes its kernel ready
+        # (compiling it takes 10-30 s on a cold cache, which is start-up, not replay)
+        _core(preset, contract, 1e-3)
     # The start-up's objects (modules, preset, DBC) live as long as the
     # process: out of the cyclic collector's way, its first full pass does
     # not fall into the replay (it cost about as much as the whole ECU there).
