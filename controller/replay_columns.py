@@ -95,6 +95,9 @@ class ColumnarStepper:
         self._ecu = {fid(n): n for n in contract.sent_by("ECU")}
         self._ecu_ids = np.array(sorted(self._ecu))
         self._known_ids = np.array(sorted(fid(n) for n in contract.message_names))
+        # the operator's requests are for the plant: the core counts them apart
+        # (EcuCore.operator_frames), not as unknown identifiers
+        self._operator_ids = np.array(sorted(fid(n) for n in contract.sent_by("OPERATOR")))
         self._status_id = fid("EcuStatus")
         self._closing_id = fid("DriveFrame")
         self._inputs = tuple((name, fid(name), contract.columns(name)) for name in RECEIVED)
@@ -186,7 +189,8 @@ class ColumnarStepper:
         in_rows = seen[csync[seen] < n]
         in_step = csync[in_rows]
         sub = table.take(in_rows)
-        encoders, currents, setpoints, rejects = self._check(sub, in_step, n)
+        encoders, currents, setpoints, rejects, n_operator = self._check(sub, in_step, n)
+        core.operator_frames += n_operator
         # --- the control law, once per SimSync
         epoch = self.epoch
         ts = table.timestamp[sync_rows]
@@ -223,7 +227,8 @@ class ColumnarStepper:
 
         Returns the encoder speed and position and the currents of each
         period's last usable frame (None without one), the usable set-points per period (in
-        order), and the statuses of the dropped frames per period.
+        order), the statuses of the dropped frames per period, and the number of
+        operator frames (BenchControl, BenchFault: for the plant, not dropped as unknown).
         """
         fs = self._status
         remerr = sub.is_remote | sub.is_error
@@ -232,6 +237,8 @@ class ColumnarStepper:
         drop_status = np.full(len(sub), fs.UNKNOWN_ID, object)
         drop_status[remerr] = fs.DECODE_ERROR
         dropped = np.ones(len(sub), bool)
+        operator = std & ~remerr & np.isin(sub.arbitration_id, self._operator_ids)
+        dropped[operator] = False
         encoders: list = [None] * n
         currents: list = [None] * n
         setpoints: dict[int, list] = {}
@@ -279,7 +286,7 @@ class ColumnarStepper:
         rejects: dict[int, list] = {}
         for i in np.flatnonzero(dropped).tolist():
             rejects.setdefault(int(step[i]), []).append(drop_status[i])
-        return encoders, currents, setpoints, rejects
+        return encoders, currents, setpoints, rejects, int(np.count_nonzero(operator))
 
     def _sequence(self, name: str, step: np.ndarray, pre: np.ndarray, counter: np.ndarray,
                   in_range: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -122,6 +122,15 @@ def _bad_crc_and_counters(lines):
     return lines
 
 
+def _operator_frames(lines):
+    """BenchControl/BenchFault requests among the inputs: for the plant; the ECU counts them apart."""
+    ids = [CONTRACT.frame_id(n) for n in CONTRACT.sent_by("OPERATOR")]
+    assert ids
+    for k, i in enumerate((300, 420, 560)):
+        lines.insert(i, f"{lines[i].split()[0]} virtual {ids[k % len(ids)]:03X}#0011223344556677 T\n")
+    return lines
+
+
 def _tail_unknown(lines):
     """An unknown identifier after the last SimSync: counted, though not stepped."""
     return lines + [f"{lines[-1].split()[0]} virtual 123#00 T\n"]
@@ -161,6 +170,7 @@ CASES = {
     "plant-only": _plant_only,
     "bad-crc-and-counters": _bad_crc_and_counters,
     "tail-unknown": _tail_unknown,
+    "operator-frames": _operator_frames,
     "unicode-blank-lines": _unicode_blank_lines,
     "remote-simsync-first": _remote_simsync_first,
     "lost-answer": _lost_answer,
