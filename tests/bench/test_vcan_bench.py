@@ -49,9 +49,17 @@ def _bench_over_vcan(tmp_path_factory, name: str, *options: str):
     return proc, out
 
 
+#: Seconds the lockstep plant waits for one answer of the ECU. The check is of
+#: function, not timing: in a clean-clone run beside two CPU-bound processes
+#: (two guests on 2 cores) one answer took more than 30 s, and the run ended
+#: incomplete at period 1000. A dead ECU still fails the test, later.
+LOCKSTEP_ANSWER_TIMEOUT_S = "120"
+
+
 @pytest.fixture(scope="module")
 def vcan_run(tmp_path_factory):
-    return _bench_over_vcan(tmp_path_factory, "vcan-bench", "--rerun", "save", "--timeout", "30")
+    return _bench_over_vcan(tmp_path_factory, "vcan-bench", "--rerun", "save",
+                            "--timeout", LOCKSTEP_ANSWER_TIMEOUT_S)
 
 
 def test_both_processes_exit_zero(vcan_run):
